@@ -1,0 +1,737 @@
+//! Centroiding of one spot: three estimators behind one interface.
+//!
+//! All three work in a window around a [`Detection`] (its bounding box grown by
+//! `margin_px`), on the background-subtracted signal `e = p − b(column)`, and report the
+//! centroid in full-frame pixel coordinates with a 1σ from the noise model
+//! `var(e) = max(e, 0)/gain + σ²` (DN², `gain` in e⁻/DN; without a gain only the background
+//! noise is counted).
+//!
+//! - [`Method::Com`], the baseline: centre of mass of the pixels more than `com_sigma`·σ
+//!   above the background. The threshold removes the noise of the empty pixels and biases the
+//!   result slightly with sub-pixel phase.
+//! - [`Method::Iwc`]: iteratively weighted centre of mass (SExtractor's `XWIN`, SEP's
+//!   `winpos`): Gaussian weights of the spot's own size, iterated
+//!   `x ← x + 2·Σ w e (x_i − x) / Σ w e` to a fixed point. No threshold, little noise from
+//!   empty pixels, unbiased for a symmetric spot.
+//! - [`Method::Fit`]: weighted least-squares fit (Levenberg–Marquardt, weights from the noise
+//!   model at the current model, i.e. approximately maximum likelihood) of a blurred-disk
+//!   profile `A·½·erfc((r − R)/(√2 s))` with free centre, amplitude `A`, radius `R` and edge
+//!   width `s`. A pinhole sun spot is a flat-topped disk, whose position is carried by its edge;
+//!   the fit uses the edge as a Cramér–Rao-efficient estimator does, leaves saturated pixels out
+//!   (so it still measures a saturated spot, which stays flagged) and rejects pixels whose
+//!   residual is far beyond the noise (hot pixels). If it fails it falls back to `Iwc` and
+//!   says so ([`Flags::FIT_FALLBACK`]).
+//!
+//! Hot pixels inside the window (a defect adjacent to the spot, which the finder cannot
+//! separate) are removed for `Com` and `Iwc` by a symmetry test: a pixel far brighter than the
+//! point reflected through the current centre is replaced by that point's value.
+
+use crate::detect::{Background, Detection};
+use crate::flags::Flags;
+use crate::image::{ImageView, Pixel};
+use crate::math;
+
+/// Which estimator to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// Thresholded, background-subtracted centre of mass (the baseline).
+    Com,
+    /// Iteratively weighted centre of mass.
+    Iwc,
+    /// Profile fit, falling back to `Iwc` if it fails.
+    #[default]
+    Fit,
+}
+
+impl Method {
+    /// The method's name as the command line and JSON spell it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Method::Com => "com",
+            Method::Iwc => "iwc",
+            Method::Fit => "fit",
+        }
+    }
+
+    /// The method of that name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "com" => Some(Method::Com),
+            "iwc" => Some(Method::Iwc),
+            "fit" => Some(Method::Fit),
+            _ => None,
+        }
+    }
+}
+
+/// Configuration of the centroider.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CentroidConfig {
+    /// The estimator.
+    pub method: Method,
+    /// Pixels added around the detection's bounding box to make the window.
+    pub margin_px: u32,
+    /// Threshold of [`Method::Com`], in σ above background.
+    pub com_sigma: f64,
+    /// Conversion gain, e⁻/DN, for the shot-noise term of the noise model.
+    pub gain_e_per_dn: Option<f64>,
+    /// Saturation level, DN (raw); `None`: the pixel type's full scale.
+    pub saturation: Option<f64>,
+    /// Spots with a lower signal-to-noise ratio get [`Flags::LOW_SNR`].
+    pub min_snr: f64,
+    /// Iteration limit of `Iwc` and of the fit.
+    pub max_iterations: u32,
+    /// Remove isolated hot pixels inside the window.
+    pub reject_hot_pixels: bool,
+}
+
+impl Default for CentroidConfig {
+    fn default() -> Self {
+        Self {
+            method: Method::Fit,
+            margin_px: 3,
+            com_sigma: 3.0,
+            gain_e_per_dn: None,
+            saturation: None,
+            min_snr: 10.0,
+            max_iterations: 30,
+            reject_hot_pixels: true,
+        }
+    }
+}
+
+/// A measured spot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Centroid {
+    /// Centre, full-frame pixel coordinates (0-based, pixel centres at integers).
+    pub x: f64,
+    /// Centre, full-frame pixel coordinates.
+    pub y: f64,
+    /// 1σ of `x` from the noise model, full-frame pixels.
+    pub sigma_x: f64,
+    /// 1σ of `y` from the noise model, full-frame pixels.
+    pub sigma_y: f64,
+    /// Background-subtracted signal of the spot, DN.
+    pub flux: f64,
+    /// Highest background-subtracted pixel, DN.
+    pub peak: f64,
+    /// Pixels above the `com_sigma` threshold.
+    pub npix: u32,
+    /// Signal-to-noise ratio of `flux`.
+    pub snr: f64,
+    /// Flags (the detection's plus the centroider's).
+    pub flags: Flags,
+    /// The estimator that produced `x`, `y` (`Iwc` after a fit fallback).
+    pub method: Method,
+    /// Iterations used.
+    pub iterations: u32,
+}
+
+/// Number of `f64` of work memory [`Centroider::measure`] needs for `det` with `margin_px`.
+pub const fn work_len(det: &Detection, margin_px: u32) -> usize {
+    let w = (det.x_max - det.x_min + 1 + 2 * margin_px) as usize;
+    let h = (det.y_max - det.y_min + 1 + 2 * margin_px) as usize;
+    3 * w * h
+}
+
+/// The centroider.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Centroider {
+    /// Its configuration.
+    pub config: CentroidConfig,
+}
+
+/// The window and its pixel data, in work memory.
+struct Win<'w> {
+    w: usize,
+    h: usize,
+    /// Background-subtracted values.
+    raw: &'w mut [f64],
+    /// The same after hot-pixel replacement (Com, Iwc).
+    clean: &'w mut [f64],
+    /// Per-pixel status: 0 good, 1 saturated, 2 hot (replaced / left out).
+    status: &'w mut [f64],
+    sigma2: f64,
+    inv_gain: f64,
+}
+
+const SATURATED: f64 = 1.0;
+const HOT: f64 = 2.0;
+
+impl Win<'_> {
+    #[inline]
+    fn var(&self, e: f64) -> f64 {
+        e.max(0.0) * self.inv_gain + self.sigma2
+    }
+}
+
+impl Centroider {
+    /// A centroider with `config`.
+    pub const fn new(config: CentroidConfig) -> Self {
+        Self { config }
+    }
+
+    /// Measures the spot `det` found in `image` with background `bg`.
+    ///
+    /// `work` must hold at least [`work_len`] values; if it holds fewer, the window is cut
+    /// around the peak to fit and the centroid carries [`Flags::TRUNCATED`].
+    pub fn measure<P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        bg: &Background<'_>,
+        det: &Detection,
+        work: &mut [f64],
+    ) -> Centroid {
+        let cfg = &self.config;
+        let mut flags = det.flags;
+        let m = cfg.margin_px as usize;
+        let (vw, vh) = (image.width(), image.height());
+        let mut x0 = (det.x_min as usize).saturating_sub(m);
+        let mut y0 = (det.y_min as usize).saturating_sub(m);
+        let mut x1 = (det.x_max as usize + m).min(vw - 1);
+        let mut y1 = (det.y_max as usize + m).min(vh - 1);
+        // Fit the window in the work memory, keeping the peak inside.
+        let cap = work.len() / 3;
+        while (x1 - x0 + 1) * (y1 - y0 + 1) > cap && (x1 > x0 || y1 > y0) {
+            flags.insert(Flags::TRUNCATED);
+            let (px, py) = (det.peak_x as usize, det.peak_y as usize);
+            if x1 - x0 >= y1 - y0 {
+                if px - x0 > x1 - px { x0 += 1 } else { x1 -= 1 }
+            } else if py - y0 > y1 - py {
+                y0 += 1
+            } else {
+                y1 -= 1
+            }
+        }
+        let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);
+        let n = w * h;
+        if n > cap {
+            // Not even one pixel of work memory: report the peak pixel, flagged.
+            let (fx, fy) = image
+                .placement()
+                .to_full_frame(f64::from(det.peak_x), f64::from(det.peak_y));
+            return Centroid {
+                x: fx,
+                y: fy,
+                sigma_x: f64::INFINITY,
+                sigma_y: f64::INFINITY,
+                flux: det.sum,
+                peak: det.peak - bg.at(det.peak_x as usize),
+                npix: det.npix,
+                snr: 0.0,
+                flags: flags | Flags::TRUNCATED,
+                method: cfg.method,
+                iterations: 0,
+            };
+        }
+        let (raw, rest) = work.split_at_mut(n);
+        let (clean, rest) = rest.split_at_mut(n);
+        let status = &mut rest[..n];
+        let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
+        let mut peak = f64::NEG_INFINITY;
+        for j in 0..h {
+            let row = image.row(y0 + j);
+            for i in 0..w {
+                let v = row[x0 + i].to_f64();
+                let e = v - bg.at(x0 + i);
+                let k = j * w + i;
+                raw[k] = e;
+                clean[k] = e;
+                status[k] = if v >= saturation { SATURATED } else { 0.0 };
+                peak = peak.max(e);
+            }
+        }
+        let mut win = Win {
+            w,
+            h,
+            raw,
+            clean,
+            status,
+            sigma2: bg.sigma * bg.sigma,
+            inv_gain: cfg.gain_e_per_dn.map_or(0.0, |g| if g > 0.0 { 1.0 / g } else { 0.0 }),
+        };
+        let t = cfg.com_sigma * bg.sigma;
+
+        // Centre of mass, then hot-pixel cleaning by symmetry, then again.
+        let mut com = centre_of_mass(&win, t);
+        if cfg.reject_hot_pixels {
+            for _ in 0..2 {
+                if clean_by_symmetry(&mut win, com.cx, com.cy, t) == 0 {
+                    break;
+                }
+                flags.insert(Flags::HOT_PIXEL);
+                com = centre_of_mass(&win, t);
+            }
+        }
+
+        let mut method = cfg.method;
+        let mut iterations = 0;
+        let (mut cx, mut cy, mut sx, mut sy) = (com.cx, com.cy, com.sx, com.sy);
+        let mut flux = com.flux_window;
+        if matches!(cfg.method, Method::Iwc | Method::Fit) {
+            let r = iwc(&win, &com, cfg.max_iterations);
+            iterations = r.iterations;
+            if !r.converged {
+                flags.insert(Flags::NOT_CONVERGED);
+            }
+            (cx, cy, sx, sy) = (r.cx, r.cy, r.sx, r.sy);
+            if cfg.method == Method::Fit {
+                match fit(&mut win, cx, cy, &com, cfg.max_iterations) {
+                    Some(f) => {
+                        (cx, cy, sx, sy) = (f.cx, f.cy, f.sx, f.sy);
+                        iterations = f.iterations;
+                        flux = f.flux;
+                        flags.set(Flags::NOT_CONVERGED, false);
+                        if f.masked > 0 {
+                            flags.insert(Flags::HOT_PIXEL);
+                        }
+                    }
+                    None => {
+                        method = Method::Iwc;
+                        flags.insert(Flags::FIT_FALLBACK);
+                    }
+                }
+            }
+        }
+        if !(com.snr >= cfg.min_snr) {
+            flags.insert(Flags::LOW_SNR);
+        }
+        let place = image.placement();
+        let (fx, fy) = place.to_full_frame((x0 as f64) + cx, (y0 as f64) + cy);
+        let k = place.scale();
+        Centroid {
+            x: fx,
+            y: fy,
+            sigma_x: sx * k,
+            sigma_y: sy * k,
+            flux,
+            peak,
+            npix: com.npix,
+            snr: com.snr,
+            flags,
+            method,
+            iterations,
+        }
+    }
+}
+
+struct Com {
+    cx: f64,
+    cy: f64,
+    sx: f64,
+    sy: f64,
+    npix: u32,
+    /// Σ e over the whole window (clean values).
+    flux_window: f64,
+    snr: f64,
+    /// Pixels above half the peak (spot size).
+    n_half: u32,
+    peak: f64,
+}
+
+fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
+    let (mut s, mut sx, mut sy, mut fw) = (0.0, 0.0, 0.0, 0.0);
+    let mut npix = 0u32;
+    let mut peak = f64::NEG_INFINITY;
+    for j in 0..win.h {
+        for i in 0..win.w {
+            let e = win.clean[j * win.w + i];
+            fw += e;
+            peak = peak.max(e);
+            if e > t {
+                s += e;
+                sx += e * i as f64;
+                sy += e * j as f64;
+                npix += 1;
+            }
+        }
+    }
+    let (cx, cy) = if s > 0.0 {
+        (sx / s, sy / s)
+    } else {
+        ((win.w as f64 - 1.0) / 2.0, (win.h as f64 - 1.0) / 2.0)
+    };
+    let (mut vx, mut vy, mut vf) = (0.0, 0.0, 0.0);
+    let mut n_half = 0u32;
+    for j in 0..win.h {
+        for i in 0..win.w {
+            let e = win.clean[j * win.w + i];
+            if e > t {
+                let v = win.var(e);
+                let (dx, dy) = (i as f64 - cx, j as f64 - cy);
+                vx += dx * dx * v;
+                vy += dy * dy * v;
+                vf += v;
+            }
+            if e > 0.5 * peak {
+                n_half += 1;
+            }
+        }
+    }
+    Com {
+        cx,
+        cy,
+        sx: math::sqrt(vx) / s,
+        sy: math::sqrt(vy) / s,
+        npix,
+        flux_window: fw,
+        snr: if vf > 0.0 { s / math::sqrt(vf) } else { 0.0 },
+        n_half,
+        peak,
+    }
+}
+
+/// Bilinear interpolation of `v` at window position `(x, y)`; `None` outside.
+fn bilinear(v: &[f64], w: usize, h: usize, x: f64, y: f64) -> Option<f64> {
+    if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64) {
+        return None;
+    }
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    let (i, j) = (math::floor(x) as usize, math::floor(y) as usize);
+    let (i1, j1) = ((i + 1).min(w - 1), (j + 1).min(h - 1));
+    let (fx, fy) = (x - i as f64, y - j as f64);
+    let a = v[j * w + i] * (1.0 - fx) + v[j * w + i1] * fx;
+    let b = v[j1 * w + i] * (1.0 - fx) + v[j1 * w + i1] * fx;
+    Some(a * (1.0 - fy) + b * fy)
+}
+
+/// Replaces pixels far brighter than their reflection through `(cx, cy)` by the reflection's
+/// value. Returns how many were replaced.
+fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> u32 {
+    let mut n = 0;
+    for j in 0..win.h {
+        for i in 0..win.w {
+            let k = j * win.w + i;
+            let e = win.raw[k];
+            if e <= t || win.status[k] == HOT {
+                continue;
+            }
+            let (rx, ry) = (2.0 * cx - i as f64, 2.0 * cy - j as f64);
+            let Some(er) = bilinear(win.raw, win.w, win.h, rx, ry) else {
+                continue;
+            };
+            let tol = 6.0 * math::sqrt(win.var(e) + win.var(er)) + 0.35 * e.max(er);
+            if e - er > tol {
+                win.clean[k] = er;
+                win.status[k] = HOT;
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+struct Estimate {
+    cx: f64,
+    cy: f64,
+    sx: f64,
+    sy: f64,
+    iterations: u32,
+    converged: bool,
+}
+
+fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
+    // Gaussian window of the spot's size: FWHM from the area above half maximum.
+    let r_half = math::sqrt(f64::from(com.n_half.max(1)) / core::f64::consts::PI);
+    let sw = (2.0 * r_half / 2.354_820_045).max(0.5);
+    let inv2s2 = 1.0 / (2.0 * sw * sw);
+    let (mut cx, mut cy) = (com.cx, com.cy);
+    let mut converged = false;
+    let mut iterations = 0;
+    let mut norm = 0.0;
+    while iterations < max_iterations {
+        iterations += 1;
+        let (mut s, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        for j in 0..win.h {
+            let dy = j as f64 - cy;
+            for i in 0..win.w {
+                let dx = i as f64 - cx;
+                let wt = math::exp(-(dx * dx + dy * dy) * inv2s2);
+                let we = wt * win.clean[j * win.w + i];
+                s += we;
+                sx += we * dx;
+                sy += we * dy;
+            }
+        }
+        if s <= 0.0 {
+            break;
+        }
+        norm = s;
+        let (ddx, ddy) = (2.0 * sx / s, 2.0 * sy / s);
+        // Keep the centre inside the window even on a pathological first step.
+        cx = (cx + ddx).clamp(0.0, (win.w - 1) as f64);
+        cy = (cy + ddy).clamp(0.0, (win.h - 1) as f64);
+        if ddx * ddx + ddy * ddy < 1e-14 {
+            converged = true;
+            break;
+        }
+    }
+    let (mut vx, mut vy) = (0.0, 0.0);
+    for j in 0..win.h {
+        let dy = j as f64 - cy;
+        for i in 0..win.w {
+            let dx = i as f64 - cx;
+            let wt = math::exp(-(dx * dx + dy * dy) * inv2s2);
+            let v = win.var(win.clean[j * win.w + i]);
+            vx += wt * wt * dx * dx * v;
+            vy += wt * wt * dy * dy * v;
+        }
+    }
+    let (sx, sy) = if norm > 0.0 {
+        (2.0 * math::sqrt(vx) / norm, 2.0 * math::sqrt(vy) / norm)
+    } else {
+        (f64::INFINITY, f64::INFINITY)
+    };
+    Estimate {
+        cx,
+        cy,
+        sx,
+        sy,
+        iterations,
+        converged,
+    }
+}
+
+struct FitResult {
+    cx: f64,
+    cy: f64,
+    sx: f64,
+    sy: f64,
+    flux: f64,
+    iterations: u32,
+    masked: u32,
+}
+
+const NP: usize = 5; // x, y, A, R, s
+
+/// The profile `A·½·erfc((r − R)/(√2 s))` and its gradient with respect to the parameters.
+#[inline]
+fn profile(p: &[f64; NP], i: f64, j: f64, grad: Option<&mut [f64; NP]>) -> f64 {
+    let (dx, dy) = (i - p[0], j - p[1]);
+    let r = math::sqrt(dx * dx + dy * dy);
+    let inv = core::f64::consts::FRAC_1_SQRT_2 / p[4];
+    let u = (r - p[3]) * inv;
+    let g = 0.5 * math::erfc(u);
+    if let Some(d) = grad {
+        // dg/du = −e^{−u²}/√π
+        let dgdu = -math::exp(-u * u) * 0.564_189_583_547_756_3;
+        let a_dg = p[2] * dgdu * inv;
+        let (drdx, drdy) = if r > 1e-12 { (-dx / r, -dy / r) } else { (0.0, 0.0) };
+        d[0] = a_dg * drdx;
+        d[1] = a_dg * drdy;
+        d[2] = g;
+        d[3] = -a_dg;
+        d[4] = -p[2] * dgdu * u / p[4];
+    }
+    p[2] * g
+}
+
+/// Weighted chi² of the current model (weights held fixed at `w`).
+fn chi2(win: &Win<'_>, p: &[f64; NP], weights_from: &[f64; NP]) -> f64 {
+    let mut c = 0.0;
+    for j in 0..win.h {
+        for i in 0..win.w {
+            let k = j * win.w + i;
+            if win.status[k] != 0.0 {
+                continue;
+            }
+            let m = profile(p, i as f64, j as f64, None);
+            let mw = profile(weights_from, i as f64, j as f64, None);
+            let r = win.raw[k] - m;
+            c += r * r / win.var(mw);
+        }
+    }
+    c
+}
+
+fn fit(win: &mut Win<'_>, cx: f64, cy: f64, com: &Com, max_iterations: u32) -> Option<FitResult> {
+    // Hot pixels found by the symmetry test are left out of the fit too; the residual
+    // test below catches those it missed. Replaced values are not used: the fit reads `raw`.
+    let r0 = math::sqrt(f64::from(com.n_half.max(1)) / core::f64::consts::PI);
+    let a0 = if com.peak > 0.0 { com.peak } else { return None };
+    let mut p = [cx, cy, a0, r0.max(0.5), 0.5];
+    let mut lambda = 1e-3;
+    let mut iterations = 0;
+    let mut masked = 0u32;
+    let mut cov = [[0.0; NP]; NP];
+    'outer: loop {
+        let mut converged = false;
+        while iterations < max_iterations {
+            iterations += 1;
+            // Normal equations at p, weights from p.
+            let mut jtj = [[0.0; NP]; NP];
+            let mut jtr = [0.0; NP];
+            let mut c0 = 0.0;
+            let mut used = 0usize;
+            for j in 0..win.h {
+                for i in 0..win.w {
+                    let k = j * win.w + i;
+                    if win.status[k] != 0.0 {
+                        continue;
+                    }
+                    let mut d = [0.0; NP];
+                    let m = profile(&p, i as f64, j as f64, Some(&mut d));
+                    let wgt = 1.0 / win.var(m);
+                    let r = win.raw[k] - m;
+                    c0 += r * r * wgt;
+                    used += 1;
+                    for a in 0..NP {
+                        jtr[a] += d[a] * r * wgt;
+                        for b in 0..=a {
+                            jtj[a][b] += d[a] * d[b] * wgt;
+                        }
+                    }
+                }
+            }
+            if used <= NP {
+                return None;
+            }
+            for a in 0..NP {
+                for b in 0..a {
+                    jtj[b][a] = jtj[a][b];
+                }
+            }
+            cov = jtj;
+            // Levenberg–Marquardt step with a few damping retries.
+            let mut accepted = false;
+            for _ in 0..8 {
+                let mut m = jtj;
+                for a in 0..NP {
+                    m[a][a] *= 1.0 + lambda;
+                }
+                let delta = solve_spd(&m, &jtr)?;
+                let mut q = p;
+                for a in 0..NP {
+                    q[a] += delta[a];
+                }
+                q[3] = q[3].max(0.05);
+                q[4] = q[4].clamp(0.05, 10.0);
+                if !(q[2] > 0.0) || !q.iter().all(|v| v.is_finite()) {
+                    lambda *= 10.0;
+                    continue;
+                }
+                let c1 = chi2(win, &q, &p);
+                if c1 <= c0 {
+                    let step = delta[0] * delta[0] + delta[1] * delta[1];
+                    p = q;
+                    lambda = (lambda * 0.1).max(1e-9);
+                    accepted = true;
+                    if step < 1e-14 {
+                        converged = true;
+                    }
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !accepted {
+                // No downhill step at any damping: at the minimum to numerical precision.
+                converged = true;
+            }
+            if converged {
+                break;
+            }
+        }
+        if !converged {
+            return None;
+        }
+        // Residual test: the worst positive outlier, if far beyond noise and a real fraction
+        // of the spot's amplitude, is a hot pixel. Leave it out and refit.
+        let mut worst = (0.0, usize::MAX);
+        for j in 0..win.h {
+            for i in 0..win.w {
+                let k = j * win.w + i;
+                if win.status[k] != 0.0 {
+                    continue;
+                }
+                let m = profile(&p, i as f64, j as f64, None);
+                let r = win.raw[k] - m;
+                let z = r / math::sqrt(win.var(m));
+                if z > 8.0 && r > 0.1 * p[2] && z > worst.0 {
+                    worst = (z, k);
+                }
+            }
+        }
+        if worst.1 != usize::MAX && masked < 4 {
+            win.status[worst.1] = HOT;
+            masked += 1;
+            continue 'outer;
+        }
+        break;
+    }
+    // The centre must stay in the window and the spot be a spot.
+    if !(p[0] >= 0.0 && p[1] >= 0.0 && p[0] <= (win.w - 1) as f64 && p[1] <= (win.h - 1) as f64) {
+        return None;
+    }
+    let inv = invert_spd(&cov)?;
+    let mut flux = 0.0;
+    for j in 0..win.h {
+        for i in 0..win.w {
+            flux += profile(&p, i as f64, j as f64, None);
+        }
+    }
+    Some(FitResult {
+        cx: p[0],
+        cy: p[1],
+        sx: math::sqrt(inv[0][0]),
+        sy: math::sqrt(inv[1][1]),
+        flux,
+        iterations,
+        masked,
+    })
+}
+
+/// Cholesky factor of a symmetric positive-definite matrix; `None` if it is not.
+fn cholesky(a: &[[f64; NP]; NP]) -> Option<[[f64; NP]; NP]> {
+    let mut l = [[0.0; NP]; NP];
+    for i in 0..NP {
+        for j in 0..=i {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if !(s > 0.0) {
+                    return None;
+                }
+                l[i][i] = math::sqrt(s);
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    Some(l)
+}
+
+fn solve_spd(a: &[[f64; NP]; NP], b: &[f64; NP]) -> Option<[f64; NP]> {
+    let l = cholesky(a)?;
+    let mut y = [0.0; NP];
+    for i in 0..NP {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    let mut x = [0.0; NP];
+    for i in (0..NP).rev() {
+        let mut s = y[i];
+        for k in i + 1..NP {
+            s -= l[k][i] * x[k];
+        }
+        x[i] = s / l[i][i];
+    }
+    Some(x)
+}
+
+fn invert_spd(a: &[[f64; NP]; NP]) -> Option<[[f64; NP]; NP]> {
+    let mut inv = [[0.0; NP]; NP];
+    for c in 0..NP {
+        let mut e = [0.0; NP];
+        e[c] = 1.0;
+        let x = solve_spd(a, &e)?;
+        for r in 0..NP {
+            inv[r][c] = x[r];
+        }
+    }
+    Some(inv)
+}

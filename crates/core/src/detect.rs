@@ -1,0 +1,831 @@
+//! Spot finding on a frame or window: background and noise, connected regions above a
+//! threshold, hot-pixel rejection.
+//!
+//! # Algorithm
+//!
+//! 1. **First guess** of the background level and noise from a grid of at most 32 × 32
+//!    samples: median and 1.4826 × MAD. Robust while fewer than about half the samples
+//!    are lit, so neither one spot nor a hundred move it.
+//! 2. **One streaming pass** over the image. Each pixel at or below the threshold
+//!    `level + k·σ` is added to its column's sum (the per-column background); pixels above
+//!    it form runs, and runs that touch (8-connected) across consecutive rows are joined
+//!    by union–find into regions. A row with no pixel above threshold costs only the
+//!    column sums, which the compiler vectorises.
+//! 3. **Column background.** APS detectors have column fixed-pattern offsets of a few DN,
+//!    which bias a centroid by up to a few thousandths of a pixel. Each column's clipped
+//!    mean is shrunk towards the global level by the factor `τ²/(τ² + σ²/n)` (`τ²` the
+//!    spread of the column levels above what noise alone gives, `n` the column's pixel
+//!    count): full correction where the detector has column structure, none where it has
+//!    not (an empirical-Bayes estimate). The noise `σ` is then re-estimated from the samples
+//!    with their column level removed.
+//! 4. **Regions to spots.** A region with fewer than `min_pixels` pixels, or only one
+//!    column wide (a hot pixel or a hot column segment), is rejected and counted; a real
+//!    spot is blurred over several pixels in both directions. Hot pixels that touch a spot
+//!    are removed by the centroider, not here.
+//!
+//! Scratch memory comes from the caller ([`Scratch`], sized by [`ScratchSizes`]): nothing is
+//! allocated.
+
+use crate::flags::Flags;
+use crate::image::{ImageView, Pixel};
+
+/// Samples per axis of the first background guess.
+const SAMPLE_GRID: usize = 32;
+
+/// Configuration of the spot finder.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FinderConfig {
+    /// Detection threshold, in units of the background noise σ above the background.
+    pub detect_sigma: f64,
+    /// Regions with fewer pixels above threshold are rejected (noise or hot pixels).
+    pub min_pixels: u32,
+    /// Saturation level, DN (raw pixel value); `None`: the pixel type's full scale.
+    pub saturation: Option<f64>,
+    /// Number of spots the mask should make (1 for a single hole); more sets
+    /// [`Flags::MULTIPLE_SPOTS`], fewer (but some) sets [`Flags::MISSING_SPOTS`].
+    pub expected_spots: u32,
+    /// A spot whose region comes within this many pixels of a border is flagged as touching
+    /// it ([`Flags::WINDOW_EDGE`] / [`Flags::FRAME_EDGE`]).
+    pub edge_px: u32,
+}
+
+impl Default for FinderConfig {
+    fn default() -> Self {
+        Self {
+            detect_sigma: 5.0,
+            min_pixels: 3,
+            saturation: None,
+            expected_spots: 1,
+            edge_px: 1,
+        }
+    }
+}
+
+/// A run of consecutive above-threshold pixels in one row (scratch record).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Run {
+    y: u32,
+    x0: u32,
+    x1: u32,
+    parent: u32,
+}
+
+/// A connected region above threshold: the raw material of a spot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection {
+    /// Bounding box, local pixel indices of the view, inclusive.
+    pub x_min: u32,
+    /// Bounding box, inclusive.
+    pub x_max: u32,
+    /// Bounding box, inclusive.
+    pub y_min: u32,
+    /// Bounding box, inclusive.
+    pub y_max: u32,
+    /// Pixels above the detection threshold.
+    pub npix: u32,
+    /// Highest raw pixel value, DN.
+    pub peak: f64,
+    /// Local position of the highest pixel.
+    pub peak_x: u32,
+    /// Local position of the highest pixel.
+    pub peak_y: u32,
+    /// Sum of the region's pixels above the background level, DN.
+    pub sum: f64,
+    /// Pixels at or above the saturation level.
+    pub n_saturated: u32,
+    /// Spot-level flags found at detection ([`Flags::SATURATED`], edges).
+    pub flags: Flags,
+}
+
+impl Detection {
+    const EMPTY: Detection = Detection {
+        x_min: u32::MAX,
+        x_max: 0,
+        y_min: u32::MAX,
+        y_max: 0,
+        npix: 0,
+        peak: f64::NEG_INFINITY,
+        peak_x: 0,
+        peak_y: 0,
+        sum: 0.0,
+        n_saturated: 0,
+        flags: Flags::NONE,
+    };
+
+    /// Width of the bounding box, pixels.
+    pub fn width(&self) -> u32 {
+        self.x_max - self.x_min + 1
+    }
+    /// Height of the bounding box, pixels.
+    pub fn height(&self) -> u32 {
+        self.y_max - self.y_min + 1
+    }
+}
+
+impl Default for Detection {
+    fn default() -> Self {
+        Self::EMPTY
+    }
+}
+
+/// How much scratch a frame of a given width needs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ScratchSizes {
+    /// Length of each per-column slice (the view's width).
+    pub columns: usize,
+    /// Length of the sample slice.
+    pub samples: usize,
+}
+
+impl ScratchSizes {
+    /// Sizes for a view `width` pixels wide. Runs and regions are the caller's choice: a
+    /// few per expected spot row, plus room for hot pixels (e.g. 4096 runs, 256 regions).
+    pub const fn for_width(width: usize) -> Self {
+        Self {
+            columns: width,
+            samples: SAMPLE_GRID * SAMPLE_GRID,
+        }
+    }
+}
+
+/// Caller-provided working memory of [`SpotFinder::find`].
+///
+/// ```
+/// use sunline_core::{Detection, Run, Scratch, ScratchSizes};
+/// let sizes = ScratchSizes::for_width(512);
+/// let (mut sum, mut count, mut level) =
+///     (vec![0u64; sizes.columns], vec![0u32; sizes.columns], vec![0f64; sizes.columns]);
+/// let mut samples = vec![0f64; sizes.samples];
+/// let mut runs = vec![Run::default(); 4096];
+/// let mut regions = vec![Detection::default(); 256];
+/// let scratch = Scratch {
+///     column_sum: &mut sum, column_count: &mut count, column_level: &mut level,
+///     samples: &mut samples, runs: &mut runs, regions: &mut regions,
+/// };
+/// # let _ = scratch;
+/// ```
+pub struct Scratch<'a> {
+    /// Per-column sums, at least the view's width.
+    pub column_sum: &'a mut [u64],
+    /// Per-column counts, at least the view's width.
+    pub column_count: &'a mut [u32],
+    /// Per-column background levels (the output), at least the view's width.
+    pub column_level: &'a mut [f64],
+    /// At least [`ScratchSizes::samples`].
+    pub samples: &'a mut [f64],
+    /// Run records; when full, [`Flags::TRUNCATED`] is set.
+    pub runs: &'a mut [Run],
+    /// Region records and the output spots; when full, [`Flags::TRUNCATED`] is set.
+    pub regions: &'a mut [Detection],
+}
+
+/// Why a frame could not be searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum FindError {
+    /// A scratch slice is shorter than [`ScratchSizes`] asks for.
+    ScratchTooSmall {
+        /// Which slice.
+        which: &'static str,
+        /// Length needed.
+        needed: usize,
+    },
+    /// The configuration is not usable (a threshold that is not finite and positive).
+    BadConfig(&'static str),
+}
+
+impl core::fmt::Display for FindError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            FindError::ScratchTooSmall { which, needed } => {
+                write!(f, "scratch slice `{which}` too small: {needed} needed")
+            }
+            FindError::BadConfig(what) => write!(f, "bad spot-finder configuration: {what}"),
+        }
+    }
+}
+
+impl core::error::Error for FindError {}
+
+/// The background of a view: a global level, a level per column, and the pixel noise.
+#[derive(Debug, Clone, Copy)]
+pub struct Background<'s> {
+    /// Global background level, DN (median of the column levels).
+    pub level: f64,
+    /// Pixel noise about the column levels, DN (1σ).
+    pub sigma: f64,
+    /// The level of each column of the view, DN.
+    pub columns: &'s [f64],
+    /// The threshold that was used, DN (raw pixel value).
+    pub threshold: f64,
+}
+
+impl Background<'_> {
+    /// The background level at local column `x`, DN.
+    ///
+    /// # Panics
+    /// If `x` is outside the view the background was estimated on.
+    #[inline]
+    pub fn at(&self, x: usize) -> f64 {
+        self.columns[x]
+    }
+}
+
+/// What [`SpotFinder::find`] found in a view.
+#[derive(Debug, Clone, Copy)]
+pub struct Spots<'s> {
+    /// The view's background.
+    pub background: Background<'s>,
+    /// Accepted spot regions, in raster order of their first pixel.
+    pub spots: &'s [Detection],
+    /// Frame-level flags.
+    pub flags: Flags,
+    /// Regions rejected as noise, hot pixels or hot column segments.
+    pub rejected: u32,
+}
+
+/// The spot finder.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SpotFinder {
+    /// Its configuration.
+    pub config: FinderConfig,
+}
+
+impl SpotFinder {
+    /// A finder with `config`.
+    pub const fn new(config: FinderConfig) -> Self {
+        Self { config }
+    }
+
+    /// Finds the spots of `image`.
+    ///
+    /// # Errors
+    /// [`FindError`] when the scratch is too small or the configuration unusable; a frame
+    /// without a spot is not an error but [`Flags::NO_SPOT`].
+    pub fn find<'s, P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        scratch: &'s mut Scratch<'_>,
+    ) -> Result<Spots<'s>, FindError> {
+        let cfg = &self.config;
+        if !(cfg.detect_sigma.is_finite() && cfg.detect_sigma > 0.0) {
+            return Err(FindError::BadConfig("detect_sigma must be finite and > 0"));
+        }
+        let w = image.width();
+        let h = image.height();
+        let need = ScratchSizes::for_width(w);
+        check_len("column_sum", scratch.column_sum.len(), need.columns)?;
+        check_len("column_count", scratch.column_count.len(), need.columns)?;
+        check_len("column_level", scratch.column_level.len(), need.columns)?;
+        check_len("samples", scratch.samples.len(), need.samples)?;
+        check_len("runs", scratch.runs.len(), 1)?;
+        check_len("regions", scratch.regions.len(), 1)?;
+
+        let mut flags = Flags::NONE;
+
+        // 1. First guess from a sample grid.
+        let n_samples = sample_grid(image, scratch.samples);
+        let samples = &mut scratch.samples[..n_samples];
+        let (level0, mad0) = median_mad(samples);
+        let sigma0 = robust_sigma(mad0, P::FULL_SCALE.is_finite());
+        let threshold = level0 + cfg.detect_sigma * sigma0;
+        let thr = P::threshold_below(threshold);
+
+        // 2. The streaming pass.
+        let sums = &mut scratch.column_sum[..w];
+        let counts = &mut scratch.column_count[..w];
+        sums.fill(0);
+        counts.fill(0);
+        let runs = &mut *scratch.runs;
+        let mut n_runs = 0usize;
+        let mut prev_row = (0usize, 0usize); // run index range of the previous row
+        let mut prev_y = u32::MAX;
+        let mut runs_full = false;
+        for y in 0..h {
+            let row = image.row(y);
+            let kept = accumulate_row(row, thr, sums, counts);
+            if kept == w {
+                continue;
+            }
+            // Some pixel is above threshold: record runs and join them to the previous row.
+            let yy = y as u32; // h ≤ u32::MAX, checked by ImageView
+            let this_start = n_runs;
+            let mut x = 0usize;
+            while x < w {
+                if row[x] > thr {
+                    let x0 = x;
+                    while x < w && row[x] > thr {
+                        x += 1;
+                    }
+                    if n_runs == runs.len() {
+                        runs_full = true;
+                        break;
+                    }
+                    runs[n_runs] = Run {
+                        y: yy,
+                        x0: x0 as u32,
+                        x1: (x - 1) as u32,
+                        parent: n_runs as u32,
+                    };
+                    n_runs += 1;
+                } else {
+                    x += 1;
+                }
+            }
+            if prev_y != u32::MAX && prev_y + 1 == yy {
+                join_rows(runs, prev_row, (this_start, n_runs));
+            }
+            prev_row = (this_start, n_runs);
+            prev_y = yy;
+        }
+        if runs_full {
+            flags.insert(Flags::TRUNCATED);
+        }
+
+        // 3. Column background and noise.
+        let background_ok =
+            column_levels(image, sums, counts, scratch.column_level, level0);
+        if !background_ok {
+            flags.insert(Flags::BACKGROUND_UNRELIABLE);
+        }
+        let levels = &scratch.column_level[..w];
+        let sigma = residual_sigma(image, levels, &mut scratch.samples[..n_samples])
+            .map_or(sigma0, |s| robust_sigma(s, P::FULL_SCALE.is_finite()));
+        let level = {
+            // Median of column levels, reusing the sample buffer.
+            let buf = &mut scratch.samples[..w.min(need.samples)];
+            let step = w.div_ceil(buf.len());
+            let mut n = 0;
+            for x in (0..w).step_by(step) {
+                buf[n] = levels[x];
+                n += 1;
+            }
+            median_mad(&mut buf[..n]).0
+        };
+
+        // 4. Regions.
+        let runs = &mut scratch.runs[..n_runs];
+        let regions = &mut *scratch.regions;
+        let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
+        let mut n_regions = 0usize;
+        let mut regions_full = false;
+        // Each root run gets a region slot; `x0` of a root is reused below via a side map:
+        // `parent` of a root is rewritten to `REGION_BIT | slot`.
+        const REGION_BIT: u32 = 1 << 31;
+        for i in 0..runs.len() {
+            let root = find_root(runs, i);
+            let slot = if runs[root].parent & REGION_BIT != 0 {
+                (runs[root].parent & !REGION_BIT) as usize
+            } else if n_regions < regions.len() {
+                regions[n_regions] = Detection::EMPTY;
+                runs[root].parent = REGION_BIT | n_regions as u32;
+                n_regions += 1;
+                n_regions - 1
+            } else {
+                regions_full = true;
+                continue;
+            };
+            let r = runs[i];
+            let d = &mut regions[slot];
+            d.x_min = d.x_min.min(r.x0);
+            d.x_max = d.x_max.max(r.x1);
+            d.y_min = d.y_min.min(r.y);
+            d.y_max = d.y_max.max(r.y);
+            d.npix += r.x1 - r.x0 + 1;
+            let row = image.row(r.y as usize);
+            for x in r.x0..=r.x1 {
+                let v = row[x as usize].to_f64();
+                d.sum += v - levels[x as usize];
+                if v > d.peak {
+                    d.peak = v;
+                    d.peak_x = x;
+                    d.peak_y = r.y;
+                }
+                if v >= saturation {
+                    d.n_saturated += 1;
+                }
+            }
+        }
+        if regions_full {
+            flags.insert(Flags::TRUNCATED);
+        }
+
+        // 5. Reject noise and hot pixels; flag the rest; compact in place.
+        let borders = image.frame_borders();
+        let mut n_spots = 0usize;
+        let mut rejected = 0u32;
+        for i in 0..n_regions {
+            let mut d = regions[i];
+            if d.npix < cfg.min_pixels || d.width() == 1 {
+                rejected += 1;
+                continue;
+            }
+            if d.n_saturated > 0 {
+                d.flags.insert(Flags::SATURATED);
+            }
+            let e = cfg.edge_px;
+            let touches = [
+                d.x_min <= e,
+                w as u32 - 1 - d.x_max <= e,
+                d.y_min <= e,
+                h as u32 - 1 - d.y_max <= e,
+            ];
+            for (t, frame) in touches.iter().zip(borders) {
+                if *t {
+                    d.flags
+                        .insert(if frame { Flags::FRAME_EDGE } else { Flags::WINDOW_EDGE });
+                }
+            }
+            regions[n_spots] = d;
+            n_spots += 1;
+        }
+        if rejected > 0 {
+            flags.insert(Flags::HOT_PIXELS_REJECTED);
+        }
+        let n = n_spots as u32;
+        if n == 0 {
+            flags.insert(Flags::NO_SPOT);
+        } else if n > cfg.expected_spots {
+            flags.insert(Flags::MULTIPLE_SPOTS);
+        } else if n < cfg.expected_spots {
+            flags.insert(Flags::MISSING_SPOTS);
+        }
+        Ok(Spots {
+            background: Background {
+                level,
+                sigma,
+                columns: &scratch.column_level[..w],
+                threshold,
+            },
+            spots: &scratch.regions[..n_spots],
+            flags,
+            rejected,
+        })
+    }
+}
+
+fn check_len(which: &'static str, len: usize, needed: usize) -> Result<(), FindError> {
+    if len < needed {
+        Err(FindError::ScratchTooSmall { which, needed })
+    } else {
+        Ok(())
+    }
+}
+
+/// Noise from a MAD, with a floor: integer data is quantised, so a perfectly flat integer
+/// background has σ ≥ 1/√12 DN; float data gets a tiny positive floor.
+fn robust_sigma(mad: f64, integer: bool) -> f64 {
+    let s = 1.482_602_218_505_602 * mad;
+    let floor = if integer { 0.288_675_134_594_812_9 } else { 1e-12 };
+    if s.is_finite() && s > floor { s } else { floor }
+}
+
+/// Fills `out` with up to 32 × 32 pixels spread evenly over the view; returns the count.
+fn sample_grid<P: Pixel>(image: &ImageView<'_, P>, out: &mut [f64]) -> usize {
+    let (w, h) = (image.width(), image.height());
+    let nx = w.min(SAMPLE_GRID);
+    let ny = h.min(SAMPLE_GRID);
+    let mut n = 0;
+    for j in 0..ny {
+        let y = (2 * j + 1) * h / (2 * ny);
+        let row = image.row(y);
+        for i in 0..nx {
+            let x = (2 * i + 1) * w / (2 * nx);
+            out[n] = row[x].to_f64();
+            n += 1;
+        }
+    }
+    n
+}
+
+/// Median and median absolute deviation; reorders `v`. NaNs sort last.
+fn median_mad(v: &mut [f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    let med = select_median(v);
+    for x in v.iter_mut() {
+        *x = crate::math::abs(*x - med);
+    }
+    (med, select_median(v))
+}
+
+fn select_median(v: &mut [f64]) -> f64 {
+    let n = v.len();
+    let (_, hi, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let hi = *hi;
+    if n % 2 == 1 {
+        hi
+    } else {
+        // The lower middle is the largest of the lower half.
+        let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (lo + hi)
+    }
+}
+
+/// Adds the row's pixels `≤ thr` to the column sums; returns how many were added.
+#[inline]
+fn accumulate_row<P: Pixel>(
+    row: &[P],
+    thr: P,
+    sums: &mut [u64],
+    counts: &mut [u32],
+) -> usize {
+    if P::FULL_SCALE.is_finite() {
+        // Integer pixels: exact integer sums (this loop vectorises).
+        let mut kept = 0usize;
+        for ((s, c), &v) in sums.iter_mut().zip(counts.iter_mut()).zip(row) {
+            let keep = v <= thr;
+            // to_f64 of an integer pixel is exact; the cast back is lossless for u8/u16.
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let val = v.to_f64() as u64;
+            *s += if keep { val } else { 0 };
+            *c += u32::from(keep);
+            kept += usize::from(keep);
+        }
+        kept
+    } else {
+        // Float pixels: the sums hold the bits of an f64 accumulator.
+        let mut kept = 0usize;
+        for ((s, c), &v) in sums.iter_mut().zip(counts.iter_mut()).zip(row) {
+            let keep = v <= thr && v.to_f64().is_finite();
+            if keep {
+                *s = (f64::from_bits(*s) + v.to_f64()).to_bits();
+            }
+            *c += u32::from(keep);
+            kept += usize::from(keep);
+        }
+        kept
+    }
+}
+
+/// Joins 8-connected runs of two consecutive rows (both sorted by `x0`).
+fn join_rows(runs: &mut [Run], prev: (usize, usize), cur: (usize, usize)) {
+    let (mut i, mut j) = (prev.0, cur.0);
+    while i < prev.1 && j < cur.1 {
+        let (a, b) = (runs[i], runs[j]);
+        // 8-connected overlap: [a.x0−1, a.x1+1] meets [b.x0, b.x1].
+        if a.x0 <= b.x1 + 1 && b.x0 <= a.x1 + 1 {
+            union(runs, i, j);
+        }
+        if a.x1 < b.x1 {
+            i += 1;
+        } else {
+            j += 1;
+        }
+    }
+}
+
+fn find_root(runs: &mut [Run], mut i: usize) -> usize {
+    const REGION_BIT: u32 = 1 << 31;
+    // Path halving; roots either point to themselves or carry a region slot.
+    loop {
+        let p = runs[i].parent;
+        if p & REGION_BIT != 0 || p as usize == i {
+            return i;
+        }
+        let gp = runs[p as usize].parent;
+        if gp & REGION_BIT == 0 {
+            runs[i].parent = gp;
+        }
+        i = p as usize;
+    }
+}
+
+fn union(runs: &mut [Run], a: usize, b: usize) {
+    let ra = find_root(runs, a);
+    let rb = find_root(runs, b);
+    if ra != rb {
+        // Keep the earlier run as root: regions come out in raster order.
+        let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+        runs[hi].parent = lo as u32;
+    }
+}
+
+/// Per-column background levels with empirical-Bayes shrinkage towards the global level.
+/// Returns `false` when some column had no background pixel at all.
+fn column_levels<P: Pixel>(
+    image: &ImageView<'_, P>,
+    sums: &[u64],
+    counts: &[u32],
+    out: &mut [f64],
+    level0: f64,
+) -> bool {
+    let w = image.width();
+    let float = !P::FULL_SCALE.is_finite();
+    let mut ok = true;
+    let mut dev_sq = 0.0;
+    let mut inv_n = 0.0;
+    let mut m = 0.0f64;
+    for x in 0..w {
+        let n = counts[x];
+        if n == 0 {
+            ok = false;
+            out[x] = f64::NAN;
+            continue;
+        }
+        #[allow(clippy::cast_precision_loss)] // integer sums stay far below 2^53
+        let s = if float { f64::from_bits(sums[x]) } else { sums[x] as f64 };
+        let v = s / f64::from(n);
+        out[x] = v;
+        dev_sq += (v - level0) * (v - level0);
+        inv_n += 1.0 / f64::from(n);
+        m += 1.0;
+    }
+    if m == 0.0 {
+        out[..w].fill(level0);
+        return false;
+    }
+    // σ² of a pixel about its column's level; τ² the spread of true column levels:
+    // observed spread of the means minus what their noise σ²/n alone would give.
+    let pixel_var = pixel_variance_within_columns(image, out);
+    let tau_sq = (dev_sq / m - pixel_var * inv_n / m).max(0.0);
+    for x in 0..w {
+        let v = out[x];
+        if v.is_nan() {
+            out[x] = level0;
+            continue;
+        }
+        let noise = pixel_var / f64::from(counts[x]);
+        let shrink = if tau_sq > 0.0 { tau_sq / (tau_sq + noise) } else { 0.0 };
+        out[x] = level0 + shrink * (v - level0);
+    }
+    ok
+}
+
+/// Variance of pixels about their own column's mean, from a sparse sample of rows
+/// (robust: median of squared deviations scaled to a variance).
+fn pixel_variance_within_columns<P: Pixel>(image: &ImageView<'_, P>, col_mean: &[f64]) -> f64 {
+    let (w, h) = (image.width(), image.height());
+    // Up to 16 rows × 64 columns, median of |dev| → σ = 1.4826·MAD.
+    let mut buf = [0f64; 1024];
+    let ny = h.min(16);
+    let nx = w.min(64);
+    let mut n = 0;
+    for j in 0..ny {
+        let y = (2 * j + 1) * h / (2 * ny);
+        let row = image.row(y);
+        for i in 0..nx {
+            let x = (2 * i + 1) * w / (2 * nx);
+            let m = col_mean[x];
+            if m.is_nan() {
+                continue;
+            }
+            buf[n] = crate::math::abs(row[x].to_f64() - m);
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return 0.0;
+    }
+    let mad = select_median(&mut buf[..n]);
+    let s = 1.482_602_218_505_602 * mad;
+    s * s
+}
+
+/// Robust noise of the samples after removing their column's level (MAD), `None` if no sample.
+fn residual_sigma<P: Pixel>(
+    image: &ImageView<'_, P>,
+    levels: &[f64],
+    buf: &mut [f64],
+) -> Option<f64> {
+    let (w, h) = (image.width(), image.height());
+    let nx = w.min(SAMPLE_GRID);
+    let ny = h.min(SAMPLE_GRID);
+    let mut n = 0;
+    for j in 0..ny {
+        let y = (2 * j + 1) * h / (2 * ny);
+        let row = image.row(y);
+        for i in 0..nx {
+            let x = (2 * i + 1) * w / (2 * nx);
+            buf[n] = row[x].to_f64() - levels[x];
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let (_, mad) = median_mad(&mut buf[..n]);
+    Some(mad)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn finder_run(
+        data: &[u16],
+        w: usize,
+        h: usize,
+        cfg: FinderConfig,
+        f: impl FnOnce(&Spots<'_>),
+    ) {
+        let sizes = ScratchSizes::for_width(w);
+        let mut sum = [0u64; 64];
+        let mut count = [0u32; 64];
+        let mut level = [0f64; 64];
+        let mut samples = [0f64; 1024];
+        let mut runs = [Run::default(); 256];
+        let mut regions = [Detection::default(); 32];
+        assert!(sizes.columns <= 64);
+        let mut scratch = Scratch {
+            column_sum: &mut sum,
+            column_count: &mut count,
+            column_level: &mut level,
+            samples: &mut samples,
+            runs: &mut runs,
+            regions: &mut regions,
+        };
+        let img = ImageView::new(data, w, h).unwrap();
+        let spots = SpotFinder::new(cfg).find(&img, &mut scratch).unwrap();
+        f(&spots);
+    }
+
+    fn noisy_flat(w: usize, h: usize) -> [u16; 64 * 64] {
+        // Deterministic pseudo-noise of ±3 DN about 100.
+        let mut d = [0u16; 64 * 64];
+        let mut s = 12345u32;
+        for v in d.iter_mut().take(w * h) {
+            s = s.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            *v = 97 + ((s >> 16) % 7) as u16;
+        }
+        d
+    }
+
+    #[test]
+    fn empty_frame_has_no_spot() {
+        let d = noisy_flat(64, 64);
+        finder_run(&d, 64, 64, FinderConfig::default(), |s| {
+            assert!(s.spots.is_empty());
+            assert!(s.flags.contains(Flags::NO_SPOT));
+            assert!((s.background.level - 100.0).abs() < 0.5);
+        });
+    }
+
+    #[test]
+    fn hot_pixel_and_hot_column_are_rejected() {
+        let mut d = noisy_flat(64, 64);
+        d[10 * 64 + 10] = 4000; // single hot pixel
+        for y in 30..36 {
+            d[y * 64 + 50] = 2000; // short hot column
+        }
+        finder_run(&d, 64, 64, FinderConfig::default(), |s| {
+            assert!(s.spots.is_empty(), "{:?}", s.spots);
+            assert_eq!(s.rejected, 2);
+            assert!(s.flags.contains(Flags::NO_SPOT | Flags::HOT_PIXELS_REJECTED));
+        });
+    }
+
+    #[test]
+    fn two_blobs_are_two_spots_and_flagged() {
+        let mut d = noisy_flat(64, 64);
+        for (cx, cy) in [(20usize, 20usize), (45, 40)] {
+            for y in cy - 2..=cy + 2 {
+                for x in cx - 2..=cx + 2 {
+                    d[y * 64 + x] = 1000;
+                }
+            }
+        }
+        finder_run(&d, 64, 64, FinderConfig::default(), |s| {
+            assert_eq!(s.spots.len(), 2);
+            assert!(s.flags.contains(Flags::MULTIPLE_SPOTS));
+            assert_eq!((s.spots[0].x_min, s.spots[0].y_min), (18, 18));
+            assert_eq!(s.spots[1].npix, 25);
+        });
+    }
+
+    #[test]
+    fn u_shape_is_one_region() {
+        // Two arms joined only at the bottom: union-find must merge them.
+        let mut d = noisy_flat(64, 64);
+        for y in 10..20 {
+            d[y * 64 + 10] = 900;
+            d[y * 64 + 11] = 900;
+            d[y * 64 + 20] = 900;
+            d[y * 64 + 21] = 900;
+        }
+        for x in 10..22 {
+            d[20 * 64 + x] = 900;
+        }
+        finder_run(&d, 64, 64, FinderConfig::default(), |s| {
+            assert_eq!(s.spots.len(), 1, "{:?}", s.spots);
+            assert_eq!(s.spots[0].npix, 10 * 4 + 12);
+        });
+    }
+
+    #[test]
+    fn edge_and_saturation_flags() {
+        let mut d = noisy_flat(64, 64);
+        for y in 0..3 {
+            for x in 30..33 {
+                d[y * 64 + x] = 65535;
+            }
+        }
+        finder_run(&d, 64, 64, FinderConfig::default(), |s| {
+            assert_eq!(s.spots.len(), 1);
+            let f = s.spots[0].flags;
+            assert!(f.contains(Flags::FRAME_EDGE | Flags::SATURATED), "{f}");
+            assert!(!f.contains(Flags::WINDOW_EDGE));
+        });
+    }
+}

@@ -1,0 +1,136 @@
+//! `sunline-core`: the part of sunline that flies.
+//!
+//! `#![no_std]`, no allocation, `libm` for all float maths. It holds:
+//!
+//! - [`frames`]: the sensor and detector frames, sun unit vectors and the two sun angles
+//!   α and β (defined there, with a figure);
+//! - [`model`]: the paper's geometric models (1), (2) and (3), forward and inverse;
+//! - [`image`]: borrowed image views (frames, windows, binned readouts) and the one map from
+//!   local pixel indices to full-frame coordinates;
+//! - [`detect`]: background, noise and spot finding with hot-pixel rejection;
+//! - [`centroid`]: three centroid estimators with 1σ and flags;
+//! - [`Flags`]: the status bits; nothing is measured silently.
+//!
+//! # Conventions
+//!
+//! SI units and radians inside; degrees only in the `*_deg` helpers. Pixel coordinates are
+//! 0-based with the centre of pixel (column `i`, row `j`) at `(x, y) = (i, j)`; `x` runs along
+//! columns, `y` along rows (the SEP, photutils, numpy and OpenCV convention). Centroids are
+//! always in full-frame, unbinned detector pixels, also when measured in a window or a binned
+//! readout. FITS's 1-based convention is converted at the FITS boundary, never here.
+//!
+//! # Example
+//!
+//! ```
+//! use sunline_core::{measure_frame, Centroid, CentroidConfig, Centroider, Detection, ImageView,
+//!     Run, Scratch, ScratchSizes, SpotFinder};
+//!
+//! // A 32×32 frame at 100 DN with a 4×4 spot whose centre is at (12.5, 20.5).
+//! let mut px = vec![100u16; 32 * 32];
+//! for y in 19..23 { for x in 11..15 { px[y * 32 + x] = 1100; } }
+//! let image = ImageView::new(&px, 32, 32)?;
+//!
+//! let n = ScratchSizes::for_width(32);
+//! let (mut s, mut c, mut l) = (vec![0; n.columns], vec![0; n.columns], vec![0.0; n.columns]);
+//! let mut samples = vec![0.0; n.samples];
+//! let (mut runs, mut regions) = (vec![Run::default(); 64], vec![Detection::default(); 8]);
+//! let mut scratch = Scratch { column_sum: &mut s, column_count: &mut c, column_level: &mut l,
+//!     samples: &mut samples, runs: &mut runs, regions: &mut regions };
+//! let mut work = vec![0.0; 4096];
+//! let mut out = [None::<Centroid>; 4];
+//!
+//! let centroider = Centroider::new(CentroidConfig::default());
+//! let report = measure_frame(&image, &SpotFinder::default(), &centroider,
+//!     &mut scratch, &mut work, &mut out)?;
+//! assert_eq!(report.spots, 1);
+//! let spot = out[0].unwrap();
+//! assert!((spot.x - 12.5).abs() < 1e-3 && (spot.y - 20.5).abs() < 1e-3);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! # Caveats: what this does not do
+//!
+//! - The background model is a level per column plus white noise: row offsets and smooth
+//!   gradients across a window are not modelled (sun-sensor windows are small).
+//! - The profile fit assumes a round spot (a blurred disk). Off-axis spots of a thick mask
+//!   are not round; the fit then still converges but its centre is the best round fit, and
+//!   `Iwc` may be the better choice; compare them on your data.
+//! - Hot pixels *inside* a spot's bright core that are weaker than about a third of the
+//!   local signal are not distinguishable from the spot and are not removed; their effect on
+//!   the centroid is bounded by their excess times their distance from the centre over the flux.
+//! - Without a conversion gain the 1σ estimates count the background noise only.
+
+#![no_std]
+#![deny(unsafe_code)]
+#![cfg_attr(not(test), deny(clippy::unwrap_used))]
+
+mod math;
+
+pub mod centroid;
+pub mod detect;
+mod flags;
+pub mod frames;
+pub mod image;
+pub mod model;
+
+pub use centroid::{work_len, Centroid, CentroidConfig, Centroider, Method};
+pub use detect::{
+    Background, Detection, FindError, FinderConfig, Run, Scratch, ScratchSizes, SpotFinder, Spots,
+};
+pub use flags::Flags;
+pub use frames::{Detector, Sensor, SunAngles, SunVector};
+pub use image::{Binning, ImageError, ImageView, Pixel, Placement};
+pub use model::{FocalPlanePoint, PinholeGeometry, PixelGrid, ZenithModel};
+
+/// Summary of one frame measured by [`measure_frame`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameReport {
+    /// Frame-level flags ([`Flags::NO_SPOT`], [`Flags::MULTIPLE_SPOTS`], …).
+    pub flags: Flags,
+    /// Spots found.
+    pub spots: usize,
+    /// Spots measured into the output (fewer than `spots` if the output is short; then
+    /// [`Flags::TRUNCATED`] is set).
+    pub written: usize,
+    /// Background level, DN.
+    pub background_level: f64,
+    /// Background noise, DN (1σ).
+    pub background_sigma: f64,
+    /// Candidate regions rejected as noise or hot pixels.
+    pub rejected: u32,
+}
+
+/// Finds and centroids every spot of `image`, writing them to `out` in raster order.
+///
+/// # Errors
+/// [`FindError`] from the spot finder (scratch too small, unusable configuration).
+pub fn measure_frame<P: Pixel>(
+    image: &ImageView<'_, P>,
+    finder: &SpotFinder,
+    centroider: &Centroider,
+    scratch: &mut Scratch<'_>,
+    work: &mut [f64],
+    out: &mut [Option<Centroid>],
+) -> Result<FrameReport, FindError> {
+    let found = finder.find(image, scratch)?;
+    let mut flags = found.flags;
+    let mut written = 0;
+    for (slot, det) in out.iter_mut().zip(found.spots) {
+        *slot = Some(centroider.measure(image, &found.background, det, work));
+        written += 1;
+    }
+    for slot in out.iter_mut().skip(written) {
+        *slot = None;
+    }
+    if written < found.spots.len() {
+        flags.insert(Flags::TRUNCATED);
+    }
+    Ok(FrameReport {
+        flags,
+        spots: found.spots.len(),
+        written,
+        background_level: found.background.level,
+        background_sigma: found.background.sigma,
+        rejected: found.rejected,
+    })
+}
