@@ -1,1 +1,369 @@
-fn main() {}
+//! Accuracy and speed of spot finding and centroiding on the issue-2 benchmark frames.
+//!
+//! Frames (made here with `sunline-sim`): 512 × 512 u16, one spot (a 4-pixel hole blurred by
+//! the 0.53° sun, 200 ke⁻, peak ≈ 80 % of 12 bits), read noise 20 e⁻, gain 5 e⁻/DN, column
+//! offsets of 3 DN (1σ), a dozen hot pixels of 900–4000 DN; and the same with a 10 × 10 grid of
+//! spots 40 px apart.
+//!
+//! Prints, per method: RMS error per axis against the Cramér–Rao bound (computed for each
+//! frame's spot position, flux unknown), the ratio, the largest error on any frame (hot pixels
+//! included), and the median time of detection + centroid. Then criterion's timings.
+//!
+//! `cargo bench -p sunline-core --bench centroid` (all); `-- --accuracy` (accuracy only,
+//! `SUNLINE_BENCH_FRAMES=N` frames, default 2000).
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use criterion::Criterion;
+use sunline_core::{
+    Centroid, CentroidConfig, Centroider, Detection, FinderConfig, ImageView, Method, Run, Scratch,
+    ScratchSizes, SpotFinder, measure_frame,
+};
+use sunline_sim::{DetectorModel, SpotRenderer, cramer_rao_bound};
+
+const FLUX_E: f64 = 200_000.0;
+
+struct Frame {
+    pixels: Vec<u16>,
+    truth: Vec<(f64, f64)>,
+    crb: Vec<(f64, f64)>,
+    hot_near: bool,
+    hot: Vec<(f64, f64, f64)>,
+}
+
+fn lcg(seed: &mut u64) -> f64 {
+    *seed = seed
+        .wrapping_mul(6_364_136_223_846_793_005)
+        .wrapping_add(1_442_695_040_888_963_407);
+    (*seed >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// One frame with spots at `positions`. `force_hot_near` puts one hot pixel inside the
+/// spot's window (at a random offset within 5 px of the first spot).
+fn make_frame(seed: u64, positions: &[(f64, f64)], force_hot_near: bool, crb: bool) -> Frame {
+    let mut det = DetectorModel::benchmark();
+    // Diagnostics: switch effects off one by one.
+    if let Ok(v) = std::env::var("SUNLINE_BENCH_COLUMN_DN") {
+        det.column_offset_dn = v.parse().expect("a number");
+    }
+    if let Ok(v) = std::env::var("SUNLINE_BENCH_READ_E") {
+        det.read_noise_e = v.parse().expect("a number");
+    }
+    let r = SpotRenderer::benchmark();
+    let (w, h) = (det.width, det.height);
+    let mut e = vec![0.0; w * h];
+    for &(x, y) in positions {
+        r.add_spot(&mut e, w, h, x, y, FLUX_E);
+    }
+    let mut pattern = det.fixed_pattern(seed ^ 0x9e37_79b9_7f4a_7c15);
+    let mut s = seed.wrapping_add(17);
+    if force_hot_near {
+        let (x, y) = positions[0];
+        let hx = (x + (lcg(&mut s) * 10.0 - 5.0)).round() as usize;
+        let hy = (y + (lcg(&mut s) * 10.0 - 5.0)).round() as usize;
+        pattern.hot[0] = (hy * w + hx, 900.0 + 3100.0 * lcg(&mut s));
+    }
+    let hot_near = pattern.hot.iter().any(|&(i, _)| {
+        let (hx, hy) = ((i % w) as f64, (i / w) as f64);
+        positions
+            .iter()
+            .any(|&(x, y)| (hx - x).abs() <= 7.0 && (hy - y).abs() <= 7.0)
+    });
+    let pixels = det.read_out(&e, &pattern, seed);
+    let hot = pattern
+        .hot
+        .iter()
+        .map(|&(i, v)| ((i % w) as f64, (i / w) as f64, v))
+        .filter(|&(hx, hy, _)| {
+            positions
+                .iter()
+                .any(|&(x, y)| (hx - x).abs() <= 7.0 && (hy - y).abs() <= 7.0)
+        })
+        .collect();
+    let crb = if crb {
+        positions
+            .iter()
+            .map(|&(x, y)| cramer_rao_bound(&r, &det, x, y, FLUX_E))
+            .collect()
+    } else {
+        vec![]
+    };
+    Frame {
+        pixels,
+        truth: positions.to_vec(),
+        crb,
+        hot_near,
+        hot,
+    }
+}
+
+fn single_position(seed: u64) -> (f64, f64) {
+    let mut s = seed;
+    (20.0 + 472.0 * lcg(&mut s), 20.0 + 472.0 * lcg(&mut s))
+}
+
+fn grid_positions(seed: u64) -> Vec<(f64, f64)> {
+    let mut s = seed;
+    let (ox, oy) = (60.0 + 40.0 * lcg(&mut s), 60.0 + 40.0 * lcg(&mut s));
+    let mut v = Vec::new();
+    for j in 0..10 {
+        for i in 0..10 {
+            v.push((
+                ox + 40.0 * f64::from(i) + lcg(&mut s),
+                oy + 40.0 * f64::from(j) + lcg(&mut s),
+            ));
+        }
+    }
+    v
+}
+
+struct Buffers {
+    sum: Vec<u32>,
+    count: Vec<u32>,
+    level: Vec<f64>,
+    samples: Vec<f64>,
+    runs: Vec<Run>,
+    regions: Vec<Detection>,
+    work: Vec<f64>,
+    out: Vec<Option<Centroid>>,
+}
+
+impl Buffers {
+    fn new(width: usize) -> Self {
+        let n = ScratchSizes::for_width(width);
+        Self {
+            sum: vec![0; n.columns],
+            count: vec![0; n.columns],
+            level: vec![0.0; n.columns],
+            samples: vec![0.0; n.samples],
+            runs: vec![Run::default(); 8192],
+            regions: vec![Detection::default(); 512],
+            work: vec![0.0; 8192],
+            out: vec![None; 256],
+        }
+    }
+
+    fn measure(
+        &mut self,
+        img: &ImageView<'_, u16>,
+        finder: &SpotFinder,
+        c: &Centroider,
+    ) -> sunline_core::FrameReport {
+        let mut scratch = Scratch {
+            column_sum: &mut self.sum,
+            column_count: &mut self.count,
+            column_level: &mut self.level,
+            samples: &mut self.samples,
+            runs: &mut self.runs,
+            regions: &mut self.regions,
+        };
+        measure_frame(img, finder, c, &mut scratch, &mut self.work, &mut self.out)
+            .expect("scratch is large enough")
+    }
+}
+
+fn centroider(method: Method) -> Centroider {
+    Centroider::new(CentroidConfig {
+        method,
+        gain_e_per_dn: Some(5.0),
+        saturation: Some(4095.0),
+        ..CentroidConfig::default()
+    })
+}
+
+fn finder(expected: u32) -> SpotFinder {
+    SpotFinder::new(FinderConfig {
+        saturation: Some(4095.0),
+        expected_spots: expected,
+        ..FinderConfig::default()
+    })
+}
+
+fn median_us(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2] * 1e6
+}
+
+fn accuracy(n_frames: usize) {
+    println!(
+        "== Accuracy: {n_frames} single-spot frames, + {} with a hot pixel forced into the spot's window",
+        n_frames / 10
+    );
+    let frames: Vec<Frame> = (0..n_frames as u64)
+        .map(|s| make_frame(s, &[single_position(s)], false, true))
+        .chain((0..(n_frames / 10) as u64).map(|s| {
+            let s = s + 1_000_000;
+            make_frame(s, &[single_position(s)], true, true)
+        }))
+        .collect();
+    let clean = frames.iter().filter(|f| !f.hot_near).count();
+    let crb_x = (frames
+        .iter()
+        .filter(|f| !f.hot_near)
+        .map(|f| f.crb[0].0.powi(2))
+        .sum::<f64>()
+        / clean as f64)
+        .sqrt();
+    let crb_y = (frames
+        .iter()
+        .filter(|f| !f.hot_near)
+        .map(|f| f.crb[0].1.powi(2))
+        .sum::<f64>()
+        / clean as f64)
+        .sqrt();
+    println!("   frames without a hot pixel within 7 px of the spot: {clean}");
+    println!("   Cramér–Rao bound (RMS over those frames): x {crb_x:.5} px, y {crb_y:.5} px");
+    println!(
+        "   {:<5} {:>9} {:>9} {:>7} {:>7} {:>9} {:>9} {:>10} {:>9} {:>8}",
+        "method",
+        "rms_x",
+        "rms_y",
+        "x/CRB",
+        "y/CRB",
+        "max_err",
+        "max_hot",
+        "sigma/rms",
+        "missed",
+        "med_us"
+    );
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let c = centroider(method);
+        let f = finder(1);
+        let mut b = Buffers::new(512);
+        let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+        let (mut max_clean, mut max_hot) = (0.0f64, 0.0f64);
+        let mut missed = 0;
+        let mut sig = 0.0;
+        let mut times = Vec::with_capacity(frames.len());
+        for fr in &frames {
+            let img = ImageView::new(&fr.pixels, 512, 512).unwrap();
+            let t = Instant::now();
+            let rep = b.measure(&img, &f, &c);
+            times.push(t.elapsed().as_secs_f64());
+            if rep.spots != 1 {
+                missed += 1;
+                continue;
+            }
+            let got = b.out[0].unwrap();
+            let (ex, ey) = (got.x - fr.truth[0].0, got.y - fr.truth[0].1);
+            let err = ex.hypot(ey);
+            if fr.hot_near {
+                max_hot = max_hot.max(ex.abs().max(ey.abs()));
+                if std::env::var("SUNLINE_BENCH_DEBUG").is_ok() && ex.abs().max(ey.abs()) > 0.05 {
+                    eprintln!(
+                        "{}: err ({ex:.4}, {ey:.4}) truth {:?} flags {} hot {:?}",
+                        method.name(),
+                        fr.truth[0],
+                        got.flags,
+                        fr.hot
+                    );
+                }
+            } else {
+                max_clean = max_clean.max(ex.abs().max(ey.abs()));
+                sx += ex * ex;
+                sy += ey * ey;
+                sig += got.sigma_x * got.sigma_x;
+                n += 1;
+            }
+            let _ = err;
+        }
+        let (rx, ry) = ((sx / n as f64).sqrt(), (sy / n as f64).sqrt());
+        println!(
+            "   {:<5} {:>9.5} {:>9.5} {:>7.3} {:>7.3} {:>9.5} {:>9.5} {:>10.3} {:>9} {:>8.1}",
+            method.name(),
+            rx,
+            ry,
+            rx / crb_x,
+            ry / crb_y,
+            max_clean,
+            max_hot,
+            (sig / n as f64).sqrt() / rx,
+            missed,
+            median_us(times)
+        );
+    }
+
+    let n_grid = (n_frames / 50).max(10);
+    println!("== 10 × 10 grid frames (40 px pitch): {n_grid} frames");
+    let grids: Vec<Frame> = (0..n_grid as u64)
+        .map(|s| make_frame(s + 5_000_000, &grid_positions(s), false, false))
+        .collect();
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let c = centroider(method);
+        let f = finder(100);
+        let mut b = Buffers::new(512);
+        let (mut missing, mut false_spots) = (0usize, 0usize);
+        let mut max_err = 0.0f64;
+        let mut times = Vec::new();
+        for fr in &grids {
+            let img = ImageView::new(&fr.pixels, 512, 512).unwrap();
+            let t = Instant::now();
+            let rep = b.measure(&img, &f, &c);
+            times.push(t.elapsed().as_secs_f64());
+            let got: Vec<Centroid> = b.out[..rep.written].iter().map(|c| c.unwrap()).collect();
+            for &(x, y) in &fr.truth {
+                match got
+                    .iter()
+                    .find(|c| (c.x - x).abs() < 2.0 && (c.y - y).abs() < 2.0)
+                {
+                    Some(c) => max_err = max_err.max((c.x - x).abs().max((c.y - y).abs())),
+                    None => missing += 1,
+                }
+            }
+            false_spots += got
+                .iter()
+                .filter(|c| {
+                    !fr.truth
+                        .iter()
+                        .any(|&(x, y)| (c.x - x).abs() < 2.0 && (c.y - y).abs() < 2.0)
+                })
+                .count();
+        }
+        println!(
+            "   {:<5} missed {missing}, false {false_spots}, max error {max_err:.5} px, median {:.1} µs",
+            method.name(),
+            median_us(times)
+        );
+    }
+}
+
+fn timing(c: &mut Criterion) {
+    let single = make_frame(42, &[(200.3, 301.7)], false, false);
+    let grid = make_frame(43, &grid_positions(43), false, false);
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let cen = centroider(method);
+        let f1 = finder(1);
+        let f100 = finder(100);
+        let mut b = Buffers::new(512);
+        let img = ImageView::new(&single.pixels, 512, 512).unwrap();
+        c.bench_function(&format!("single_spot_512/{}", method.name()), |bch| {
+            bch.iter(|| black_box(b.measure(black_box(&img), &f1, &cen)))
+        });
+        let img = ImageView::new(&grid.pixels, 512, 512).unwrap();
+        c.bench_function(&format!("grid_10x10_512/{}", method.name()), |bch| {
+            bch.iter(|| black_box(b.measure(black_box(&img), &f100, &cen)))
+        });
+    }
+    // One streaming pass for reference: the sum of all pixels.
+    c.bench_function("reference_one_pass_sum_512", |bch| {
+        bch.iter(|| black_box(single.pixels.iter().map(|&p| u32::from(p)).sum::<u32>()))
+    });
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let n_frames = std::env::var("SUNLINE_BENCH_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2000);
+    if n_frames > 0 {
+        accuracy(n_frames);
+    }
+    if args.iter().any(|a| a == "--accuracy") {
+        return;
+    }
+    let mut c = Criterion::default().configure_from_args();
+    timing(&mut c);
+    c.final_summary();
+}

@@ -14,9 +14,10 @@
 //!   `x ← x + 2·Σ w e (x_i − x) / Σ w e` to a fixed point. No threshold, little noise from
 //!   empty pixels, unbiased for a symmetric spot.
 //! - [`Method::Fit`]: weighted least-squares fit (Levenberg–Marquardt, weights from the noise
-//!   model at the current model, i.e. approximately maximum likelihood) of a blurred-disk
-//!   profile `A·½·erfc((r − R)/(√2 s))` with free centre, amplitude `A`, radius `R` and edge
-//!   width `s`. A pinhole sun spot is a flat-topped disk, whose position is carried by its edge;
+//!   model at the current model, i.e. approximately maximum likelihood) of the pinhole spot's
+//!   physical profile: the hole's disk (radius `R`) convolved with the sun's disk as the hole
+//!   projects it (radius `b`), integrated over each pixel, with free centre, plateau level `A`,
+//!   `R` and `b`. A pinhole sun spot is a flat-topped disk whose position is carried by its edge;
 //!   the fit uses the edge as a Cramér–Rao-efficient estimator does, leaves saturated pixels out
 //!   (so it still measures a saturated spot, which stays flagged) and rejects pixels whose
 //!   residual is far beyond the noise (hot pixels). If it fails it falls back to `Iwc` and
@@ -83,6 +84,9 @@ pub struct CentroidConfig {
     pub max_iterations: u32,
     /// Remove isolated hot pixels inside the window.
     pub reject_hot_pixels: bool,
+    /// First guess of the sun disk's radius as the hole projects it, pixels
+    /// (`F·tan(0.265°)/pitch`: 0.56 px for 3 mm and 25 µm). The fit adjusts it.
+    pub sun_radius_px: f64,
 }
 
 impl Default for CentroidConfig {
@@ -96,6 +100,7 @@ impl Default for CentroidConfig {
             min_snr: 10.0,
             max_iterations: 30,
             reject_hot_pixels: true,
+            sun_radius_px: 0.56,
         }
     }
 }
@@ -131,7 +136,7 @@ pub struct Centroid {
 pub const fn work_len(det: &Detection, margin_px: u32) -> usize {
     let w = (det.x_max - det.x_min + 1 + 2 * margin_px) as usize;
     let h = (det.y_max - det.y_min + 1 + 2 * margin_px) as usize;
-    3 * w * h
+    4 * w * h
 }
 
 /// The centroider.
@@ -156,6 +161,8 @@ struct Win<'w> {
 }
 
 const SATURATED: f64 = 1.0;
+/// Most hot pixels removed from one spot's window.
+const MAX_HOT_PIXELS: u32 = 6;
 const HOT: f64 = 2.0;
 
 impl Win<'_> {
@@ -191,7 +198,7 @@ impl Centroider {
         let mut x1 = (det.x_max as usize + m).min(vw - 1);
         let mut y1 = (det.y_max as usize + m).min(vh - 1);
         // Fit the window in the work memory, keeping the peak inside.
-        let cap = work.len() / 3;
+        let cap = work.len() / 4;
         while (x1 - x0 + 1) * (y1 - y0 + 1) > cap && (x1 > x0 || y1 > y0) {
             flags.insert(Flags::TRUNCATED);
             let (px, py) = (det.peak_x as usize, det.peak_y as usize);
@@ -226,7 +233,8 @@ impl Centroider {
         }
         let (raw, rest) = work.split_at_mut(n);
         let (clean, rest) = rest.split_at_mut(n);
-        let status = &mut rest[..n];
+        let (status, rest) = rest.split_at_mut(n);
+        let weights = &mut rest[..n];
         let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
         let mut peak = f64::NEG_INFINITY;
         for j in 0..h {
@@ -248,15 +256,17 @@ impl Centroider {
             clean,
             status,
             sigma2: bg.sigma * bg.sigma,
-            inv_gain: cfg.gain_e_per_dn.map_or(0.0, |g| if g > 0.0 { 1.0 / g } else { 0.0 }),
+            inv_gain: cfg
+                .gain_e_per_dn
+                .map_or(0.0, |g| if g > 0.0 { 1.0 / g } else { 0.0 }),
         };
         let t = cfg.com_sigma * bg.sigma;
 
         // Centre of mass, then hot-pixel cleaning by symmetry, then again.
         let mut com = centre_of_mass(&win, t);
         if cfg.reject_hot_pixels {
-            for _ in 0..2 {
-                if clean_by_symmetry(&mut win, com.cx, com.cy, t) == 0 {
+            for _ in 0..MAX_HOT_PIXELS {
+                if !clean_by_symmetry(&mut win, com.cx, com.cy, t) {
                     break;
                 }
                 flags.insert(Flags::HOT_PIXEL);
@@ -276,7 +286,15 @@ impl Centroider {
             }
             (cx, cy, sx, sy) = (r.cx, r.cy, r.sx, r.sy);
             if cfg.method == Method::Fit {
-                match fit(&mut win, cx, cy, &com, cfg.max_iterations) {
+                match fit(
+                    &mut win,
+                    weights,
+                    cx,
+                    cy,
+                    &com,
+                    cfg.max_iterations,
+                    cfg.sun_radius_px,
+                ) {
                     Some(f) => {
                         (cx, cy, sx, sy) = (f.cx, f.cy, f.sx, f.sy);
                         iterations = f.iterations;
@@ -395,10 +413,13 @@ fn bilinear(v: &[f64], w: usize, h: usize, x: f64, y: f64) -> Option<f64> {
     Some(a * (1.0 - fy) + b * fy)
 }
 
-/// Replaces pixels far brighter than their reflection through `(cx, cy)` by the reflection's
-/// value. Returns how many were replaced.
-fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> u32 {
-    let mut n = 0;
+/// Finds the pixel that is brightest beyond tolerance compared with its reflection through
+/// `(cx, cy)`, and replaces it by the reflection's value. One pixel per call: a hot pixel
+/// pulls the centre, and at a pulled centre the spot's own edge looks asymmetric, so the
+/// worst offender goes first and the centre is recomputed before the next test. Returns
+/// whether a pixel was replaced.
+fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
+    let mut worst = (1.0, usize::MAX, 0.0);
     for j in 0..win.h {
         for i in 0..win.w {
             let k = j * win.w + i;
@@ -407,18 +428,22 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> u32 {
                 continue;
             }
             let (rx, ry) = (2.0 * cx - i as f64, 2.0 * cy - j as f64);
-            let Some(er) = bilinear(win.raw, win.w, win.h, rx, ry) else {
-                continue;
-            };
+            // Outside the window (which holds the whole spot and a margin) the reflection
+            // sees background: 0.
+            let er = bilinear(win.raw, win.w, win.h, rx, ry).unwrap_or(0.0);
             let tol = 6.0 * math::sqrt(win.var(e) + win.var(er)) + 0.35 * e.max(er);
-            if e - er > tol {
-                win.clean[k] = er;
-                win.status[k] = HOT;
-                n += 1;
+            let ratio = (e - er) / tol;
+            if ratio > worst.0 {
+                worst = (ratio, k, er);
             }
         }
     }
-    n
+    if worst.1 == usize::MAX {
+        return false;
+    }
+    win.clean[worst.1] = worst.2;
+    win.status[worst.1] = HOT;
+    true
 }
 
 struct Estimate {
@@ -502,32 +527,174 @@ struct FitResult {
     masked: u32,
 }
 
-const NP: usize = 5; // x, y, A, R, s
+const NP: usize = 5; // x, y, A (plateau level, DN), R (hole image radius, px), b (sun radius, px)
 
-/// The profile `A·½·erfc((r − R)/(√2 s))` and its gradient with respect to the parameters.
-#[inline]
-fn profile(p: &[f64; NP], i: f64, j: f64, grad: Option<&mut [f64; NP]>) -> f64 {
-    let (dx, dy) = (i - p[0], j - p[1]);
-    let r = math::sqrt(dx * dx + dy * dy);
-    let inv = core::f64::consts::FRAC_1_SQRT_2 / p[4];
-    let u = (r - p[3]) * inv;
-    let g = 0.5 * math::erfc(u);
-    if let Some(d) = grad {
-        // dg/du = −e^{−u²}/√π
-        let dgdu = -math::exp(-u * u) * 0.564_189_583_547_756_3;
-        let a_dg = p[2] * dgdu * inv;
-        let (drdx, drdy) = if r > 1e-12 { (-dx / r, -dy / r) } else { (0.0, 0.0) };
-        d[0] = a_dg * drdx;
-        d[1] = a_dg * drdy;
-        d[2] = g;
-        d[3] = -a_dg;
-        d[4] = -p[2] * dgdu * u / p[4];
-    }
-    p[2] * g
+/// Table points across the spot's edge.
+const TABLE: usize = 128;
+/// Sub-samples per pixel axis on the edge (Gauss–Legendre). The edge profile has kinks at
+/// `d = R ± b`, so more than the 3 points a smooth function would need.
+const GL_N: usize = 5;
+const GL_NODES: [(f64, f64); GL_N] = [
+    (-0.453_089_922_969_332_2, 0.118_463_442_528_094_5),
+    (-0.269_234_655_052_841_4, 0.239_314_335_249_683_2),
+    (0.0, 0.284_444_444_444_444_4),
+    (0.269_234_655_052_841_4, 0.239_314_335_249_683_2),
+    (0.453_089_922_969_332_2, 0.118_463_442_528_094_5),
+];
+/// Half the diagonal of a pixel: a pixel whose centre is farther than this from the edge
+/// zone lies wholly on one side of it.
+const HALF_DIAGONAL: f64 = core::f64::consts::FRAC_1_SQRT_2;
+
+/// The pinhole spot's radial profile: a disk of radius `R` (the hole) convolved with a disk
+/// of radius `b` (the sun through the hole), normalised so that the fully lit plateau is 1.
+/// `g(d) = lens(R, b, d) / (π b²)`, tabulated with its derivatives over the edge zone
+/// `|R − b| ≤ d ≤ R + b`.
+struct Profile {
+    r: f64,
+    b: f64,
+    d0: f64,
+    step: f64,
+    /// g, ∂g/∂d, ∂g/∂R, ∂g/∂b at the table points.
+    t: [[f64; 4]; TABLE + 1],
+    /// Values inside the zone (d < |R − b|): g, ∂g/∂R, ∂g/∂b.
+    inner: [f64; 3],
 }
 
-/// Weighted chi² of the current model (weights held fixed at `w`).
-fn chi2(win: &Win<'_>, p: &[f64; NP], weights_from: &[f64; NP]) -> f64 {
+impl Profile {
+    fn new(r: f64, b: f64) -> Self {
+        let pi = core::f64::consts::PI;
+        let d0 = math::abs(r - b);
+        let step = (r + b - d0) / TABLE as f64;
+        let pb2 = pi * b * b;
+        let inner = if r >= b {
+            [1.0, 0.0, 0.0]
+        } else {
+            // Hole smaller than the sun's disk: plateau R²/b².
+            [
+                r * r / (b * b),
+                2.0 * r / (b * b),
+                -2.0 * r * r / (b * b * b),
+            ]
+        };
+        let mut t = [[0.0; 4]; TABLE + 1];
+        for (k, row) in t.iter_mut().enumerate() {
+            let d = d0 + step * k as f64;
+            let (area, dd, dr, db) = lens(r, b, d);
+            *row = [
+                area / pb2,
+                dd / pb2,
+                dr / pb2,
+                db / pb2 - 2.0 * area / (pb2 * b),
+            ];
+        }
+        // End points exactly at the plateau and at zero.
+        t[0] = [inner[0], 0.0, inner[1], inner[2]];
+        t[TABLE] = [0.0; 4];
+        Self {
+            r,
+            b,
+            d0,
+            step,
+            t,
+            inner,
+        }
+    }
+
+    /// `[g, ∂g/∂d, ∂g/∂R, ∂g/∂b]` at distance `d` (linear interpolation in the table).
+    #[inline]
+    fn at(&self, d: f64) -> [f64; 4] {
+        let u = (d - self.d0) / self.step;
+        if u <= 0.0 {
+            return [self.inner[0], 0.0, self.inner[1], self.inner[2]];
+        }
+        if u >= TABLE as f64 {
+            return [0.0; 4];
+        }
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let k = u as usize; // 0 ≤ u < TABLE
+        let f = u - k as f64;
+        let (a, c) = (&self.t[k], &self.t[k + 1]);
+        [
+            a[0] + f * (c[0] - a[0]),
+            a[1] + f * (c[1] - a[1]),
+            a[2] + f * (c[2] - a[2]),
+            a[3] + f * (c[3] - a[3]),
+        ]
+    }
+}
+
+/// Overlap area of disks of radii `r` and `b` with centres `d` apart, and its derivatives
+/// with respect to `d`, `r` and `b`: `−K/d` (minus the common chord), `2r·θ_r`, `2b·θ_b` (the arcs
+/// of each circle inside the other).
+fn lens(r: f64, b: f64, d: f64) -> (f64, f64, f64, f64) {
+    let pi = core::f64::consts::PI;
+    if d >= r + b {
+        return (0.0, 0.0, 0.0, 0.0);
+    }
+    if d <= math::abs(r - b) {
+        return if r >= b {
+            (pi * b * b, 0.0, 0.0, 2.0 * pi * b)
+        } else {
+            (pi * r * r, 0.0, 2.0 * pi * r, 0.0)
+        };
+    }
+    let cr = ((d * d + r * r - b * b) / (2.0 * d * r)).clamp(-1.0, 1.0);
+    let cb = ((d * d + b * b - r * r) / (2.0 * d * b)).clamp(-1.0, 1.0);
+    let (tr, tb) = (math::acos(cr), math::acos(cb));
+    let k = math::sqrt(((-d + r + b) * (d + r - b) * (d - r + b) * (d + r + b)).max(0.0));
+    let area = r * r * tr + b * b * tb - 0.5 * k;
+    (area, -k / d, 2.0 * r * tr, 2.0 * b * tb)
+}
+
+/// The model of pixel `(i, j)` (mean over its area) and, if asked, its gradient with respect
+/// to `[x, y, A, R, b]`.
+#[inline]
+fn pixel_model(p: &[f64; NP], prof: &Profile, i: f64, j: f64, grad: Option<&mut [f64; NP]>) -> f64 {
+    let (dx, dy) = (i - p[0], j - p[1]);
+    let rho = math::sqrt(dx * dx + dy * dy);
+    let a = p[2];
+    let inner_edge = prof.d0 - HALF_DIAGONAL;
+    let outer_edge = prof.r + prof.b + HALF_DIAGONAL;
+    if rho >= outer_edge {
+        if let Some(d) = grad {
+            *d = [0.0; NP];
+        }
+        return 0.0;
+    }
+    if rho <= inner_edge {
+        let g = prof.inner;
+        if let Some(d) = grad {
+            *d = [0.0, 0.0, g[0], a * g[1], a * g[2]];
+        }
+        return a * g[0];
+    }
+    let mut acc = [0.0; NP];
+    for (oy, wy) in GL_NODES {
+        let sy = dy + oy;
+        for (ox, wx) in GL_NODES {
+            let sx = dx + ox;
+            let d = math::sqrt(sx * sx + sy * sy);
+            let w = wx * wy;
+            let g = prof.at(d);
+            acc[2] += w * g[0];
+            if d > 1e-12 {
+                // ∂d/∂x = −sx/d
+                acc[0] -= w * g[1] * sx / d;
+                acc[1] -= w * g[1] * sy / d;
+            }
+            acc[3] += w * g[2];
+            acc[4] += w * g[3];
+        }
+    }
+    if let Some(d) = grad {
+        *d = [a * acc[0], a * acc[1], acc[2], a * acc[3], a * acc[4]];
+    }
+    a * acc[2]
+}
+
+/// Weighted chi² of model `p` with the per-pixel weights held in `win.weights`.
+fn chi2(win: &Win<'_>, p: &[f64; NP], weights: &[f64]) -> f64 {
+    let prof = Profile::new(p[3], p[4]);
     let mut c = 0.0;
     for j in 0..win.h {
         for i in 0..win.w {
@@ -535,30 +702,44 @@ fn chi2(win: &Win<'_>, p: &[f64; NP], weights_from: &[f64; NP]) -> f64 {
             if win.status[k] != 0.0 {
                 continue;
             }
-            let m = profile(p, i as f64, j as f64, None);
-            let mw = profile(weights_from, i as f64, j as f64, None);
-            let r = win.raw[k] - m;
-            c += r * r / win.var(mw);
+            let r = win.raw[k] - pixel_model(p, &prof, i as f64, j as f64, None);
+            c += r * r * weights[k];
         }
     }
     c
 }
 
-fn fit(win: &mut Win<'_>, cx: f64, cy: f64, com: &Com, max_iterations: u32) -> Option<FitResult> {
+fn fit(
+    win: &mut Win<'_>,
+    weights: &mut [f64],
+    cx: f64,
+    cy: f64,
+    com: &Com,
+    max_iterations: u32,
+    sun_radius_px: f64,
+) -> Option<FitResult> {
     // Hot pixels found by the symmetry test are left out of the fit too; the residual
     // test below catches those it missed. Replaced values are not used: the fit reads `raw`.
+    if !(com.peak > 0.0) {
+        return None;
+    }
+    // Start: plateau at the peak, hole radius from the area above half the peak.
     let r0 = math::sqrt(f64::from(com.n_half.max(1)) / core::f64::consts::PI);
-    let a0 = if com.peak > 0.0 { com.peak } else { return None };
-    let mut p = [cx, cy, a0, r0.max(0.5), 0.5];
+    let b0 = sun_radius_px.clamp(0.05, 0.5 * r0.max(0.2));
+    let mut p = [cx, cy, com.peak, r0.max(0.3), b0];
     let mut lambda = 1e-3;
     let mut iterations = 0;
     let mut masked = 0u32;
-    let mut cov = [[0.0; NP]; NP];
+    let mut cov;
     'outer: loop {
         let mut converged = false;
-        while iterations < max_iterations {
+        loop {
+            if iterations >= max_iterations {
+                return None;
+            }
             iterations += 1;
-            // Normal equations at p, weights from p.
+            // Normal equations at p, weights from the model at p.
+            let prof = Profile::new(p[3], p[4]);
             let mut jtj = [[0.0; NP]; NP];
             let mut jtr = [0.0; NP];
             let mut c0 = 0.0;
@@ -570,15 +751,17 @@ fn fit(win: &mut Win<'_>, cx: f64, cy: f64, com: &Com, max_iterations: u32) -> O
                         continue;
                     }
                     let mut d = [0.0; NP];
-                    let m = profile(&p, i as f64, j as f64, Some(&mut d));
+                    let m = pixel_model(&p, &prof, i as f64, j as f64, Some(&mut d));
                     let wgt = 1.0 / win.var(m);
+                    weights[k] = wgt;
                     let r = win.raw[k] - m;
                     c0 += r * r * wgt;
                     used += 1;
                     for a in 0..NP {
-                        jtr[a] += d[a] * r * wgt;
+                        let da = d[a] * wgt;
+                        jtr[a] += da * r;
                         for b in 0..=a {
-                            jtj[a][b] += d[a] * d[b] * wgt;
+                            jtj[a][b] += da * d[b];
                         }
                     }
                 }
@@ -592,7 +775,7 @@ fn fit(win: &mut Win<'_>, cx: f64, cy: f64, com: &Com, max_iterations: u32) -> O
                 }
             }
             cov = jtj;
-            // Levenberg–Marquardt step with a few damping retries.
+            // Levenberg–Marquardt step, with damping retries.
             let mut accepted = false;
             for _ in 0..8 {
                 let mut m = jtj;
@@ -604,19 +787,19 @@ fn fit(win: &mut Win<'_>, cx: f64, cy: f64, com: &Com, max_iterations: u32) -> O
                 for a in 0..NP {
                     q[a] += delta[a];
                 }
+                q[4] = q[4].clamp(0.02, 20.0);
                 q[3] = q[3].max(0.05);
-                q[4] = q[4].clamp(0.05, 10.0);
                 if !(q[2] > 0.0) || !q.iter().all(|v| v.is_finite()) {
                     lambda *= 10.0;
                     continue;
                 }
-                let c1 = chi2(win, &q, &p);
+                let c1 = chi2(win, &q, weights);
                 if c1 <= c0 {
                     let step = delta[0] * delta[0] + delta[1] * delta[1];
                     p = q;
-                    lambda = (lambda * 0.1).max(1e-9);
+                    lambda = (lambda * 0.1).max(1e-7);
                     accepted = true;
-                    if step < 1e-14 {
+                    if step < 1e-12 {
                         converged = true;
                     }
                     break;
@@ -631,11 +814,9 @@ fn fit(win: &mut Win<'_>, cx: f64, cy: f64, com: &Com, max_iterations: u32) -> O
                 break;
             }
         }
-        if !converged {
-            return None;
-        }
-        // Residual test: the worst positive outlier, if far beyond noise and a real fraction
-        // of the spot's amplitude, is a hot pixel. Leave it out and refit.
+        // Residual test: the worst positive outlier, if far beyond the noise and a real
+        // fraction of the plateau, is a hot pixel. Leave it out and refit.
+        let prof = Profile::new(p[3], p[4]);
         let mut worst = (0.0, usize::MAX);
         for j in 0..win.h {
             for i in 0..win.w {
@@ -643,7 +824,7 @@ fn fit(win: &mut Win<'_>, cx: f64, cy: f64, com: &Com, max_iterations: u32) -> O
                 if win.status[k] != 0.0 {
                     continue;
                 }
-                let m = profile(&p, i as f64, j as f64, None);
+                let m = pixel_model(&p, &prof, i as f64, j as f64, None);
                 let r = win.raw[k] - m;
                 let z = r / math::sqrt(win.var(m));
                 if z > 8.0 && r > 0.1 * p[2] && z > worst.0 {
@@ -651,22 +832,23 @@ fn fit(win: &mut Win<'_>, cx: f64, cy: f64, com: &Com, max_iterations: u32) -> O
                 }
             }
         }
-        if worst.1 != usize::MAX && masked < 4 {
+        if worst.1 != usize::MAX && masked < MAX_HOT_PIXELS {
             win.status[worst.1] = HOT;
             masked += 1;
             continue 'outer;
         }
         break;
     }
-    // The centre must stay in the window and the spot be a spot.
+    // The centre must stay in the window.
     if !(p[0] >= 0.0 && p[1] >= 0.0 && p[0] <= (win.w - 1) as f64 && p[1] <= (win.h - 1) as f64) {
         return None;
     }
     let inv = invert_spd(&cov)?;
+    let prof = Profile::new(p[3], p[4]);
     let mut flux = 0.0;
     for j in 0..win.h {
         for i in 0..win.w {
-            flux += profile(&p, i as f64, j as f64, None);
+            flux += pixel_model(&p, &prof, i as f64, j as f64, None);
         }
     }
     Some(FitResult {

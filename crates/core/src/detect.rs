@@ -29,8 +29,10 @@
 use crate::flags::Flags;
 use crate::image::{ImageView, Pixel};
 
-/// Samples per axis of the first background guess.
-const SAMPLE_GRID: usize = 32;
+/// Samples per axis of the first background guess (a threshold needs no more).
+const SAMPLE_GRID: usize = 16;
+/// Samples per axis of the noise estimate about the column levels.
+const NOISE_GRID: usize = 32;
 
 /// Configuration of the spot finder.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -143,7 +145,7 @@ impl ScratchSizes {
     pub const fn for_width(width: usize) -> Self {
         Self {
             columns: width,
-            samples: SAMPLE_GRID * SAMPLE_GRID,
+            samples: NOISE_GRID * NOISE_GRID,
         }
     }
 }
@@ -154,7 +156,7 @@ impl ScratchSizes {
 /// use sunline_core::{Detection, Run, Scratch, ScratchSizes};
 /// let sizes = ScratchSizes::for_width(512);
 /// let (mut sum, mut count, mut level) =
-///     (vec![0u64; sizes.columns], vec![0u32; sizes.columns], vec![0f64; sizes.columns]);
+///     (vec![0u32; sizes.columns], vec![0u32; sizes.columns], vec![0f64; sizes.columns]);
 /// let mut samples = vec![0f64; sizes.samples];
 /// let mut runs = vec![Run::default(); 4096];
 /// let mut regions = vec![Detection::default(); 256];
@@ -165,11 +167,12 @@ impl ScratchSizes {
 /// # let _ = scratch;
 /// ```
 pub struct Scratch<'a> {
-    /// Per-column sums, at least the view's width.
-    pub column_sum: &'a mut [u64],
+    /// Per-column partial sums, at least the view's width.
+    pub column_sum: &'a mut [u32],
     /// Per-column counts, at least the view's width.
     pub column_count: &'a mut [u32],
-    /// Per-column background levels (the output), at least the view's width.
+    /// Per-column totals during the pass, then the background levels (the output); at least
+    /// the view's width.
     pub column_level: &'a mut [f64],
     /// At least [`ScratchSizes::samples`].
     pub samples: &'a mut [f64],
@@ -284,75 +287,79 @@ impl SpotFinder {
         let mut flags = Flags::NONE;
 
         // 1. First guess from a sample grid.
-        let n_samples = sample_grid(image, scratch.samples);
+        let n_samples = sample_grid(image, scratch.samples, SAMPLE_GRID, None);
         let samples = &mut scratch.samples[..n_samples];
         let (level0, mad0) = median_mad(samples);
-        let sigma0 = robust_sigma(mad0, P::FULL_SCALE.is_finite());
+        let sigma0 = robust_sigma(mad0, P::INTEGER);
         let threshold = level0 + cfg.detect_sigma * sigma0;
         let thr = P::threshold_below(threshold);
 
-        // 2. The streaming pass.
-        let sums = &mut scratch.column_sum[..w];
+        // 2. The streaming pass, two rows at a time. Integer pixels are summed exactly in
+        // `u32` partial sums, flushed into the `f64` totals (`column_level`) before they
+        // could overflow; the rare pixels above threshold are taken out again by the scan.
+        let partial = &mut scratch.column_sum[..w];
+        let totals = &mut scratch.column_level[..w];
         let counts = &mut scratch.column_count[..w];
-        sums.fill(0);
+        partial.fill(0);
+        totals.fill(0.0);
         counts.fill(0);
-        let runs = &mut *scratch.runs;
-        let mut n_runs = 0usize;
-        let mut prev_row = (0usize, 0usize); // run index range of the previous row
-        let mut prev_y = u32::MAX;
-        let mut runs_full = false;
-        for y in 0..h {
-            let row = image.row(y);
-            let kept = accumulate_row(row, thr, sums, counts);
-            if kept == w {
-                continue;
+        let flush_every = P::rows_per_flush(thr).max(2);
+        let mut since_flush = 0usize;
+        let mut runs = RunBuilder {
+            runs: &mut *scratch.runs,
+            n: 0,
+            prev: (0, 0),
+            prev_y: u32::MAX,
+            full: false,
+        };
+        let mut y = 0;
+        while y < h {
+            if since_flush + 2 > flush_every {
+                flush(partial, totals);
+                since_flush = 0;
             }
-            // Some pixel is above threshold: record runs and join them to the previous row.
-            let yy = y as u32; // h ≤ u32::MAX, checked by ImageView
-            let this_start = n_runs;
-            let mut x = 0usize;
-            while x < w {
-                if row[x] > thr {
-                    let x0 = x;
-                    while x < w && row[x] > thr {
-                        x += 1;
-                    }
-                    if n_runs == runs.len() {
-                        runs_full = true;
-                        break;
-                    }
-                    runs[n_runs] = Run {
-                        y: yy,
-                        x0: x0 as u32,
-                        x1: (x - 1) as u32,
-                        parent: n_runs as u32,
-                    };
-                    n_runs += 1;
-                } else {
-                    x += 1;
+            if y + 1 < h {
+                let (a, b) = (image.row(y), image.row(y + 1));
+                let (lit_a, lit_b) = P::accumulate_rows(a, b, thr, partial, totals, counts);
+                if lit_a {
+                    runs.scan::<P>(a, y, thr, partial, counts);
                 }
+                if lit_b {
+                    runs.scan::<P>(b, y + 1, thr, partial, counts);
+                }
+                since_flush += 2;
+                y += 2;
+            } else {
+                let a = image.row(y);
+                if P::accumulate_row(a, thr, partial, totals, counts) {
+                    runs.scan::<P>(a, y, thr, partial, counts);
+                }
+                since_flush += 1;
+                y += 1;
             }
-            if prev_y != u32::MAX && prev_y + 1 == yy {
-                join_rows(runs, prev_row, (this_start, n_runs));
-            }
-            prev_row = (this_start, n_runs);
-            prev_y = yy;
         }
+        flush(partial, totals);
+        if P::INTEGER {
+            // `counts` held the excluded pixels; make it the background pixels.
+            let rows = h as u32; // h ≤ u32::MAX, checked by ImageView
+            for c in counts.iter_mut() {
+                *c = rows - *c;
+            }
+        }
+        let (n_runs, runs_full) = (runs.n, runs.full);
         if runs_full {
             flags.insert(Flags::TRUNCATED);
         }
 
         // 3. Column background and noise.
-        let background_ok =
-            column_levels(image, sums, counts, scratch.column_level, level0);
+        let (background_ok, noise_sigma) =
+            column_levels(image, counts, scratch.column_level, scratch.samples, level0);
         if !background_ok {
             flags.insert(Flags::BACKGROUND_UNRELIABLE);
         }
         let levels = &scratch.column_level[..w];
-        let sigma = residual_sigma(image, levels, &mut scratch.samples[..n_samples])
-            .map_or(sigma0, |s| robust_sigma(s, P::FULL_SCALE.is_finite()));
         let level = {
-            // Median of column levels, reusing the sample buffer.
+            // Median of the column levels, in the sample buffer.
             let buf = &mut scratch.samples[..w.min(need.samples)];
             let step = w.div_ceil(buf.len());
             let mut n = 0;
@@ -360,8 +367,9 @@ impl SpotFinder {
                 buf[n] = levels[x];
                 n += 1;
             }
-            median_mad(&mut buf[..n]).0
+            select_median(&mut buf[..n])
         };
+        let sigma = noise_sigma.map_or(sigma0, |s| robust_sigma(s, P::INTEGER));
 
         // 4. Regions.
         let runs = &mut scratch.runs[..n_runs];
@@ -432,8 +440,11 @@ impl SpotFinder {
             ];
             for (t, frame) in touches.iter().zip(borders) {
                 if *t {
-                    d.flags
-                        .insert(if frame { Flags::FRAME_EDGE } else { Flags::WINDOW_EDGE });
+                    d.flags.insert(if frame {
+                        Flags::FRAME_EDGE
+                    } else {
+                        Flags::WINDOW_EDGE
+                    });
                 }
             }
             regions[n_spots] = d;
@@ -476,23 +487,36 @@ fn check_len(which: &'static str, len: usize, needed: usize) -> Result<(), FindE
 /// background has σ ≥ 1/√12 DN; float data gets a tiny positive floor.
 fn robust_sigma(mad: f64, integer: bool) -> f64 {
     let s = 1.482_602_218_505_602 * mad;
-    let floor = if integer { 0.288_675_134_594_812_9 } else { 1e-12 };
+    let floor = if integer {
+        0.288_675_134_594_812_9
+    } else {
+        1e-12
+    };
     if s.is_finite() && s > floor { s } else { floor }
 }
 
-/// Fills `out` with up to 32 × 32 pixels spread evenly over the view; returns the count.
-fn sample_grid<P: Pixel>(image: &ImageView<'_, P>, out: &mut [f64]) -> usize {
+/// Fills `out` with up to `grid × grid` pixels spread evenly over the view, minus their
+/// column's level if `levels` is given; returns the count.
+fn sample_grid<P: Pixel>(
+    image: &ImageView<'_, P>,
+    out: &mut [f64],
+    grid: usize,
+    levels: Option<&[f64]>,
+) -> usize {
     let (w, h) = (image.width(), image.height());
-    let nx = w.min(SAMPLE_GRID);
-    let ny = h.min(SAMPLE_GRID);
+    let nx = w.min(grid);
+    let ny = h.min(grid);
     let mut n = 0;
     for j in 0..ny {
         let y = (2 * j + 1) * h / (2 * ny);
         let row = image.row(y);
         for i in 0..nx {
             let x = (2 * i + 1) * w / (2 * nx);
-            out[n] = row[x].to_f64();
-            n += 1;
+            let v = row[x].to_f64() - levels.map_or(0.0, |l| l[x]);
+            if v.is_finite() {
+                out[n] = v;
+                n += 1;
+            }
         }
     }
     n
@@ -523,39 +547,71 @@ fn select_median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// Adds the row's pixels `≤ thr` to the column sums; returns how many were added.
-#[inline]
-fn accumulate_row<P: Pixel>(
-    row: &[P],
-    thr: P,
-    sums: &mut [u64],
-    counts: &mut [u32],
-) -> usize {
-    if P::FULL_SCALE.is_finite() {
-        // Integer pixels: exact integer sums (this loop vectorises).
-        let mut kept = 0usize;
-        for ((s, c), &v) in sums.iter_mut().zip(counts.iter_mut()).zip(row) {
-            let keep = v <= thr;
-            // to_f64 of an integer pixel is exact; the cast back is lossless for u8/u16.
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            let val = v.to_f64() as u64;
-            *s += if keep { val } else { 0 };
-            *c += u32::from(keep);
-            kept += usize::from(keep);
-        }
-        kept
-    } else {
-        // Float pixels: the sums hold the bits of an f64 accumulator.
-        let mut kept = 0usize;
-        for ((s, c), &v) in sums.iter_mut().zip(counts.iter_mut()).zip(row) {
-            let keep = v <= thr && v.to_f64().is_finite();
-            if keep {
-                *s = (f64::from_bits(*s) + v.to_f64()).to_bits();
+/// Records the runs of above-threshold pixels row by row and joins them across rows.
+struct RunBuilder<'r> {
+    runs: &'r mut [Run],
+    n: usize,
+    /// Run index range of the previous scanned row.
+    prev: (usize, usize),
+    prev_y: u32,
+    full: bool,
+}
+
+impl RunBuilder<'_> {
+    /// Scans row `y` for runs above `thr`; for integer pixels it also takes those pixels
+    /// out of the background sums and counts them as excluded.
+    fn scan<P: Pixel>(
+        &mut self,
+        row: &[P],
+        y: usize,
+        thr: P,
+        partial: &mut [u32],
+        counts: &mut [u32],
+    ) {
+        let w = row.len();
+        let yy = y as u32; // y < h ≤ u32::MAX
+        let start = self.n;
+        let mut x = 0usize;
+        while x < w {
+            if row[x] > thr {
+                let x0 = x;
+                while x < w && row[x] > thr {
+                    if P::INTEGER {
+                        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                        let v = row[x].to_f64() as u32; // exact: an integer pixel
+                        partial[x] -= v;
+                        counts[x] += 1;
+                    }
+                    x += 1;
+                }
+                if self.n == self.runs.len() {
+                    // Out of run records: the background sums stay right, the run is dropped.
+                    self.full = true;
+                    continue;
+                }
+                self.runs[self.n] = Run {
+                    y: yy,
+                    x0: x0 as u32,
+                    x1: (x - 1) as u32,
+                    parent: self.n as u32,
+                };
+                self.n += 1;
+            } else {
+                x += 1;
             }
-            *c += u32::from(keep);
-            kept += usize::from(keep);
         }
-        kept
+        if self.prev_y != u32::MAX && self.prev_y + 1 == yy {
+            join_rows(self.runs, self.prev, (start, self.n));
+        }
+        self.prev = (start, self.n);
+        self.prev_y = yy;
+    }
+}
+
+fn flush(partial: &mut [u32], totals: &mut [f64]) {
+    for (p, t) in partial.iter_mut().zip(totals.iter_mut()) {
+        *t += f64::from(*p);
+        *p = 0;
     }
 }
 
@@ -603,16 +659,17 @@ fn union(runs: &mut [Run], a: usize, b: usize) {
 }
 
 /// Per-column background levels with empirical-Bayes shrinkage towards the global level.
-/// Returns `false` when some column had no background pixel at all.
+/// `out` holds the column totals on entry and the levels on return. Returns whether every
+/// column had background pixels, and the MAD of the pixels about their column's mean (the
+/// noise, before scaling), if any sample was usable.
 fn column_levels<P: Pixel>(
     image: &ImageView<'_, P>,
-    sums: &[u64],
     counts: &[u32],
     out: &mut [f64],
+    samples: &mut [f64],
     level0: f64,
-) -> bool {
+) -> (bool, Option<f64>) {
     let w = image.width();
-    let float = !P::FULL_SCALE.is_finite();
     let mut ok = true;
     let mut dev_sq = 0.0;
     let mut inv_n = 0.0;
@@ -621,107 +678,54 @@ fn column_levels<P: Pixel>(
         let n = counts[x];
         if n == 0 {
             ok = false;
-            out[x] = f64::NAN;
+            out[x] = level0;
             continue;
         }
-        #[allow(clippy::cast_precision_loss)] // integer sums stay far below 2^53
-        let s = if float { f64::from_bits(sums[x]) } else { sums[x] as f64 };
-        let v = s / f64::from(n);
+        let v = out[x] / f64::from(n);
         out[x] = v;
         dev_sq += (v - level0) * (v - level0);
         inv_n += 1.0 / f64::from(n);
         m += 1.0;
     }
+    // σ of a pixel about its column's level, from a grid of samples (robust: MAD). Lit
+    // pixels among the samples are few, and the MAD ignores them.
+    let n_s = sample_grid(image, samples, NOISE_GRID, Some(&out[..w]));
+    let mad = if n_s > 0 {
+        let (_, mad) = median_mad(&mut samples[..n_s]);
+        Some(mad)
+    } else {
+        None
+    };
     if m == 0.0 {
-        out[..w].fill(level0);
-        return false;
+        return (false, mad);
     }
-    // σ² of a pixel about its column's level; τ² the spread of true column levels:
-    // observed spread of the means minus what their noise σ²/n alone would give.
-    let pixel_var = pixel_variance_within_columns(image, out);
+    let s = robust_sigma(mad.unwrap_or(0.0), P::INTEGER);
+    let pixel_var = s * s;
+    // τ²: the spread of true column levels, the observed spread of the means minus what
+    // their noise σ²/n alone would give.
     let tau_sq = (dev_sq / m - pixel_var * inv_n / m).max(0.0);
     for x in 0..w {
-        let v = out[x];
-        if v.is_nan() {
-            out[x] = level0;
+        if counts[x] == 0 {
             continue;
         }
         let noise = pixel_var / f64::from(counts[x]);
-        let shrink = if tau_sq > 0.0 { tau_sq / (tau_sq + noise) } else { 0.0 };
-        out[x] = level0 + shrink * (v - level0);
+        let shrink = if tau_sq > 0.0 {
+            tau_sq / (tau_sq + noise)
+        } else {
+            0.0
+        };
+        out[x] = level0 + shrink * (out[x] - level0);
     }
-    ok
-}
-
-/// Variance of pixels about their own column's mean, from a sparse sample of rows
-/// (robust: median of squared deviations scaled to a variance).
-fn pixel_variance_within_columns<P: Pixel>(image: &ImageView<'_, P>, col_mean: &[f64]) -> f64 {
-    let (w, h) = (image.width(), image.height());
-    // Up to 16 rows × 64 columns, median of |dev| → σ = 1.4826·MAD.
-    let mut buf = [0f64; 1024];
-    let ny = h.min(16);
-    let nx = w.min(64);
-    let mut n = 0;
-    for j in 0..ny {
-        let y = (2 * j + 1) * h / (2 * ny);
-        let row = image.row(y);
-        for i in 0..nx {
-            let x = (2 * i + 1) * w / (2 * nx);
-            let m = col_mean[x];
-            if m.is_nan() {
-                continue;
-            }
-            buf[n] = crate::math::abs(row[x].to_f64() - m);
-            n += 1;
-        }
-    }
-    if n == 0 {
-        return 0.0;
-    }
-    let mad = select_median(&mut buf[..n]);
-    let s = 1.482_602_218_505_602 * mad;
-    s * s
-}
-
-/// Robust noise of the samples after removing their column's level (MAD), `None` if no sample.
-fn residual_sigma<P: Pixel>(
-    image: &ImageView<'_, P>,
-    levels: &[f64],
-    buf: &mut [f64],
-) -> Option<f64> {
-    let (w, h) = (image.width(), image.height());
-    let nx = w.min(SAMPLE_GRID);
-    let ny = h.min(SAMPLE_GRID);
-    let mut n = 0;
-    for j in 0..ny {
-        let y = (2 * j + 1) * h / (2 * ny);
-        let row = image.row(y);
-        for i in 0..nx {
-            let x = (2 * i + 1) * w / (2 * nx);
-            buf[n] = row[x].to_f64() - levels[x];
-            n += 1;
-        }
-    }
-    if n == 0 {
-        return None;
-    }
-    let (_, mad) = median_mad(&mut buf[..n]);
-    Some(mad)
+    (ok, mad)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn finder_run(
-        data: &[u16],
-        w: usize,
-        h: usize,
-        cfg: FinderConfig,
-        f: impl FnOnce(&Spots<'_>),
-    ) {
+    fn finder_run(data: &[u16], w: usize, h: usize, cfg: FinderConfig, f: impl FnOnce(&Spots<'_>)) {
         let sizes = ScratchSizes::for_width(w);
-        let mut sum = [0u64; 64];
+        let mut sum = [0u32; 64];
         let mut count = [0u32; 64];
         let mut level = [0f64; 64];
         let mut samples = [0f64; 1024];
@@ -772,7 +776,10 @@ mod tests {
         finder_run(&d, 64, 64, FinderConfig::default(), |s| {
             assert!(s.spots.is_empty(), "{:?}", s.spots);
             assert_eq!(s.rejected, 2);
-            assert!(s.flags.contains(Flags::NO_SPOT | Flags::HOT_PIXELS_REJECTED));
+            assert!(
+                s.flags
+                    .contains(Flags::NO_SPOT | Flags::HOT_PIXELS_REJECTED)
+            );
         });
     }
 

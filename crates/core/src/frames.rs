@@ -163,9 +163,13 @@ mod tests {
 
     #[test]
     fn alpha_tilts_towards_plus_y_and_beta_towards_plus_x() {
-        let a = SunAngles::from_degrees(10.0, 0.0).to_sun_vector().to_array();
+        let a = SunAngles::from_degrees(10.0, 0.0)
+            .to_sun_vector()
+            .to_array();
         assert!(a[1] > 0.0 && a[0].abs() < 1e-15);
-        let b = SunAngles::from_degrees(0.0, 10.0).to_sun_vector().to_array();
+        let b = SunAngles::from_degrees(0.0, 10.0)
+            .to_sun_vector()
+            .to_array();
         assert!(b[0] > 0.0 && b[1].abs() < 1e-15);
     }
 

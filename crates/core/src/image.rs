@@ -28,6 +28,41 @@ pub trait Pixel: Copy + PartialOrd + Send + Sync + 'static + sealed::Sealed {
     /// The largest pixel value that is `≤ t`, so that `p > threshold_below(t)` is
     /// `p.to_f64() > t` for every pixel `p` (clamped to the type's range; `t` finite).
     fn threshold_below(t: f64) -> Self;
+    /// Whether the type is an integer (exact sums; every value finite).
+    #[doc(hidden)]
+    const INTEGER: bool;
+    /// The spot finder's hot loop, written per type so that it vectorises. Integers add
+    /// every pixel of `row` to `partial` (the caller takes the above-threshold ones out
+    /// again, which are rare) and count nothing; floats add the finite pixels `≤ thr` to
+    /// `total` and count them. Returns whether some pixel is above `thr` (or, for floats,
+    /// not finite).
+    #[doc(hidden)]
+    fn accumulate_row(
+        row: &[Self],
+        thr: Self,
+        partial: &mut [u32],
+        total: &mut [f64],
+        counts: &mut [u32],
+    ) -> bool;
+    /// [`accumulate_row`](Pixel::accumulate_row) for two rows at once (half the traffic on
+    /// the column sums).
+    #[doc(hidden)]
+    fn accumulate_rows(
+        a: &[Self],
+        b: &[Self],
+        thr: Self,
+        partial: &mut [u32],
+        total: &mut [f64],
+        counts: &mut [u32],
+    ) -> (bool, bool) {
+        (
+            Self::accumulate_row(a, thr, partial, total, counts),
+            Self::accumulate_row(b, thr, partial, total, counts),
+        )
+    }
+    /// How many rows `accumulate_row` may add into `partial` before it must be flushed.
+    #[doc(hidden)]
+    fn rows_per_flush(thr: Self) -> usize;
 }
 
 mod sealed {
@@ -61,6 +96,44 @@ macro_rules! int_pixel {
                     f as $t
                 }
             }
+            const INTEGER: bool = true;
+            #[inline]
+            fn accumulate_row(
+                row: &[Self],
+                thr: Self,
+                partial: &mut [u32],
+                _total: &mut [f64],
+                _counts: &mut [u32],
+            ) -> bool {
+                let mut max = 0;
+                for (s, &v) in partial.iter_mut().zip(row) {
+                    *s += u32::from(v);
+                    max = max.max(v);
+                }
+                max > thr
+            }
+            #[inline]
+            fn accumulate_rows(
+                a: &[Self],
+                b: &[Self],
+                thr: Self,
+                partial: &mut [u32],
+                _total: &mut [f64],
+                _counts: &mut [u32],
+            ) -> (bool, bool) {
+                let (mut ma, mut mb) = (0, 0);
+                for ((s, &va), &vb) in partial.iter_mut().zip(a).zip(b) {
+                    *s += u32::from(va) + u32::from(vb);
+                    ma = ma.max(va);
+                    mb = mb.max(vb);
+                }
+                (ma > thr, mb > thr)
+            }
+            #[inline]
+            fn rows_per_flush(_thr: Self) -> usize {
+                // Every pixel is added, up to the type's maximum.
+                (u32::MAX / u32::from(<$t>::MAX)) as usize
+            }
         }
     };
 }
@@ -82,6 +155,20 @@ impl Pixel for f32 {
         let f = t as f32;
         if f64::from(f) > t { f.next_down() } else { f }
     }
+    const INTEGER: bool = false;
+    #[inline]
+    fn accumulate_row(
+        row: &[Self],
+        thr: Self,
+        _partial: &mut [u32],
+        total: &mut [f64],
+        counts: &mut [u32],
+    ) -> bool {
+        accumulate_float(row, thr, total, counts) < row.len()
+    }
+    fn rows_per_flush(_thr: Self) -> usize {
+        usize::MAX
+    }
 }
 
 impl Pixel for f64 {
@@ -94,6 +181,34 @@ impl Pixel for f64 {
     fn threshold_below(t: f64) -> Self {
         t
     }
+    const INTEGER: bool = false;
+    #[inline]
+    fn accumulate_row(
+        row: &[Self],
+        thr: Self,
+        _partial: &mut [u32],
+        total: &mut [f64],
+        counts: &mut [u32],
+    ) -> bool {
+        accumulate_float(row, thr, total, counts) < row.len()
+    }
+    fn rows_per_flush(_thr: Self) -> usize {
+        usize::MAX
+    }
+}
+
+/// Float rows: NaN and ±∞ pixels are never background (and never above threshold either).
+fn accumulate_float<P: Pixel>(row: &[P], thr: P, total: &mut [f64], counts: &mut [u32]) -> usize {
+    let mut kept = 0;
+    for ((s, c), &v) in total.iter_mut().zip(counts.iter_mut()).zip(row) {
+        let f = v.to_f64();
+        if v <= thr && f.is_finite() {
+            *s += f;
+            *c += 1;
+            kept += 1;
+        }
+    }
+    kept
 }
 
 /// Readout binning of a view: how many detector pixels along each axis one pixel sums.
@@ -351,7 +466,11 @@ impl<'a, P: Pixel> ImageView<'a, P> {
     /// If `y >= height` (a programmer error).
     #[inline]
     pub fn row(&self, y: usize) -> &'a [P] {
-        assert!(y < self.height, "row {y} outside a view of {} rows", self.height);
+        assert!(
+            y < self.height,
+            "row {y} outside a view of {} rows",
+            self.height
+        );
         let s = y * self.stride;
         &self.data[s..s + self.width]
     }
@@ -362,7 +481,11 @@ impl<'a, P: Pixel> ImageView<'a, P> {
     /// If the pixel is outside the view (a programmer error).
     #[inline]
     pub fn get(&self, x: usize, y: usize) -> P {
-        assert!(x < self.width, "column {x} outside a view of {} columns", self.width);
+        assert!(
+            x < self.width,
+            "column {x} outside a view of {} columns",
+            self.width
+        );
         self.row(y)[x]
     }
 
@@ -405,7 +528,11 @@ mod tests {
         let v = ImageView::new(&data, 4, 4).unwrap().placed(p).unwrap();
         // Local (0, 0) is readout bin (2, 0): unbinned pixels 4–5 and 0–1.
         assert_eq!(v.placement().to_full_frame(0.0, 0.0), (4.5, 0.5));
-        let p4 = Placement { binning: Binning::X4, origin_x: 0, ..p };
+        let p4 = Placement {
+            binning: Binning::X4,
+            origin_x: 0,
+            ..p
+        };
         assert_eq!(p4.to_full_frame(1.0, 1.0), (5.5, 5.5));
     }
 
@@ -415,11 +542,17 @@ mod tests {
         assert_eq!(ImageView::new(&data, 0, 3).unwrap_err(), ImageError::Empty);
         assert_eq!(
             ImageView::with_stride(&data, 4, 2, 3).unwrap_err(),
-            ImageError::StrideTooSmall { stride: 3, width: 4 }
+            ImageError::StrideTooSmall {
+                stride: 3,
+                width: 4
+            }
         );
         assert_eq!(
             ImageView::new(&data, 4, 3).unwrap_err(),
-            ImageError::BufferTooShort { needed: 12, len: 10 }
+            ImageError::BufferTooShort {
+                needed: 12,
+                len: 10
+            }
         );
         let v = ImageView::new(&data, 5, 2).unwrap();
         assert_eq!(v.window(3, 0, 3, 1).unwrap_err(), ImageError::WindowOutside);

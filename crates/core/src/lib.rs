@@ -73,7 +73,7 @@ pub mod frames;
 pub mod image;
 pub mod model;
 
-pub use centroid::{work_len, Centroid, CentroidConfig, Centroider, Method};
+pub use centroid::{Centroid, CentroidConfig, Centroider, Method, work_len};
 pub use detect::{
     Background, Detection, FindError, FinderConfig, Run, Scratch, ScratchSizes, SpotFinder, Spots,
 };

@@ -41,14 +41,14 @@ pub(crate) fn exp(x: f64) -> f64 {
     libm::exp(x)
 }
 #[inline]
-pub(crate) fn erfc(x: f64) -> f64 {
-    libm::erfc(x)
-}
-#[inline]
 pub(crate) fn abs(x: f64) -> f64 {
     libm::fabs(x)
 }
 #[inline]
 pub(crate) fn floor(x: f64) -> f64 {
     libm::floor(x)
+}
+#[inline]
+pub(crate) fn acos(x: f64) -> f64 {
+    libm::acos(x)
 }

@@ -232,11 +232,27 @@ mod tests {
     fn issue_2_fixed_case() {
         let g = paper_geometry();
         let p = g.project(SunAngles::from_degrees(-10.0, 7.0)).unwrap();
-        assert!((p.x_m * 1e3 - -0.402664138212).abs() < 1e-12, "{}", p.x_m * 1e3);
-        assert!((p.y_m * 1e3 - 0.446055156518).abs() < 1e-12, "{}", p.y_m * 1e3);
+        assert!(
+            (p.x_m * 1e3 - -0.402664138212).abs() < 1e-12,
+            "{}",
+            p.x_m * 1e3
+        );
+        assert!(
+            (p.y_m * 1e3 - 0.446055156518).abs() < 1e-12,
+            "{}",
+            p.y_m * 1e3
+        );
         let z = g.zenith_spot();
-        assert!((z.x_m * 1e3 - -0.022410594037).abs() < 1e-12, "{}", z.x_m * 1e3);
-        assert!((z.y_m * 1e3 - -0.100695075761).abs() < 1e-12, "{}", z.y_m * 1e3);
+        assert!(
+            (z.x_m * 1e3 - -0.022410594037).abs() < 1e-12,
+            "{}",
+            z.x_m * 1e3
+        );
+        assert!(
+            (z.y_m * 1e3 - -0.100695075761).abs() < 1e-12,
+            "{}",
+            z.y_m * 1e3
+        );
     }
 
     #[test]
