@@ -1,0 +1,35 @@
+//! `sunline`: the command line of the sunline sun-sensor toolkit.
+
+mod centroid;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// sunline: simulate, test, calibrate and judge pinhole (APS) sun sensors.
+#[derive(Parser)]
+#[command(name = "sunline", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Find and centroid the sun spots of image files (FITS, 16-bit PNG, TIFF).
+    Centroid(centroid::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Centroid(args) => centroid::run(&args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("sunline: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

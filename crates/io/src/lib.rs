@@ -1,0 +1,334 @@
+//! `sunline-io`: the image files sunline reads and writes.
+//!
+//! - **FITS** (own reader and writer, primary HDU only): `BITPIX` 8, 16, 32, −32, −64 with
+//!   `BZERO`/`BSCALE`. Unsigned 16-bit data as astropy writes it (`BITPIX = 16`,
+//!   `BZERO = 32768`, `BSCALE = 1`) is read back exactly as `u16`; other scaled data becomes
+//!   `f64`. `BLANK` pixels of integer data become NaN. The window keywords sunline writes are
+//!   read back (see [`Metadata`]).
+//! - **PNG** and **TIFF**: 8- and 16-bit grayscale (and 32-bit float TIFF).
+//!
+//! Pixel coordinates are 0-based everywhere in sunline; FITS's 1-based convention matters only
+//! for WCS-like keywords, which sunline does not use. Window origins are written 0-based in
+//! `XORGSUBF`/`YORGSUBF`, as camera-control software does.
+//!
+//! Every error names the file, the field and what was expected.
+
+mod fits;
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+pub use fits::{FitsValue, write_fits};
+
+/// Pixel data of an image, row-major, `width × height`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Pixels {
+    /// 8-bit unsigned.
+    U8(Vec<u8>),
+    /// 16-bit unsigned.
+    U16(Vec<u16>),
+    /// 32-bit float.
+    F32(Vec<f32>),
+    /// 64-bit float (also scaled integer FITS data).
+    F64(Vec<f64>),
+}
+
+impl Pixels {
+    /// Number of pixels.
+    pub fn len(&self) -> usize {
+        match self {
+            Pixels::U8(v) => v.len(),
+            Pixels::U16(v) => v.len(),
+            Pixels::F32(v) => v.len(),
+            Pixels::F64(v) => v.len(),
+        }
+    }
+    /// Whether there are no pixels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// The type's name (`u8`, `u16`, `f32`, `f64`).
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Pixels::U8(_) => "u8",
+            Pixels::U16(_) => "u16",
+            Pixels::F32(_) => "f32",
+            Pixels::F64(_) => "f64",
+        }
+    }
+}
+
+/// What an image file says about its pixels beyond their values.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Metadata {
+    /// Saturation level, DN (FITS `SATURATE`).
+    pub saturation: Option<f64>,
+    /// Conversion gain, e⁻/DN (FITS `GAIN` or `EGAIN`).
+    pub gain_e_per_dn: Option<f64>,
+    /// Window origin in the full (binned) readout frame, 0-based (FITS `XORGSUBF`, `YORGSUBF`).
+    pub window_origin: Option<(u32, u32)>,
+    /// Size of the full (binned) readout frame (FITS `FRAMEW`, `FRAMEH`).
+    pub frame_size: Option<(u32, u32)>,
+    /// Readout binning factor (FITS `XBINNING`; `YBINNING` must agree).
+    pub binning: Option<u32>,
+    /// Every header card as (keyword, value text), in file order (FITS only).
+    pub cards: Vec<(String, String)>,
+}
+
+/// An image read from a file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// The pixels.
+    pub pixels: Pixels,
+    /// What the file says about them.
+    pub meta: Metadata,
+}
+
+/// Why an image could not be read or written. The message names the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {kind}")]
+pub struct IoError {
+    /// The file.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub kind: ErrorKind,
+}
+
+/// What went wrong with an image file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ErrorKind {
+    /// The operating system's error.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// The file's format is not one sunline reads.
+    #[error("unknown image format (expected FITS, PNG or TIFF; the first bytes say neither)")]
+    UnknownFormat,
+    /// A header field is missing or has a value sunline cannot use.
+    #[error("{format} header: {field}: {problem}")]
+    Header {
+        /// `FITS`, `PNG` or `TIFF`.
+        format: &'static str,
+        /// The keyword or field.
+        field: String,
+        /// What is wrong and what was expected.
+        problem: String,
+    },
+    /// The data is shorter than the header promises.
+    #[error("{format} data truncated: {needed} bytes needed, {found} present")]
+    Truncated {
+        /// `FITS`, `PNG` or `TIFF`.
+        format: &'static str,
+        /// Bytes needed.
+        needed: usize,
+        /// Bytes present.
+        found: usize,
+    },
+    /// The PNG decoder's error.
+    #[error("PNG: {0}")]
+    Png(String),
+    /// The TIFF decoder's error.
+    #[error("TIFF: {0}")]
+    Tiff(String),
+}
+
+impl IoError {
+    pub(crate) fn new(path: &Path, kind: ErrorKind) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            kind,
+        }
+    }
+}
+
+pub(crate) fn header(format: &'static str, field: &str, problem: impl Into<String>) -> ErrorKind {
+    ErrorKind::Header {
+        format,
+        field: field.to_string(),
+        problem: problem.into(),
+    }
+}
+
+/// Reads a FITS, PNG or TIFF image, recognised by its first bytes (not its name).
+///
+/// # Errors
+/// [`IoError`] naming the file, and the field and expectation where a header is at fault.
+pub fn read_image(path: impl AsRef<Path>) -> Result<Image, IoError> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(|e| IoError::new(path, e.into()))?;
+    read_image_bytes(path, &bytes)
+}
+
+/// [`read_image`] on bytes already in memory; `path` is used in messages only.
+///
+/// # Errors
+/// As [`read_image`].
+pub fn read_image_bytes(path: &Path, bytes: &[u8]) -> Result<Image, IoError> {
+    let kind = if bytes.starts_with(b"SIMPLE  =") {
+        return fits::read(bytes).map_err(|k| IoError::new(path, k));
+    } else if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        read_png(bytes)
+    } else if bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*") {
+        read_tiff(bytes)
+    } else {
+        Err(ErrorKind::UnknownFormat)
+    };
+    kind.map_err(|k| IoError::new(path, k))
+}
+
+fn read_png(bytes: &[u8]) -> Result<Image, ErrorKind> {
+    let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
+    dec.set_transformations(png::Transformations::EXPAND);
+    let mut reader = dec.read_info().map_err(|e| ErrorKind::Png(e.to_string()))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| ErrorKind::Png("image too large".into()))?;
+    let mut buf = vec![0u8; size];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| ErrorKind::Png(e.to_string()))?;
+    let (w, h) = (info.width as usize, info.height as usize);
+    if info.color_type != png::ColorType::Grayscale {
+        return Err(header(
+            "PNG",
+            "colour type",
+            format!("{:?}; expected grayscale", info.color_type),
+        ));
+    }
+    let pixels = match info.bit_depth {
+        png::BitDepth::Eight => Pixels::U8(buf[..w * h].to_vec()),
+        png::BitDepth::Sixteen => Pixels::U16(
+            buf[..2 * w * h]
+                .chunks_exact(2)
+                .map(|c| u16::from_be_bytes([c[0], c[1]]))
+                .collect(),
+        ),
+        d => {
+            return Err(header(
+                "PNG",
+                "bit depth",
+                format!("{d:?}; expected 8 or 16 bits"),
+            ));
+        }
+    };
+    Ok(Image {
+        width: w,
+        height: h,
+        pixels,
+        meta: Metadata::default(),
+    })
+}
+
+fn read_tiff(bytes: &[u8]) -> Result<Image, ErrorKind> {
+    use tiff::decoder::{Decoder, DecodingResult};
+    let terr = |e: tiff::TiffError| ErrorKind::Tiff(e.to_string());
+    let mut dec = Decoder::new(std::io::Cursor::new(bytes)).map_err(terr)?;
+    let (w, h) = dec.dimensions().map_err(terr)?;
+    let ct = dec.colortype().map_err(terr)?;
+    if !matches!(ct, tiff::ColorType::Gray(_)) {
+        return Err(header(
+            "TIFF",
+            "colour type",
+            format!("{ct:?}; expected grayscale"),
+        ));
+    }
+    let pixels = match dec.read_image().map_err(terr)? {
+        DecodingResult::U8(v) => Pixels::U8(v),
+        DecodingResult::U16(v) => Pixels::U16(v),
+        DecodingResult::F32(v) => Pixels::F32(v),
+        DecodingResult::F64(v) => Pixels::F64(v),
+        DecodingResult::U32(v) => Pixels::F64(v.into_iter().map(f64::from).collect()),
+        DecodingResult::I16(v) => Pixels::F64(v.into_iter().map(f64::from).collect()),
+        _ => {
+            return Err(header(
+                "TIFF",
+                "sample format",
+                "expected 8/16-bit unsigned, 16-bit signed, 32-bit unsigned or float samples",
+            ));
+        }
+    };
+    let (w, h) = (w as usize, h as usize);
+    if pixels.len() < w * h {
+        return Err(ErrorKind::Truncated {
+            format: "TIFF",
+            needed: w * h,
+            found: pixels.len(),
+        });
+    }
+    Ok(Image {
+        width: w,
+        height: h,
+        pixels,
+        meta: Metadata::default(),
+    })
+}
+
+/// Writes 16-bit grayscale PNG (for tests and quick looks).
+///
+/// # Errors
+/// [`IoError`] naming the file.
+pub fn write_png_u16(
+    path: impl AsRef<Path>,
+    width: usize,
+    height: usize,
+    data: &[u16],
+) -> Result<(), IoError> {
+    let path = path.as_ref();
+    let err = |e: png::EncodingError| IoError::new(path, ErrorKind::Png(e.to_string()));
+    let f = File::create(path).map_err(|e| IoError::new(path, e.into()))?;
+    let (w, h) = dims(path, width, height)?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(f), w, h);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Sixteen);
+    let mut wr = enc.write_header().map_err(err)?;
+    let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_be_bytes()).collect();
+    wr.write_image_data(&bytes).map_err(err)?;
+    wr.finish().map_err(err)
+}
+
+/// Writes 16-bit grayscale TIFF (for tests and quick looks).
+///
+/// # Errors
+/// [`IoError`] naming the file.
+pub fn write_tiff_u16(
+    path: impl AsRef<Path>,
+    width: usize,
+    height: usize,
+    data: &[u16],
+) -> Result<(), IoError> {
+    let path = path.as_ref();
+    let err = |e: tiff::TiffError| IoError::new(path, ErrorKind::Tiff(e.to_string()));
+    let f = File::create(path).map_err(|e| IoError::new(path, e.into()))?;
+    let (w, h) = dims(path, width, height)?;
+    let mut enc = tiff::encoder::TiffEncoder::new(std::io::BufWriter::new(f)).map_err(err)?;
+    enc.write_image::<tiff::encoder::colortype::Gray16>(w, h, data)
+        .map_err(err)
+}
+
+fn dims(path: &Path, width: usize, height: usize) -> Result<(u32, u32), IoError> {
+    let too_big = || {
+        IoError::new(
+            path,
+            header("image", "size", "width and height must fit in 32 bits"),
+        )
+    };
+    Ok((
+        u32::try_from(width).map_err(|_| too_big())?,
+        u32::try_from(height).map_err(|_| too_big())?,
+    ))
+}
+
+/// Opens a file for buffered reading, with the file named in the error.
+///
+/// # Errors
+/// [`IoError`] naming the file.
+pub fn open(path: &Path) -> Result<BufReader<File>, IoError> {
+    File::open(path)
+        .map(BufReader::new)
+        .map_err(|e| IoError::new(path, e.into()))
+}
