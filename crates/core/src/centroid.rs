@@ -21,11 +21,14 @@
 //!   the fit uses the edge as a Cramér–Rao-efficient estimator does, leaves saturated pixels out
 //!   (so it still measures a saturated spot, which stays flagged) and rejects pixels whose
 //!   residual is far beyond the noise (hot pixels). If it fails it falls back to `Iwc` and
-//!   says so ([`Flags::FIT_FALLBACK`]).
+//!   says so ([`Flags::FIT_FALLBACK`]); on an unresolved spot ([`Flags::UNRESOLVED`]) it does
+//!   not try, and reports `Com`.
 //!
 //! Hot pixels inside the window (a defect adjacent to the spot, which the finder cannot
 //! separate) are removed for `Com` and `Iwc` by a symmetry test: a pixel far brighter than the
-//! point reflected through the current centre is replaced by that point's value.
+//! point reflected through the current centre is replaced by that point's value, one pixel at a
+//! time. The test needs a resolved spot (radius above half peak ≥ 1.5 px); on smaller spots
+//! (e.g. 4× binned) it is skipped, and only the fit's residual test remains.
 
 use crate::detect::{Background, Detection};
 use crate::flags::Flags;
@@ -126,7 +129,7 @@ pub struct Centroid {
     pub snr: f64,
     /// Flags (the detection's plus the centroider's).
     pub flags: Flags,
-    /// The estimator that produced `x`, `y` (`Iwc` after a fit fallback).
+    /// The estimator that produced `x`, `y` (`Iwc` or `Com` after a fit fallback).
     pub method: Method,
     /// Iterations used.
     pub iterations: u32,
@@ -161,6 +164,9 @@ struct Win<'w> {
 }
 
 const SATURATED: f64 = 1.0;
+/// Radius (px) of the area above half peak from which a spot counts as resolved, so that the
+/// symmetry test for hot pixels applies.
+const MIN_RESOLVED_RADIUS_PX: f64 = 1.5;
 /// Most hot pixels removed from one spot's window.
 const MAX_HOT_PIXELS: u32 = 6;
 const HOT: f64 = 2.0;
@@ -264,7 +270,14 @@ impl Centroider {
 
         // Centre of mass, then hot-pixel cleaning by symmetry, then again.
         let mut com = centre_of_mass(&win, t);
-        if cfg.reject_hot_pixels {
+        // The symmetry test needs a resolved spot: on one a pixel or two across (a binned or
+        // defocus-free spot), no pixel has a mirror image and the test would cut the spot.
+        let resolved = f64::from(com.n_half)
+            >= core::f64::consts::PI * MIN_RESOLVED_RADIUS_PX * MIN_RESOLVED_RADIUS_PX;
+        if !resolved {
+            flags.insert(Flags::UNRESOLVED);
+        }
+        if cfg.reject_hot_pixels && resolved {
             for _ in 0..MAX_HOT_PIXELS {
                 if !clean_by_symmetry(&mut win, com.cx, com.cy, t) {
                     break;
@@ -285,7 +298,14 @@ impl Centroider {
                 flags.insert(Flags::NOT_CONVERGED);
             }
             (cx, cy, sx, sy) = (r.cx, r.cy, r.sx, r.sy);
-            if cfg.method == Method::Fit {
+            if cfg.method == Method::Fit && !resolved {
+                // Four free shape parameters on a handful of lit pixels are not determined; the
+                // centre of mass is the least biased estimate of such a spot.
+                method = Method::Com;
+                flags.insert(Flags::FIT_FALLBACK);
+                flags.set(Flags::NOT_CONVERGED, false);
+                (cx, cy, sx, sy) = (com.cx, com.cy, com.sx, com.sy);
+            } else if cfg.method == Method::Fit {
                 match fit(
                     &mut win,
                     weights,

@@ -510,8 +510,12 @@ fn sample_grid<P: Pixel>(
     for j in 0..ny {
         let y = (2 * j + 1) * h / (2 * ny);
         let row = image.row(y);
+        // Each row's samples are shifted by a different fraction of the spacing, so that
+        // together they visit every column phase: a periodic column pattern (even/odd
+        // columns, ADC channels) is then sampled, not aliased away.
+        let shift = (j * 7 % ny) * w / (nx * ny);
         for i in 0..nx {
-            let x = (2 * i + 1) * w / (2 * nx);
+            let x = ((2 * i + 1) * w / (2 * nx) + shift).min(w - 1);
             let v = row[x].to_f64() - levels.map_or(0.0, |l| l[x]);
             if v.is_finite() {
                 out[n] = v;

@@ -45,6 +45,10 @@ flags! {
     HOT_PIXELS_REJECTED = 11, "hot_pixels_rejected";
     /// Frame: the background could not be estimated robustly (too few background pixels).
     BACKGROUND_UNRELIABLE = 12, "background_unreliable";
+    /// Spot: smaller than about 3 px across above half peak; every centroid of such a spot
+    /// carries a sub-pixel-phase bias (pixel locking), and hot pixels inside it cannot be told
+    /// from it.
+    UNRESOLVED = 13, "unresolved";
 }
 
 impl Flags {

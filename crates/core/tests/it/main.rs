@@ -1,1 +1,5 @@
+//! Integration tests of sunline-core: one binary, modules per topic.
+
+mod centroid;
 mod model;
+mod util;

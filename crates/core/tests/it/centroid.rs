@@ -1,0 +1,426 @@
+//! One harness over every centroider path: method × pixel type × full frame or window (at
+//! each corner) × binning 1/2/4, all against the same golden spots; then the flags.
+
+use sunline_core::{
+    Binning, CentroidConfig, Centroider, FinderConfig, Flags, ImageView, Method, Pixel, Placement,
+    SpotFinder,
+};
+
+use crate::util::{Buffers, bin, frame, frame_scaled};
+
+const W: usize = 96;
+const BG: f64 = 100.0;
+const FLUX: f64 = 40_000.0;
+
+fn centroider(method: Method) -> Centroider {
+    Centroider::new(CentroidConfig {
+        method,
+        gain_e_per_dn: Some(5.0),
+        ..CentroidConfig::default()
+    })
+}
+
+/// Golden spots: sub-pixel phases over the whole pixel, both axes.
+const GOLDEN: [(f64, f64); 6] = [
+    (47.0, 48.0),
+    (47.5, 48.5),
+    (46.13, 49.87),
+    (48.71, 47.29),
+    (45.38, 46.62),
+    (49.94, 50.06),
+];
+
+/// Tolerance, full-frame pixels, for a spot of 40 000 DN with ±1 DN noise. Measured worst
+/// errors over these cases (2026-12-13): binning 1: com 0.0007, iwc 0.0009, fit 0.0009 px;
+/// binning 2 and 4, in binned pixels: ≤ 0.0021; u8 (16× less signal): ≤ 0.0092 px. A mistake in
+/// the window or binning arithmetic moves the centroid by ≥ 0.5 px. At binning k the spot is
+/// made k times larger (the same spot in binned pixels), so full-frame errors scale with k.
+fn tolerance(k: usize, weak: bool) -> f64 {
+    0.0025 * k as f64 * if weak { 8.0 } else { 1.0 }
+}
+
+fn to_type<P: Copy>(v: &[f64], f: impl Fn(f64) -> P) -> Vec<P> {
+    v.iter().map(|&x| f(x)).collect()
+}
+
+/// Measures `data` (w × h, one spot) as a full frame and as four windows that put the spot
+/// near each corner of the window; returns the full-frame results.
+fn all_views<P: Pixel>(
+    data: &[P],
+    w: usize,
+    h: usize,
+    k: usize,
+    method: Method,
+) -> Vec<(f64, f64, String)> {
+    let placement = Placement {
+        origin_x: 0,
+        origin_y: 0,
+        frame_width: w as u32,
+        frame_height: h as u32,
+        binning: Binning::from_factor(k as u32).unwrap(),
+    };
+    let img = ImageView::new(data, w, h)
+        .unwrap()
+        .placed(placement)
+        .unwrap();
+    let mut b = Buffers::new(w);
+    let f = SpotFinder::default();
+    let c = centroider(method);
+    let mut out = Vec::new();
+    let r = b.measure(&img, &f, &c);
+    assert_eq!(r.spots, 1, "{method:?} k={k} full frame: {:?}", r.flags);
+    let s = b.spots(&r)[0];
+    out.push((s.x, s.y, "full".to_string()));
+    // The spot's pixel in this (binned) image.
+    let (px, py) = (
+        ((s.x - (k as f64 - 1.0) / 2.0) / k as f64).round() as usize,
+        ((s.y - (k as f64 - 1.0) / 2.0) / k as f64).round() as usize,
+    );
+    let ws = 32;
+    for (ox, oy) in [(4, 4), (ws - 5, 4), (4, ws - 5), (ws - 5, ws - 5)] {
+        let (x0, y0) = (px - ox.min(px), py - oy.min(py));
+        let win = img.window(x0, y0, ws.min(w - x0), ws.min(h - y0)).unwrap();
+        let mut bw = Buffers::new(win.width());
+        let r = bw.measure(&win, &f, &c);
+        assert_eq!(
+            r.spots, 1,
+            "{method:?} k={k} window at ({x0},{y0}): {:?}",
+            r.flags
+        );
+        let s = bw.spots(&r)[0];
+        out.push((s.x, s.y, format!("window ({x0},{y0})")));
+    }
+    out
+}
+
+#[test]
+fn every_path_agrees_with_the_golden_spots() {
+    let mut failures = Vec::new();
+    let mut table = std::collections::BTreeMap::new();
+    for (n, &(x, y)) in GOLDEN.iter().enumerate() {
+        for method in [Method::Com, Method::Iwc, Method::Fit] {
+            for k in [1usize, 2, 4] {
+                // The same spot in binned pixels: k times larger on the detector, centred at
+                // the same point; k² more signal per binned pixel, as binning gives.
+                let (big_w, kf) = (W * k, k as f64);
+                let (bx, by) = (x * kf, y * kf);
+                let (x, y) = (bx, by);
+                let full = frame_scaled(
+                    big_w,
+                    big_w,
+                    BG / (kf * kf),
+                    &[(bx, by, FLUX)],
+                    1.0 / kf,
+                    n as u64,
+                    kf,
+                );
+                let img = if k == 1 {
+                    full.clone()
+                } else {
+                    bin(&full, big_w, big_w, k)
+                };
+                let (w, h) = (W, W);
+                let mut results = Vec::new();
+                let tag = |v: Vec<(f64, f64, String)>, t: &'static str| {
+                    v.into_iter()
+                        .map(move |(a, b, c)| (a, b, format!("{t} {c}"), t))
+                };
+                results.extend(tag(
+                    all_views(&to_type(&img, |v| v.round() as u16), w, h, k, method),
+                    "u16",
+                ));
+                results.extend(tag(
+                    all_views(&to_type(&img, |v| v as f32), w, h, k, method),
+                    "f32",
+                ));
+                results.extend(tag(all_views(&img, w, h, k, method), "f64"));
+                if k == 1 {
+                    // u8: the same spot scaled into 8 bits.
+                    let small = frame(W, W, 20.0, &[(x, y, FLUX / 16.0)], 1.0, n as u64);
+                    results.extend(tag(
+                        all_views(&to_type(&small, |v| v.round() as u8), w, h, k, method),
+                        "u8",
+                    ));
+                }
+                for (gx, gy, what, t) in results {
+                    let e = (gx - x).abs().max((gy - y).abs());
+                    let key = format!("{method:?} k{k} {t}");
+                    let ent = table.entry(key).or_insert(0.0f64);
+                    *ent = ent.max(e);
+                    if e > tolerance(k, t == "u8") {
+                        failures.push(format!(
+                            "{method:?} binning {k} {what}: ({gx:.5}, {gy:.5}) vs truth ({x}, {y}): {e:.5} px"
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    for (k, v) in &table {
+        eprintln!("worst {k}: {v:.5} px");
+    }
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+/// A symmetric blob centred on pixel (column 7, row 5) of a window whose corner is (100, 200):
+/// the centroid is exactly (107, 205) in full-frame coordinates.
+#[test]
+fn lit_pixel_centre_in_window_coordinates() {
+    let (w, h) = (16usize, 12usize);
+    let mut d = vec![50u16; w * h];
+    for (dx, dy, v) in [
+        (0i32, 0i32, 900u16),
+        (1, 0, 400),
+        (-1, 0, 400),
+        (0, 1, 400),
+        (0, -1, 400),
+    ] {
+        d[((5 + dy) as usize) * w + (7 + dx) as usize] = v;
+    }
+    let p = Placement {
+        origin_x: 100,
+        origin_y: 200,
+        frame_width: 512,
+        frame_height: 512,
+        binning: Binning::X1,
+    };
+    let img = ImageView::new(&d, w, h).unwrap().placed(p).unwrap();
+    let mut b = Buffers::new(w);
+    for method in [Method::Com, Method::Iwc] {
+        let r = b.measure(&img, &SpotFinder::default(), &centroider(method));
+        let s = b.spots(&r)[0];
+        assert!(
+            (s.x - 107.0).abs() < 1e-12 && (s.y - 205.0).abs() < 1e-12,
+            "{method:?}: {s:?}"
+        );
+    }
+}
+
+#[test]
+fn no_spot_is_flagged() {
+    let img = frame(64, 64, BG, &[], 3.0, 1);
+    let d = to_type(&img, |v| v.round() as u16);
+    let view = ImageView::new(&d, 64, 64).unwrap();
+    let mut b = Buffers::new(64);
+    let r = b.measure(&view, &SpotFinder::default(), &centroider(Method::Fit));
+    assert_eq!(r.spots, 0);
+    assert!(r.flags.contains(Flags::NO_SPOT));
+}
+
+#[test]
+fn a_single_lit_pixel_is_a_hot_pixel_not_a_spot() {
+    let mut d = to_type(&frame(64, 64, BG, &[], 1.0, 2), |v| v.round() as u16);
+    d[20 * 64 + 30] = 3000;
+    let view = ImageView::new(&d, 64, 64).unwrap();
+    let mut b = Buffers::new(64);
+    let r = b.measure(&view, &SpotFinder::default(), &centroider(Method::Fit));
+    assert_eq!(r.spots, 0);
+    assert!(
+        r.flags
+            .contains(Flags::NO_SPOT | Flags::HOT_PIXELS_REJECTED),
+        "{}",
+        r.flags
+    );
+}
+
+#[test]
+fn two_spots_are_both_reported_and_flagged() {
+    let img = frame(
+        96,
+        96,
+        BG,
+        &[(30.2, 30.7, FLUX), (70.6, 60.1, FLUX / 2.0)],
+        1.0,
+        3,
+    );
+    let d = to_type(&img, |v| v.round() as u16);
+    let view = ImageView::new(&d, 96, 96).unwrap();
+    let mut b = Buffers::new(96);
+    let r = b.measure(&view, &SpotFinder::default(), &centroider(Method::Fit));
+    assert_eq!(r.spots, 2);
+    assert!(r.flags.contains(Flags::MULTIPLE_SPOTS));
+    let s = b.spots(&r);
+    assert!(
+        (s[0].x - 30.2).abs() < 0.002 && (s[1].x - 70.6).abs() < 0.002,
+        "{s:?}"
+    );
+    // With two expected (a two-hole mask) the same frame is not flagged.
+    let f = SpotFinder::new(FinderConfig {
+        expected_spots: 2,
+        ..FinderConfig::default()
+    });
+    let r = b.measure(&view, &f, &centroider(Method::Fit));
+    assert!(!r.flags.contains(Flags::MULTIPLE_SPOTS));
+}
+
+#[test]
+fn saturated_spot_is_flagged_and_the_fit_still_measures_it() {
+    let img = frame(96, 96, BG, &[(47.3, 48.6, FLUX)], 1.0, 4);
+    let d = to_type(&img, |v| v.round().min(2000.0) as u16);
+    let view = ImageView::new(&d, 96, 96).unwrap();
+    let mut b = Buffers::new(96);
+    let c = Centroider::new(CentroidConfig {
+        saturation: Some(2000.0),
+        gain_e_per_dn: Some(5.0),
+        ..CentroidConfig::default()
+    });
+    let f = SpotFinder::new(FinderConfig {
+        saturation: Some(2000.0),
+        ..FinderConfig::default()
+    });
+    let r = b.measure(&view, &f, &c);
+    let s = b.spots(&r)[0];
+    assert!(s.flags.contains(Flags::SATURATED), "{}", s.flags);
+    assert!(
+        (s.x - 47.3).abs() < 0.002 && (s.y - 48.6).abs() < 0.002,
+        "{s:?}"
+    );
+}
+
+#[test]
+fn spot_at_the_frame_edge_and_window_edge() {
+    let img = frame(96, 96, BG, &[(1.2, 50.0, FLUX)], 1.0, 5);
+    let d = to_type(&img, |v| v.round() as u16);
+    let view = ImageView::new(&d, 96, 96).unwrap();
+    let mut b = Buffers::new(96);
+    let r = b.measure(&view, &SpotFinder::default(), &centroider(Method::Fit));
+    let s = b.spots(&r)[0];
+    assert!(
+        s.flags.contains(Flags::FRAME_EDGE) && !s.flags.contains(Flags::WINDOW_EDGE),
+        "{}",
+        s.flags
+    );
+
+    let img = frame(96, 96, BG, &[(40.0, 50.0, FLUX)], 1.0, 6);
+    let d = to_type(&img, |v| v.round() as u16);
+    let view = ImageView::new(&d, 96, 96).unwrap();
+    // A window whose left border cuts through the spot.
+    let win = view.window(40, 30, 30, 30).unwrap();
+    let mut b = Buffers::new(30);
+    let r = b.measure(&win, &SpotFinder::default(), &centroider(Method::Fit));
+    let s = b.spots(&r)[0];
+    assert!(
+        s.flags.contains(Flags::WINDOW_EDGE) && !s.flags.contains(Flags::FRAME_EDGE),
+        "{}",
+        s.flags
+    );
+}
+
+#[test]
+fn faint_spot_is_low_snr() {
+    let c = Centroider::new(CentroidConfig {
+        min_snr: 30.0,
+        gain_e_per_dn: Some(5.0),
+        ..CentroidConfig::default()
+    });
+    for (flux, low) in [(700.0, true), (FLUX, false)] {
+        let img = frame(64, 64, BG, &[(31.4, 30.6, flux)], 10.0, 7);
+        let d = to_type(&img, |v| v.round() as u16);
+        let view = ImageView::new(&d, 64, 64).unwrap();
+        let mut b = Buffers::new(64);
+        let r = b.measure(&view, &SpotFinder::default(), &c);
+        assert_eq!(r.spots, 1, "flux {flux}: {}", r.flags);
+        let s = b.spots(&r)[0];
+        assert_eq!(
+            s.flags.contains(Flags::LOW_SNR),
+            low,
+            "flux {flux}: snr {}",
+            s.snr
+        );
+    }
+}
+
+/// Hot pixels and a short hot column next to the spot, inside its window: flagged, and the
+/// centroid stays within 0.01 px (fit) / 0.05 px (com, iwc).
+#[test]
+fn hot_pixels_near_the_spot_do_not_bias_it() {
+    let (x, y) = (47.37, 48.21);
+    let cases: [(&str, &[(usize, usize, f64)]); 4] = [
+        ("on the edge", &[(49, 48, 900.0)]),
+        ("in the wing", &[(47, 51, 2500.0)]),
+        ("outside, in the window", &[(52, 45, 4000.0)]),
+        (
+            "hot column",
+            &[
+                (51, 44, 1500.0),
+                (51, 45, 1500.0),
+                (51, 46, 1500.0),
+                (51, 47, 1500.0),
+            ],
+        ),
+    ];
+    for (name, hot) in cases {
+        let mut img = frame(96, 96, BG, &[(x, y, FLUX)], 1.0, 8);
+        for &(hx, hy, v) in hot {
+            img[hy * 96 + hx] += v;
+        }
+        let d = to_type(&img, |v| v.round() as u16);
+        let view = ImageView::new(&d, 96, 96).unwrap();
+        let mut b = Buffers::new(96);
+        for (method, tol) in [
+            (Method::Fit, 0.01),
+            (Method::Iwc, 0.05),
+            (Method::Com, 0.05),
+        ] {
+            let r = b.measure(&view, &SpotFinder::default(), &centroider(method));
+            assert_eq!(r.spots, 1, "{name} {method:?}: {}", r.flags);
+            let s = b.spots(&r)[0];
+            let e = (s.x - x).abs().max((s.y - y).abs());
+            assert!(
+                e < tol,
+                "{name} {method:?}: error {e:.4} px, flags {}",
+                s.flags
+            );
+            // The fit's residual test finds every one of these; the symmetry test of com and
+            // iwc cannot see a hot pixel weaker than ~⅓ of the spot under it (documented).
+            if method == Method::Fit {
+                assert!(
+                    s.flags.contains(Flags::HOT_PIXEL),
+                    "{name} {method:?}: flags {}",
+                    s.flags
+                );
+            }
+        }
+    }
+}
+
+/// Column offsets of 3 DN: the background is estimated per column and the centroid does not
+/// follow the pattern.
+#[test]
+fn column_offsets_are_removed() {
+    let (x, y) = (60.4, 70.7);
+    let mut img = frame(128, 128, BG, &[(x, y, FLUX)], 1.0, 9);
+    for yy in 0..128 {
+        for xx in 0..128 {
+            // A steep, fixed column pattern: ±6 DN alternating by column pairs.
+            img[yy * 128 + xx] += if (xx / 2) % 2 == 0 { 6.0 } else { -6.0 };
+        }
+    }
+    let d = to_type(&img, |v| v.round() as u16);
+    let view = ImageView::new(&d, 128, 128).unwrap();
+    let mut b = Buffers::new(128);
+    let r = b.measure(&view, &SpotFinder::default(), &centroider(Method::Fit));
+    assert_eq!(r.spots, 1, "{}", r.flags);
+    let s = b.spots(&r)[0];
+    assert!((s.x - x).abs() < 0.001 && (s.y - y).abs() < 0.001, "{s:?}");
+    // The noise is that of the same frame without the pattern, not the pattern's 6 DN.
+    let flat = to_type(&frame(128, 128, BG, &[(x, y, FLUX)], 1.0, 9), |v| {
+        v.round() as u16
+    });
+    let r0 = b.measure(
+        &ImageView::new(&flat, 128, 128).unwrap(),
+        &SpotFinder::default(),
+        &centroider(Method::Fit),
+    );
+    assert!(
+        (r.background_sigma - r0.background_sigma).abs() < 0.2,
+        "noise {} DN with the pattern, {} without",
+        r.background_sigma,
+        r0.background_sigma
+    );
+}
