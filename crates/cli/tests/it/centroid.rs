@@ -1,1 +1,369 @@
-//! placeholder
+//! `sunline centroid`: formats, JSON layout, errors, many files.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+use sunline_io::{FitsValue, Pixels, write_fits, write_png_u16, write_tiff_u16};
+
+fn sunline() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sunline"))
+}
+
+fn testdata(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../testdata")
+        .join(name)
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sunline-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn json_lines(out: &[u8]) -> Vec<Value> {
+    String::from_utf8_lossy(out)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON: {l}: {e}")))
+        .collect()
+}
+
+/// The truth written by `make_testdata` into the header.
+fn truth(path: &Path) -> (f64, f64) {
+    let img = sunline_io::read_image(path).unwrap();
+    let get = |k: &str| -> f64 {
+        img.meta
+            .cards
+            .iter()
+            .find(|(c, _)| c == k)
+            .unwrap()
+            .1
+            .parse()
+            .unwrap()
+    };
+    (get("TRUEX"), get("TRUEY"))
+}
+
+#[test]
+fn shipped_frame_and_window_give_the_true_centre() {
+    let frame = testdata("spot-frame.fits");
+    let window = testdata("spot-window.fits");
+    let out = sunline()
+        .args(["centroid", "--json"])
+        .arg(&frame)
+        .arg(&window)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines = json_lines(&out.stdout);
+    assert_eq!(lines.len(), 2);
+    let (tx, ty) = truth(&frame);
+    let mut xs = Vec::new();
+    for l in &lines {
+        for key in ["file", "width", "height", "flags", "spots"] {
+            assert!(l.get(key).is_some(), "missing {key}: {l}");
+        }
+        let spots = l["spots"].as_array().unwrap();
+        assert_eq!(spots.len(), 1, "{l}");
+        let s = &spots[0];
+        for key in [
+            "x", "y", "flux", "peak", "npix", "sigma_x", "sigma_y", "flags",
+        ] {
+            assert!(s.get(key).is_some(), "missing spot.{key}: {s}");
+        }
+        let (x, y) = (s["x"].as_f64().unwrap(), s["y"].as_f64().unwrap());
+        // 5 σ of the noise (σ ≈ 0.0023 px).
+        assert!((x - tx).abs() < 0.012 && (y - ty).abs() < 0.012, "{l}");
+        xs.push((x, y));
+    }
+    assert_eq!(lines[1]["width"], 32);
+    // The window is the same pixels: the same centre, to the background estimate's effect.
+    assert!(
+        (xs[0].0 - xs[1].0).abs() < 0.002 && (xs[0].1 - xs[1].1).abs() < 0.002,
+        "{xs:?}"
+    );
+}
+
+#[test]
+fn grid_frame_has_all_hundred_spots() {
+    let out = sunline()
+        .args(["centroid", "--json", "--expect", "100"])
+        .arg(testdata("grid-frame.fits"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let l = &json_lines(&out.stdout)[0];
+    let flags: Vec<&str> = l["flags"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    for bad in ["no_spot", "multiple_spots", "missing_spots", "truncated"] {
+        assert!(!flags.contains(&bad), "{flags:?}");
+    }
+    // The frame has a dozen hot pixels: they are rejected, and said so.
+    assert!(flags.contains(&"hot_pixels_rejected"), "{flags:?}");
+    let spots = l["spots"].as_array().unwrap();
+    assert_eq!(spots.len(), 100);
+    let truth = std::fs::read_to_string(testdata("grid-truth.csv")).unwrap();
+    for line in truth.lines().skip(1) {
+        let (x, y) = line.split_once(',').unwrap();
+        let (x, y): (f64, f64) = (x.parse().unwrap(), y.parse().unwrap());
+        let near = spots.iter().any(|s| {
+            (s["x"].as_f64().unwrap() - x).abs() < 0.015
+                && (s["y"].as_f64().unwrap() - y).abs() < 0.015
+        });
+        assert!(near, "no spot within 0.015 px of ({x}, {y})");
+    }
+}
+
+/// The same frame in every format the command reads gives the same centroid.
+#[test]
+fn every_format_gives_the_same_centre() {
+    let src = sunline_io::read_image(testdata("spot-window.fits")).unwrap();
+    let Pixels::U16(px) = &src.pixels else {
+        panic!("u16 expected")
+    };
+    let (w, h) = (src.width, src.height);
+    let d = tmpdir("formats");
+    let mut files = Vec::new();
+    let f = |n: &str| d.join(n);
+    // FITS u16 (BZERO 32768), i.e. what astropy writes.
+    write_fits(f("u16.fits"), w, h, &Pixels::U16(px.clone()), &[]).unwrap();
+    files.push(f("u16.fits"));
+    write_fits(
+        f("f32.fits"),
+        w,
+        h,
+        &Pixels::F32(px.iter().map(|&v| f32::from(v)).collect()),
+        &[],
+    )
+    .unwrap();
+    files.push(f("f32.fits"));
+    write_fits(
+        f("f64.fits"),
+        w,
+        h,
+        &Pixels::F64(px.iter().map(|&v| f64::from(v)).collect()),
+        &[],
+    )
+    .unwrap();
+    files.push(f("f64.fits"));
+    // BITPIX 16 with BSCALE 2, BZERO 10: stored (v − 10)/2, only for even v − 10, so the
+    // values are halved and restored; odd values lose a DN: use v rounded to even.
+    let even: Vec<u16> = px.iter().map(|&v| v & !1).collect();
+    std::fs::write(
+        f("i16s.fits"),
+        hand_fits(16, w, h, &[("BSCALE", "2"), ("BZERO", "10")], |b| {
+            for &v in &even {
+                b.extend_from_slice(&(((i32::from(v) - 10) / 2) as i16).to_be_bytes());
+            }
+        }),
+    )
+    .unwrap();
+    files.push(f("i16s.fits"));
+    std::fs::write(
+        f("i32.fits"),
+        hand_fits(32, w, h, &[], |b| {
+            for &v in px {
+                b.extend_from_slice(&i32::from(v).to_be_bytes());
+            }
+        }),
+    )
+    .unwrap();
+    files.push(f("i32.fits"));
+    std::fs::write(
+        f("u8.fits"),
+        hand_fits(8, w, h, &[("BSCALE", "16")], |b| {
+            b.extend(px.iter().map(|&v| (v / 16) as u8));
+        }),
+    )
+    .unwrap();
+    files.push(f("u8.fits"));
+    write_png_u16(f("spot.png"), w, h, px).unwrap();
+    files.push(f("spot.png"));
+    write_tiff_u16(f("spot.tif"), w, h, px).unwrap();
+    files.push(f("spot.tif"));
+
+    let out = sunline()
+        .args(["centroid", "--json", "--gain", "5"])
+        .args(&files)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines = json_lines(&out.stdout);
+    assert_eq!(lines.len(), files.len());
+    let centre = |l: &Value| {
+        (
+            l["spots"][0]["x"].as_f64().unwrap(),
+            l["spots"][0]["y"].as_f64().unwrap(),
+        )
+    };
+    let (x0, y0) = centre(&lines[0]);
+    for (l, file) in lines.iter().zip(&files) {
+        assert_eq!(
+            l["file"].as_str().unwrap(),
+            file.display().to_string(),
+            "order kept"
+        );
+        let (x, y) = centre(l);
+        // These files carry no window keywords: window-local coordinates. u8 at 1/16 of the
+        // signal resolution and the rounded-to-even file differ by their quantisation.
+        let tol = if file.ends_with("u8.fits") {
+            0.02
+        } else if file.ends_with("i16s.fits") {
+            0.003
+        } else {
+            1e-9
+        };
+        assert!(
+            (x - x0).abs() <= tol && (y - y0).abs() <= tol,
+            "{}: ({x}, {y}) vs ({x0}, {y0})",
+            file.display()
+        );
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// A FITS file built by hand (for BITPIX values and scalings our writer does not make).
+fn hand_fits(
+    bitpix: i32,
+    w: usize,
+    h: usize,
+    extra: &[(&str, &str)],
+    data: impl FnOnce(&mut Vec<u8>),
+) -> Vec<u8> {
+    let mut cards = vec![
+        format!("{:<8}= {:>20}", "SIMPLE", "T"),
+        format!("{:<8}= {:>20}", "BITPIX", bitpix),
+        format!("{:<8}= {:>20}", "NAXIS", 2),
+        format!("{:<8}= {:>20}", "NAXIS1", w),
+        format!("{:<8}= {:>20}", "NAXIS2", h),
+    ];
+    for (k, v) in extra {
+        cards.push(format!("{k:<8}= {v:>20}"));
+    }
+    cards.push("END".into());
+    let mut b: Vec<u8> = cards
+        .iter()
+        .flat_map(|c| format!("{c:<80}").into_bytes())
+        .collect();
+    b.resize(b.len().div_ceil(2880) * 2880, b' ');
+    data(&mut b);
+    b.resize(b.len().div_ceil(2880) * 2880, 0);
+    b
+}
+
+#[test]
+fn bad_files_are_reported_and_the_rest_measured() {
+    let d = tmpdir("bad");
+    let garbage = d.join("garbage.fits");
+    std::fs::write(&garbage, b"this is not an image").unwrap();
+    let bad_bitpix = d.join("bitpix.fits");
+    std::fs::write(
+        &bad_bitpix,
+        hand_fits(12, 4, 4, &[], |b| b.extend([0u8; 16])),
+    )
+    .unwrap();
+    let short = d.join("short.fits");
+    std::fs::write(&short, hand_fits(16, 64, 64, &[], |b| b.extend([0u8; 100]))).unwrap();
+    let missing = d.join("missing.fits");
+    let good = testdata("spot-window.fits");
+    let out = sunline()
+        .args(["centroid", "--json"])
+        .args([&garbage, &bad_bitpix, &good, &short, &missing])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let lines = json_lines(&out.stdout);
+    assert_eq!(lines.len(), 5);
+    let err = |i: usize| {
+        lines[i]["error"]
+            .as_str()
+            .unwrap_or_else(|| panic!("no error: {}", lines[i]))
+            .to_string()
+    };
+    assert!(err(0).contains("unknown image format"), "{}", err(0));
+    assert!(
+        err(1).contains("BITPIX") && err(1).contains("expected 8, 16, 32, -32 or -64"),
+        "{}",
+        err(1)
+    );
+    assert_eq!(lines[2]["spots"].as_array().unwrap().len(), 1);
+    assert!(err(3).contains("truncated"), "{}", err(3));
+    assert!(lines[4]["file"].as_str().unwrap().ends_with("missing.fits"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        stderr
+            .lines()
+            .filter(|l| l.starts_with("sunline: error: "))
+            .count(),
+        4,
+        "{stderr}"
+    );
+    assert!(stderr.contains("garbage.fits"));
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn text_output_and_flags() {
+    // A frame without a spot: flagged, exit status 0 (the file was read and measured).
+    let d = tmpdir("text");
+    let flat = d.join("flat.fits");
+    write_fits(
+        &flat,
+        64,
+        64,
+        &Pixels::U16((0..64 * 64).map(|i| 100 + (i * 7 % 5) as u16).collect()),
+        &[("GAIN", FitsValue::Float(5.0), "")],
+    )
+    .unwrap();
+    let out = sunline()
+        .args(["centroid"])
+        .arg(&flat)
+        .arg(testdata("spot-frame.fits"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("0 spots, flags no_spot"), "{text}");
+    assert!(text.contains("spot 1: x 261.3"), "{text}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn methods_and_bad_arguments() {
+    for m in ["com", "iwc", "fit"] {
+        let out = sunline()
+            .args(["centroid", "--json", "--method", m])
+            .arg(testdata("spot-frame.fits"))
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        let l = &json_lines(&out.stdout)[0];
+        assert_eq!(l["spots"][0]["method"], m);
+    }
+    let out = sunline()
+        .args(["centroid", "--method", "median"])
+        .arg(testdata("spot-frame.fits"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("expected fit, iwc or com"));
+    let out = sunline()
+        .args(["centroid", "--gain", "-1"])
+        .arg(testdata("spot-frame.fits"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}

@@ -1,1 +1,3 @@
+//! Integration tests of the `sunline` binary.
+
 mod centroid;
