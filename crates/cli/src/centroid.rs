@@ -295,10 +295,10 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             args.threshold
         );
     }
-    if let Some(g) = args.gain {
-        if !(g.is_finite() && g > 0.0) {
-            bail!("--gain {g}: expected a positive number of e-/DN");
-        }
+    if let Some(g) = args.gain
+        && !(g.is_finite() && g > 0.0)
+    {
+        bail!("--gain {g}: expected a positive number of e-/DN");
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs.unwrap_or(0))

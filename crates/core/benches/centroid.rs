@@ -12,6 +12,13 @@
 //! `cargo bench -p sunline-core --bench centroid` (all); `-- --accuracy` (accuracy only,
 //! `SUNLINE_BENCH_FRAMES=N` frames, default 2000).
 
+// Benchmark frames: positions and counts in range by construction.
+#![allow(
+    clippy::cast_possible_truncation,
+    clippy::cast_sign_loss,
+    clippy::cast_precision_loss
+)]
+
 use std::hint::black_box;
 use std::time::Instant;
 

@@ -1,5 +1,6 @@
 //! Centroid error against sub-pixel phase on noise-free benchmark spots: the systematic part
 //! of each estimator, which noise-averaged RMS figures hide.
+#![allow(clippy::cast_possible_truncation)]
 use sunline_core::*;
 use sunline_sim::SpotRenderer;
 

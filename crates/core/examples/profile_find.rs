@@ -1,5 +1,6 @@
 //! Minimum and median time of the spot finder alone and of finder + centroid on one
 //! synthetic 512 × 512 frame (a quick look; `cargo bench` has the full benchmark).
+#![allow(clippy::cast_possible_truncation)]
 use std::time::Instant;
 use sunline_core::*;
 use sunline_sim::{DetectorModel, SpotRenderer};

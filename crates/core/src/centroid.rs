@@ -30,6 +30,9 @@
 //! time. The test needs a resolved spot (radius above half peak ≥ 1.5 px); on smaller spots
 //! (e.g. 4× binned) it is skipped, and only the fit's residual test remains.
 
+// The 5 × 5 normal equations read best with index loops.
+#![allow(clippy::needless_range_loop)]
+
 use crate::detect::{Background, Detection};
 use crate::flags::Flags;
 use crate::image::{ImageView, Pixel};

@@ -341,7 +341,7 @@ impl SpotFinder {
         flush(partial, totals);
         if P::INTEGER {
             // `counts` held the excluded pixels; make it the background pixels.
-            let rows = h as u32; // h ≤ u32::MAX, checked by ImageView
+            let rows = to_u32(h);
             for c in counts.iter_mut() {
                 *c = rows - *c;
             }
@@ -384,9 +384,9 @@ impl SpotFinder {
             let root = find_root(runs, i);
             let slot = if runs[root].parent & REGION_BIT != 0 {
                 (runs[root].parent & !REGION_BIT) as usize
-            } else if n_regions < regions.len() {
+            } else if n_regions < regions.len().min(MAX_RECORDS) {
                 regions[n_regions] = Detection::EMPTY;
-                runs[root].parent = REGION_BIT | n_regions as u32;
+                runs[root].parent = REGION_BIT | to_u32(n_regions);
                 n_regions += 1;
                 n_regions - 1
             } else {
@@ -434,9 +434,9 @@ impl SpotFinder {
             let e = cfg.edge_px;
             let touches = [
                 d.x_min <= e,
-                w as u32 - 1 - d.x_max <= e,
+                to_u32(w) - 1 - d.x_max <= e,
                 d.y_min <= e,
-                h as u32 - 1 - d.y_max <= e,
+                to_u32(h) - 1 - d.y_max <= e,
             ];
             for (t, frame) in touches.iter().zip(borders) {
                 if *t {
@@ -453,7 +453,7 @@ impl SpotFinder {
         if rejected > 0 {
             flags.insert(Flags::HOT_PIXELS_REJECTED);
         }
-        let n = n_spots as u32;
+        let n = to_u32(n_spots);
         if n == 0 {
             flags.insert(Flags::NO_SPOT);
         } else if n > cfg.expected_spots {
@@ -474,6 +474,18 @@ impl SpotFinder {
         })
     }
 }
+
+/// `v` as `u32`, for values the view bounds: widths, heights and row indices (≤ `u32::MAX`,
+/// checked by [`ImageView`]) and run/region indices (capped below 2³¹ by [`SpotFinder::find`]).
+#[inline]
+#[allow(clippy::cast_possible_truncation)]
+fn to_u32(v: usize) -> u32 {
+    debug_assert!(u32::try_from(v).is_ok());
+    v as u32
+}
+
+/// Largest run or region index: the top bit of `Run::parent` marks region slots.
+const MAX_RECORDS: usize = (1 << 31) - 1;
 
 fn check_len(which: &'static str, len: usize, needed: usize) -> Result<(), FindError> {
     if len < needed {
@@ -573,7 +585,7 @@ impl RunBuilder<'_> {
         counts: &mut [u32],
     ) {
         let w = row.len();
-        let yy = y as u32; // y < h ≤ u32::MAX
+        let yy = to_u32(y);
         let start = self.n;
         let mut x = 0usize;
         while x < w {
@@ -588,16 +600,16 @@ impl RunBuilder<'_> {
                     }
                     x += 1;
                 }
-                if self.n == self.runs.len() {
+                if self.n == self.runs.len().min(MAX_RECORDS) {
                     // Out of run records: the background sums stay right, the run is dropped.
                     self.full = true;
                     continue;
                 }
                 self.runs[self.n] = Run {
                     y: yy,
-                    x0: x0 as u32,
-                    x1: (x - 1) as u32,
-                    parent: self.n as u32,
+                    x0: to_u32(x0),
+                    x1: to_u32(x - 1),
+                    parent: to_u32(self.n),
                 };
                 self.n += 1;
             } else {
@@ -658,7 +670,7 @@ fn union(runs: &mut [Run], a: usize, b: usize) {
     if ra != rb {
         // Keep the earlier run as root: regions come out in raster order.
         let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
-        runs[hi].parent = lo as u32;
+        runs[hi].parent = to_u32(lo);
     }
 }
 

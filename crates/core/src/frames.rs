@@ -157,8 +157,8 @@ mod tests {
 
     #[test]
     fn boresight_is_zero_angles() {
-        let s = SunAngles::new(0.0, 0.0).to_sun_vector();
-        assert_eq!(s.to_array(), [0.0, 0.0, 1.0]);
+        let [x, y, z] = SunAngles::new(0.0, 0.0).to_sun_vector().to_array();
+        assert!(x.abs() < 1e-300 && y.abs() < 1e-300 && (z - 1.0).abs() < 1e-300);
     }
 
     #[test]

@@ -121,7 +121,7 @@ pub fn write_fits(
         h.push_str(&card(&k.to_ascii_uppercase(), v, c));
     }
     h.push_str(&format!("{:<80}", "END"));
-    while h.len() % BLOCK != 0 {
+    while !h.len().is_multiple_of(BLOCK) {
         h.push(' ');
     }
     let mut data: Vec<u8> = Vec::with_capacity(h.len() + pixels.len() * 8);
@@ -130,7 +130,8 @@ pub fn write_fits(
         Pixels::U8(v) => data.extend_from_slice(v),
         Pixels::U16(v) => {
             for &p in v {
-                data.extend_from_slice(&((i32::from(p) - 32768) as i16).to_be_bytes());
+                // p − 32768 as a two's-complement i16 is p with its top bit flipped.
+                data.extend_from_slice(&(p ^ 0x8000).to_be_bytes());
             }
         }
         Pixels::F32(v) => v
@@ -140,7 +141,7 @@ pub fn write_fits(
             .iter()
             .for_each(|p| data.extend_from_slice(&p.to_be_bytes())),
     }
-    while data.len() % BLOCK != 0 {
+    while !data.len().is_multiple_of(BLOCK) {
         data.push(0);
     }
     let mut f = std::fs::File::create(path).map_err(|e| err(e.into()))?;
@@ -321,7 +322,11 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Image, ErrorKind> {
                 .chunks_exact(2)
                 .map(|c| i16::from_be_bytes([c[0], c[1]]));
             if unsigned16 && blank.is_none() {
-                Pixels::U16(raw.map(|v| (i32::from(v) + 32768) as u16).collect())
+                // v + 32768 is v's bits with the top bit flipped.
+                Pixels::U16(
+                    raw.map(|v| u16::from_ne_bytes(v.to_ne_bytes()) ^ 0x8000)
+                        .collect(),
+                )
             } else {
                 Pixels::F64(
                     raw.map(|v| {
@@ -427,8 +432,7 @@ mod tests {
     use super::*;
 
     fn tmp(name: &str) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("sunline-io-{}-{name}", std::process::id()));
-        d
+        std::env::temp_dir().join(format!("sunline-io-{}-{name}", std::process::id()))
     }
 
     #[test]

@@ -73,6 +73,8 @@ impl SpotRenderer {
     ///
     /// # Panics
     /// If `image.len() < width·height`.
+    // The casts are of clamped, non-negative pixel bounds.
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     pub fn add_spot(
         &self,
         image: &mut [f64],
@@ -204,6 +206,8 @@ impl DetectorModel {
     ///
     /// # Panics
     /// If `electrons` is shorter than the frame.
+    // The DN value is rounded and clamped to the ADC range before the cast.
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     pub fn read_out(&self, electrons: &[f64], pattern: &FixedPattern, seed: u64) -> Vec<u16> {
         let n = self.width * self.height;
         assert!(electrons.len() >= n, "signal buffer too short");
@@ -251,6 +255,7 @@ fn poisson<R: Rng + ?Sized>(rng: &mut R, mean: f64) -> f64 {
     }
 }
 
+#[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // a small positive extent
 /// Cramér–Rao bound on the centre `(x, y)` of a spot, pixels (1σ per axis), with flux
 /// unknown: the inverse of the Fisher matrix of `(x, y, flux)` for independent Gaussian pixel
 /// noise of variance `detector.variance_dn2(μ)`.
@@ -292,6 +297,7 @@ pub fn cramer_rao_bound(
     (inv[0][0].sqrt(), inv[1][1].sqrt())
 }
 
+#[allow(clippy::needless_range_loop)] // cofactor indices
 fn invert3(m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
         - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
@@ -314,7 +320,7 @@ mod tests {
     #[test]
     fn lens_area_limits() {
         use core::f64::consts::PI;
-        assert_eq!(lens_area(2.0, 0.5, 3.0), 0.0);
+        assert!(lens_area(2.0, 0.5, 3.0).abs() < f64::MIN_POSITIVE);
         assert!((lens_area(2.0, 0.5, 0.2) - PI * 0.25).abs() < 1e-12);
         // Continuity at the tangency points.
         assert!((lens_area(2.0, 0.5, 1.5 + 1e-9) - PI * 0.25).abs() < 1e-6);

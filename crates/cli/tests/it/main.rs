@@ -1,3 +1,6 @@
 //! Integration tests of the `sunline` binary.
 
+// Test data is built in range by construction.
+#![allow(clippy::cast_possible_truncation)]
+
 mod centroid;

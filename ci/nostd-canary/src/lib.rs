@@ -1,0 +1,18 @@
+//! no_std canary: links sunline-core without std (see Cargo.toml).
+#![no_std]
+
+use core::panic::PanicInfo;
+
+#[panic_handler]
+fn panic(_: &PanicInfo<'_>) -> ! {
+    loop {}
+}
+
+/// Touches the core's float maths, image views and models so that they are linked.
+#[unsafe(no_mangle)]
+pub extern "C" fn sunline_canary(x: f64) -> f64 {
+    let s = sunline_core::SunAngles::new(x, 0.2).to_sun_vector();
+    let px = [0u16; 16];
+    let w = sunline_core::ImageView::new(&px, 4, 4).map_or(0, |v| v.width());
+    s.to_angles().alpha + w as f64
+}
