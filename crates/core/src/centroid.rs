@@ -142,7 +142,7 @@ pub struct Centroid {
 pub const fn work_len(det: &Detection, margin_px: u32) -> usize {
     let w = (det.x_max - det.x_min + 1 + 2 * margin_px) as usize;
     let h = (det.y_max - det.y_min + 1 + 2 * margin_px) as usize;
-    4 * w * h
+    5 * w * h
 }
 
 /// The centroider.
@@ -207,7 +207,7 @@ impl Centroider {
         let mut x1 = (det.x_max as usize + m).min(vw - 1);
         let mut y1 = (det.y_max as usize + m).min(vh - 1);
         // Fit the window in the work memory, keeping the peak inside.
-        let cap = work.len() / 4;
+        let cap = work.len() / 5;
         while (x1 - x0 + 1) * (y1 - y0 + 1) > cap && (x1 > x0 || y1 > y0) {
             flags.insert(Flags::TRUNCATED);
             let (px, py) = (det.peak_x as usize, det.peak_y as usize);
@@ -243,7 +243,8 @@ impl Centroider {
         let (raw, rest) = work.split_at_mut(n);
         let (clean, rest) = rest.split_at_mut(n);
         let (status, rest) = rest.split_at_mut(n);
-        let weights = &mut rest[..n];
+        let (weights, rest) = rest.split_at_mut(n);
+        let spare = &mut rest[..n];
         let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
         let mut peak = f64::NEG_INFINITY;
         for j in 0..h {
@@ -294,35 +295,31 @@ impl Centroider {
         let mut iterations = 0;
         let (mut cx, mut cy, mut sx, mut sy) = (com.cx, com.cy, com.sx, com.sy);
         let mut flux = com.flux_window;
-        if matches!(cfg.method, Method::Iwc | Method::Fit) {
-            let r = iwc(&win, &com, cfg.max_iterations);
-            iterations = r.iterations;
+        let run_iwc = |flags: &mut Flags, win: &Win<'_>| {
+            let r = iwc(win, &com, cfg.max_iterations);
             if !r.converged {
                 flags.insert(Flags::NOT_CONVERGED);
             }
-            (cx, cy, sx, sy) = (r.cx, r.cy, r.sx, r.sy);
-            if cfg.method == Method::Fit && !resolved {
+            r
+        };
+        match cfg.method {
+            Method::Com => {}
+            Method::Iwc => {
+                let r = run_iwc(&mut flags, &win);
+                (cx, cy, sx, sy, iterations) = (r.cx, r.cy, r.sx, r.sy, r.iterations);
+            }
+            Method::Fit if !resolved => {
                 // Four free shape parameters on a handful of lit pixels are not determined; the
                 // centre of mass is the least biased estimate of such a spot.
                 method = Method::Com;
                 flags.insert(Flags::FIT_FALLBACK);
-                flags.set(Flags::NOT_CONVERGED, false);
-                (cx, cy, sx, sy) = (com.cx, com.cy, com.sx, com.sy);
-            } else if cfg.method == Method::Fit {
-                match fit(
-                    &mut win,
-                    weights,
-                    cx,
-                    cy,
-                    &com,
-                    cfg.max_iterations,
-                    cfg.sun_radius_px,
-                ) {
+            }
+            Method::Fit => {
+                // The centre of mass (hot pixels cleaned) is a close enough start.
+                match fit(&mut win, weights, spare, com.cx, com.cy, &com, cfg.max_iterations, cfg.sun_radius_px) {
                     Some(f) => {
-                        (cx, cy, sx, sy) = (f.cx, f.cy, f.sx, f.sy);
-                        iterations = f.iterations;
+                        (cx, cy, sx, sy, iterations) = (f.cx, f.cy, f.sx, f.sy, f.iterations);
                         flux = f.flux;
-                        flags.set(Flags::NOT_CONVERGED, false);
                         if f.masked > 0 {
                             flags.insert(Flags::HOT_PIXEL);
                         }
@@ -330,6 +327,8 @@ impl Centroider {
                     None => {
                         method = Method::Iwc;
                         flags.insert(Flags::FIT_FALLBACK);
+                        let r = run_iwc(&mut flags, &win);
+                        (cx, cy, sx, sy, iterations) = (r.cx, r.cy, r.sx, r.sy, r.iterations);
                     }
                 }
             }
@@ -478,24 +477,51 @@ struct Estimate {
     converged: bool,
 }
 
+/// Longest window side for which `iwc` keeps its separable weights on the stack; longer
+/// windows compute the weights per pixel.
+const IWC_SIDE: usize = 128;
+
 fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
     // Gaussian window of the spot's size: FWHM from the area above half maximum.
     let r_half = math::sqrt(f64::from(com.n_half.max(1)) / core::f64::consts::PI);
     let sw = (2.0 * r_half / 2.354_820_045).max(0.5);
     let inv2s2 = 1.0 / (2.0 * sw * sw);
+    // The weight exp(−(dx² + dy²)/2σ²) is a product of a column and a row factor.
+    let (mut gx, mut gy) = ([0.0f64; IWC_SIDE], [0.0f64; IWC_SIDE]);
+    let separable = win.w <= IWC_SIDE && win.h <= IWC_SIDE;
+    let weights = |cx: f64, cy: f64, gx: &mut [f64; IWC_SIDE], gy: &mut [f64; IWC_SIDE]| {
+        if separable {
+            for (i, g) in gx.iter_mut().enumerate().take(win.w) {
+                let dx = i as f64 - cx;
+                *g = math::exp(-dx * dx * inv2s2);
+            }
+            for (j, g) in gy.iter_mut().enumerate().take(win.h) {
+                let dy = j as f64 - cy;
+                *g = math::exp(-dy * dy * inv2s2);
+            }
+        }
+    };
+    let weight = |i: usize, j: usize, cx: f64, cy: f64, gx: &[f64; IWC_SIDE], gy: &[f64; IWC_SIDE]| {
+        if separable {
+            gx[i] * gy[j]
+        } else {
+            let (dx, dy) = (i as f64 - cx, j as f64 - cy);
+            math::exp(-(dx * dx + dy * dy) * inv2s2)
+        }
+    };
     let (mut cx, mut cy) = (com.cx, com.cy);
     let mut converged = false;
     let mut iterations = 0;
     let mut norm = 0.0;
     while iterations < max_iterations {
         iterations += 1;
+        weights(cx, cy, &mut gx, &mut gy);
         let (mut s, mut sx, mut sy) = (0.0, 0.0, 0.0);
         for j in 0..win.h {
             let dy = j as f64 - cy;
             for i in 0..win.w {
                 let dx = i as f64 - cx;
-                let wt = math::exp(-(dx * dx + dy * dy) * inv2s2);
-                let we = wt * win.clean[j * win.w + i];
+                let we = weight(i, j, cx, cy, &gx, &gy) * win.clean[j * win.w + i];
                 s += we;
                 sx += we * dx;
                 sy += we * dy;
@@ -509,17 +535,19 @@ fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
         // Keep the centre inside the window even on a pathological first step.
         cx = (cx + ddx).clamp(0.0, (win.w - 1) as f64);
         cy = (cy + ddy).clamp(0.0, (win.h - 1) as f64);
-        if ddx * ddx + ddy * ddy < 1e-14 {
+        // Converged when the step is below 10⁻⁶ px.
+        if ddx * ddx + ddy * ddy < 1e-12 {
             converged = true;
             break;
         }
     }
+    weights(cx, cy, &mut gx, &mut gy);
     let (mut vx, mut vy) = (0.0, 0.0);
     for j in 0..win.h {
         let dy = j as f64 - cy;
         for i in 0..win.w {
             let dx = i as f64 - cx;
-            let wt = math::exp(-(dx * dx + dy * dy) * inv2s2);
+            let wt = weight(i, j, cx, cy, &gx, &gy);
             let v = win.var(win.clean[j * win.w + i]);
             vx += wt * wt * dx * dx * v;
             vy += wt * wt * dy * dy * v;
@@ -715,26 +743,71 @@ fn pixel_model(p: &[f64; NP], prof: &Profile, i: f64, j: f64, grad: Option<&mut 
     a * acc[2]
 }
 
-/// Weighted chi² of model `p` with the per-pixel weights held in `win.weights`.
-fn chi2(win: &Win<'_>, p: &[f64; NP], weights: &[f64]) -> f64 {
+/// One pass of the fit over the window at parameters `p`: the weighted chi² with the weights
+/// of the previous pass (`old_weights`; for the step test), and with the weights at `p` (stored
+/// into `new_weights`) the normal equations, chi², and the worst positive outlier.
+struct Pass {
+    jtj: [[f64; NP]; NP],
+    jtr: [f64; NP],
+    chi2_old_weights: f64,
+    chi2: f64,
+    used: usize,
+    /// (normalised residual, pixel index) of the worst hot-pixel candidate.
+    worst: (f64, usize),
+}
+
+fn evaluate(win: &Win<'_>, p: &[f64; NP], old_weights: Option<&[f64]>, new_weights: &mut [f64]) -> Pass {
     let prof = Profile::new(p[3], p[4]);
-    let mut c = 0.0;
+    let mut out = Pass {
+        jtj: [[0.0; NP]; NP],
+        jtr: [0.0; NP],
+        chi2_old_weights: 0.0,
+        chi2: 0.0,
+        used: 0,
+        worst: (0.0, usize::MAX),
+    };
     for j in 0..win.h {
         for i in 0..win.w {
             let k = j * win.w + i;
             if win.status[k] != 0.0 {
                 continue;
             }
-            let r = win.raw[k] - pixel_model(p, &prof, i as f64, j as f64, None);
-            c += r * r * weights[k];
+            let mut d = [0.0; NP];
+            let m = pixel_model(p, &prof, i as f64, j as f64, Some(&mut d));
+            let r = win.raw[k] - m;
+            let wgt = 1.0 / win.var(m);
+            new_weights[k] = wgt;
+            if let Some(ow) = old_weights {
+                out.chi2_old_weights += r * r * ow[k];
+            }
+            out.chi2 += r * r * wgt;
+            out.used += 1;
+            // Hot-pixel candidate: far beyond the noise and a real fraction of the plateau.
+            let z = r * math::sqrt(wgt);
+            if z > 8.0 && r > 0.1 * p[2] && z > out.worst.0 {
+                out.worst = (z, k);
+            }
+            for a in 0..NP {
+                let da = d[a] * wgt;
+                out.jtr[a] += da * r;
+                for b in 0..=a {
+                    out.jtj[a][b] += da * d[b];
+                }
+            }
         }
     }
-    c
+    for a in 0..NP {
+        for b in 0..a {
+            out.jtj[b][a] = out.jtj[a][b];
+        }
+    }
+    out
 }
 
 fn fit(
     win: &mut Win<'_>,
     weights: &mut [f64],
+    spare: &mut [f64],
     cx: f64,
     cy: f64,
     com: &Com,
@@ -742,7 +815,7 @@ fn fit(
     sun_radius_px: f64,
 ) -> Option<FitResult> {
     // Hot pixels found by the symmetry test are left out of the fit too; the residual
-    // test below catches those it missed. Replaced values are not used: the fit reads `raw`.
+    // test catches those it missed. The fit reads `raw`, never the replaced values.
     if !(com.peak > 0.0) {
         return None;
     }
@@ -751,129 +824,72 @@ fn fit(
     let b0 = sun_radius_px.clamp(0.05, 0.5 * r0.max(0.2));
     let mut p = [cx, cy, com.peak, r0.max(0.3), b0];
     let mut lambda = 1e-3;
-    let mut iterations = 0;
+    let mut iterations = 1;
     let mut masked = 0u32;
-    let mut cov;
-    'outer: loop {
+    let mut at_p = evaluate(win, &p, None, weights);
+    loop {
+        if at_p.used <= NP {
+            return None;
+        }
+        // Levenberg–Marquardt step; the pass at the trial point is kept if it is accepted.
         let mut converged = false;
-        loop {
+        let mut accepted = false;
+        for _ in 0..10 {
             if iterations >= max_iterations {
                 return None;
             }
-            iterations += 1;
-            // Normal equations at p, weights from the model at p.
-            let prof = Profile::new(p[3], p[4]);
-            let mut jtj = [[0.0; NP]; NP];
-            let mut jtr = [0.0; NP];
-            let mut c0 = 0.0;
-            let mut used = 0usize;
-            for j in 0..win.h {
-                for i in 0..win.w {
-                    let k = j * win.w + i;
-                    if win.status[k] != 0.0 {
-                        continue;
-                    }
-                    let mut d = [0.0; NP];
-                    let m = pixel_model(&p, &prof, i as f64, j as f64, Some(&mut d));
-                    let wgt = 1.0 / win.var(m);
-                    weights[k] = wgt;
-                    let r = win.raw[k] - m;
-                    c0 += r * r * wgt;
-                    used += 1;
-                    for a in 0..NP {
-                        let da = d[a] * wgt;
-                        jtr[a] += da * r;
-                        for b in 0..=a {
-                            jtj[a][b] += da * d[b];
-                        }
-                    }
-                }
-            }
-            if used <= NP {
-                return None;
-            }
+            let mut m = at_p.jtj;
             for a in 0..NP {
-                for b in 0..a {
-                    jtj[b][a] = jtj[a][b];
-                }
+                m[a][a] *= 1.0 + lambda;
             }
-            cov = jtj;
-            // Levenberg–Marquardt step, with damping retries.
-            let mut accepted = false;
-            for _ in 0..8 {
-                let mut m = jtj;
-                for a in 0..NP {
-                    m[a][a] *= 1.0 + lambda;
-                }
-                let delta = solve_spd(&m, &jtr)?;
-                let mut q = p;
-                for a in 0..NP {
-                    q[a] += delta[a];
-                }
-                q[4] = q[4].clamp(0.02, 20.0);
-                q[3] = q[3].max(0.05);
-                if !(q[2] > 0.0) || !q.iter().all(|v| v.is_finite()) {
-                    lambda *= 10.0;
-                    continue;
-                }
-                let c1 = chi2(win, &q, weights);
-                if c1 <= c0 {
-                    let step = delta[0] * delta[0] + delta[1] * delta[1];
-                    p = q;
-                    lambda = (lambda * 0.1).max(1e-7);
-                    accepted = true;
-                    if step < 1e-12 {
-                        converged = true;
-                    }
-                    break;
-                }
+            let delta = solve_spd(&m, &at_p.jtr)?;
+            let mut q = p;
+            for a in 0..NP {
+                q[a] += delta[a];
+            }
+            q[4] = q[4].clamp(0.02, 20.0);
+            q[3] = q[3].max(0.05);
+            if !(q[2] > 0.0) || !q.iter().all(|v| v.is_finite()) {
                 lambda *= 10.0;
+                continue;
             }
-            if !accepted {
-                // No downhill step at any damping: at the minimum to numerical precision.
-                converged = true;
-            }
-            if converged {
+            iterations += 1;
+            let at_q = evaluate(win, &q, Some(weights), spare);
+            if at_q.chi2_old_weights <= at_p.chi2 {
+                let step = delta[0] * delta[0] + delta[1] * delta[1];
+                p = q;
+                at_p = at_q;
+                weights[..spare.len()].copy_from_slice(spare);
+                lambda = (lambda * 0.1).max(1e-7);
+                accepted = true;
+                // Converged when the centre moved less than 10⁻⁶ px.
+                converged = step < 1e-12;
                 break;
             }
+            lambda *= 10.0;
         }
-        // Residual test: the worst positive outlier, if far beyond the noise and a real
-        // fraction of the plateau, is a hot pixel. Leave it out and refit.
-        let prof = Profile::new(p[3], p[4]);
-        let mut worst = (0.0, usize::MAX);
-        for j in 0..win.h {
-            for i in 0..win.w {
-                let k = j * win.w + i;
-                if win.status[k] != 0.0 {
-                    continue;
-                }
-                let m = pixel_model(&p, &prof, i as f64, j as f64, None);
-                let r = win.raw[k] - m;
-                let z = r / math::sqrt(win.var(m));
-                if z > 8.0 && r > 0.1 * p[2] && z > worst.0 {
-                    worst = (z, k);
-                }
+        // No downhill step at any damping: at the minimum to numerical precision.
+        if converged || !accepted {
+            if at_p.worst.1 != usize::MAX && masked < MAX_HOT_PIXELS {
+                // A hot pixel: leave it out and go on from here.
+                win.status[at_p.worst.1] = HOT;
+                masked += 1;
+                iterations += 1;
+                at_p = evaluate(win, &p, None, weights);
+                lambda = 1e-3;
+                continue;
             }
+            break;
         }
-        if worst.1 != usize::MAX && masked < MAX_HOT_PIXELS {
-            win.status[worst.1] = HOT;
-            masked += 1;
-            continue 'outer;
-        }
-        break;
     }
     // The centre must stay in the window.
     if !(p[0] >= 0.0 && p[1] >= 0.0 && p[0] <= (win.w - 1) as f64 && p[1] <= (win.h - 1) as f64) {
         return None;
     }
-    let inv = invert_spd(&cov)?;
-    let prof = Profile::new(p[3], p[4]);
-    let mut flux = 0.0;
-    for j in 0..win.h {
-        for i in 0..win.w {
-            flux += pixel_model(&p, &prof, i as f64, j as f64, None);
-        }
-    }
+    let inv = invert_spd(&at_p.jtj)?;
+    // The model's total flux: the plateau times the hole's area, π·R² (the sun's disk spreads
+    // the light, it does not add any: the profile is normalised by the sun disk's area).
+    let flux = p[2] * core::f64::consts::PI * p[3] * p[3];
     Some(FitResult {
         cx: p[0],
         cy: p[1],

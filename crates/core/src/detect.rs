@@ -359,8 +359,8 @@ impl SpotFinder {
         }
         let levels = &scratch.column_level[..w];
         let level = {
-            // Median of the column levels, in the sample buffer.
-            let buf = &mut scratch.samples[..w.min(need.samples)];
+            // Median of (up to 64 evenly spread) column levels, in the sample buffer.
+            let buf = &mut scratch.samples[..w.min(64)];
             let step = w.div_ceil(buf.len());
             let mut n = 0;
             for x in (0..w).step_by(step) {
@@ -589,6 +589,12 @@ impl RunBuilder<'_> {
         let start = self.n;
         let mut x = 0usize;
         while x < w {
+            // Skip whole chunks with no pixel above threshold (most of a lit row).
+            const CHUNK: usize = 32;
+            if x % CHUNK == 0 && x + CHUNK <= w && row[x..x + CHUNK].iter().all(|&v| !(v > thr)) {
+                x += CHUNK;
+                continue;
+            }
             if row[x] > thr {
                 let x0 = x;
                 while x < w && row[x] > thr {
