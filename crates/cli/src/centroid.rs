@@ -8,8 +8,8 @@ use anyhow::{Context, bail};
 use rayon::prelude::*;
 use serde::Serialize;
 use sunline_core::{
-    Binning, Centroid, CentroidConfig, Centroider, Detection, FinderConfig, Flags, FrameReport,
-    ImageView, Method, Pixel, Placement, Run, Scratch, ScratchSizes, SpotFinder, measure_frame,
+    Binning, Centroid, CentroidConfig, Centroider, FinderConfig, Flags, FrameMeasurer, FrameReport,
+    ImageView, Method, Placement, SpotFinder,
 };
 use sunline_io::{Image, Pixels, read_image};
 
@@ -46,65 +46,6 @@ pub struct Args {
 
 fn parse_method(s: &str) -> Result<Method, String> {
     Method::from_name(s).ok_or_else(|| format!("`{s}`: expected fit, iwc or com"))
-}
-
-/// Reusable buffers of one worker thread.
-struct Buffers {
-    sum: Vec<u32>,
-    count: Vec<u32>,
-    level: Vec<f64>,
-    samples: Vec<f64>,
-    runs: Vec<Run>,
-    regions: Vec<Detection>,
-    work: Vec<f64>,
-    out: Vec<Option<Centroid>>,
-}
-
-impl Buffers {
-    fn new() -> Self {
-        Self {
-            sum: Vec::new(),
-            count: Vec::new(),
-            level: Vec::new(),
-            samples: Vec::new(),
-            runs: vec![Run::default(); 1 << 16],
-            regions: vec![Detection::default(); 4096],
-            work: vec![0.0; 1 << 16],
-            out: Vec::new(),
-        }
-    }
-
-    fn measure<P: Pixel>(
-        &mut self,
-        img: &ImageView<'_, P>,
-        finder: &SpotFinder,
-        centroider: &Centroider,
-        max_spots: usize,
-    ) -> anyhow::Result<(FrameReport, &[Option<Centroid>])> {
-        let n = ScratchSizes::for_width(img.width());
-        self.sum.resize(n.columns, 0);
-        self.count.resize(n.columns, 0);
-        self.level.resize(n.columns, 0.0);
-        self.samples.resize(n.samples, 0.0);
-        self.out.resize(max_spots, None);
-        let mut scratch = Scratch {
-            column_sum: &mut self.sum,
-            column_count: &mut self.count,
-            column_level: &mut self.level,
-            samples: &mut self.samples,
-            runs: &mut self.runs,
-            regions: &mut self.regions,
-        };
-        let report = measure_frame(
-            img,
-            finder,
-            centroider,
-            &mut scratch,
-            &mut self.work,
-            &mut self.out,
-        )?;
-        Ok((report, &self.out[..report.written]))
-    }
 }
 
 #[derive(Serialize)]
@@ -175,7 +116,7 @@ fn placement(path: &Path, img: &Image) -> anyhow::Result<Option<Placement>> {
     }))
 }
 
-fn measure_file(path: &Path, args: &Args, bufs: &mut Buffers) -> anyhow::Result<String> {
+fn measure_file(path: &Path, args: &Args, bufs: &mut FrameMeasurer) -> anyhow::Result<String> {
     let img = read_image(path)?;
     let gain = args.gain.or(img.meta.gain_e_per_dn);
     let saturation = args.saturation.or(img.meta.saturation);
@@ -192,7 +133,6 @@ fn measure_file(path: &Path, args: &Args, bufs: &mut Buffers) -> anyhow::Result<
         ..CentroidConfig::default()
     });
     let place = placement(path, &img)?;
-    let max_spots = (args.expect as usize).max(1) * 4 + 16;
     macro_rules! run {
         ($data:expr) => {{
             let mut view = ImageView::new($data, img.width, img.height)
@@ -205,16 +145,16 @@ fn measure_file(path: &Path, args: &Args, bufs: &mut Buffers) -> anyhow::Result<
                     )
                 })?;
             }
-            bufs.measure(&view, &finder, &centroider, max_spots)?
+            bufs.measure(&view, &finder, &centroider)?
         }};
     }
-    let (report, spots) = match &img.pixels {
+    let report = match &img.pixels {
         Pixels::U8(v) => run!(v),
         Pixels::U16(v) => run!(v),
         Pixels::F32(v) => run!(v),
         Pixels::F64(v) => run!(v),
     };
-    let spots: Vec<Centroid> = spots.iter().flatten().copied().collect();
+    let spots = bufs.spots();
     let file = path.display().to_string();
     if args.json {
         let j = FileJson {
@@ -242,7 +182,7 @@ fn measure_file(path: &Path, args: &Args, bufs: &mut Buffers) -> anyhow::Result<
         };
         Ok(serde_json::to_string(&j)?)
     } else {
-        Ok(text(&file, &img, &report, &spots))
+        Ok(text(&file, &img, &report, spots))
     }
 }
 
@@ -312,7 +252,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let outcomes: Vec<Outcome> = pool.install(|| {
             chunk
                 .par_iter()
-                .map_init(Buffers::new, |bufs, path| {
+                .map_init(FrameMeasurer::new, |bufs, path| {
                     match measure_file(path, args, bufs) {
                         Ok(line) => Outcome { line, error: None },
                         Err(e) => {

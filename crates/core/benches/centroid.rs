@@ -24,8 +24,8 @@ use std::time::Instant;
 
 use criterion::Criterion;
 use sunline_core::{
-    Centroid, CentroidConfig, Centroider, Detection, FinderConfig, ImageView, Method, Run, Scratch,
-    ScratchSizes, SpotFinder, measure_frame,
+    Centroid, CentroidConfig, Centroider, FinderConfig, FrameMeasurer, ImageView, Method,
+    SpotFinder,
 };
 use sunline_sim::{DetectorModel, SpotRenderer, cramer_rao_bound};
 
@@ -125,30 +125,11 @@ fn grid_positions(seed: u64) -> Vec<(f64, f64)> {
     v
 }
 
-struct Buffers {
-    sum: Vec<u32>,
-    count: Vec<u32>,
-    level: Vec<f64>,
-    samples: Vec<f64>,
-    runs: Vec<Run>,
-    regions: Vec<Detection>,
-    work: Vec<f64>,
-    out: Vec<Option<Centroid>>,
-}
+struct Buffers(FrameMeasurer);
 
 impl Buffers {
-    fn new(width: usize) -> Self {
-        let n = ScratchSizes::for_width(width);
-        Self {
-            sum: vec![0; n.columns],
-            count: vec![0; n.columns],
-            level: vec![0.0; n.columns],
-            samples: vec![0.0; n.samples],
-            runs: vec![Run::default(); 8192],
-            regions: vec![Detection::default(); 512],
-            work: vec![0.0; 8192],
-            out: vec![None; 256],
-        }
+    fn new(_width: usize) -> Self {
+        Self(FrameMeasurer::new())
     }
 
     fn measure(
@@ -157,16 +138,13 @@ impl Buffers {
         finder: &SpotFinder,
         c: &Centroider,
     ) -> sunline_core::FrameReport {
-        let mut scratch = Scratch {
-            column_sum: &mut self.sum,
-            column_count: &mut self.count,
-            column_level: &mut self.level,
-            samples: &mut self.samples,
-            runs: &mut self.runs,
-            regions: &mut self.regions,
-        };
-        measure_frame(img, finder, c, &mut scratch, &mut self.work, &mut self.out)
-            .expect("scratch is large enough")
+        self.0
+            .measure(img, finder, c)
+            .expect("a usable configuration")
+    }
+
+    fn spots(&self) -> &[Centroid] {
+        self.0.spots()
     }
 }
 
@@ -252,7 +230,7 @@ fn accuracy(n_frames: usize) {
                 missed += 1;
                 continue;
             }
-            let got = b.out[0].unwrap();
+            let got = b.spots()[0];
             let (ex, ey) = (got.x - fr.truth[0].0, got.y - fr.truth[0].1);
             let err = ex.hypot(ey);
             if fr.hot_near {
@@ -308,7 +286,8 @@ fn accuracy(n_frames: usize) {
             let t = Instant::now();
             let rep = b.measure(&img, &f, &c);
             times.push(t.elapsed().as_secs_f64());
-            let got: Vec<Centroid> = b.out[..rep.written].iter().map(|c| c.unwrap()).collect();
+            let got: Vec<Centroid> = b.spots().to_vec();
+            assert_eq!(got.len(), rep.written);
             for &(x, y) in &fr.truth {
                 match got
                     .iter()

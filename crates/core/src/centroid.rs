@@ -316,7 +316,14 @@ impl Centroider {
             }
             Method::Fit => {
                 // The centre of mass (hot pixels cleaned) is a close enough start.
-                match fit(&mut win, weights, spare, com.cx, com.cy, &com, cfg.max_iterations, cfg.sun_radius_px) {
+                match fit(
+                    &mut win,
+                    weights,
+                    spare,
+                    &com,
+                    cfg.max_iterations,
+                    cfg.sun_radius_px,
+                ) {
                     Some(f) => {
                         (cx, cy, sx, sy, iterations) = (f.cx, f.cy, f.sx, f.sy, f.iterations);
                         flux = f.flux;
@@ -501,14 +508,15 @@ fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
             }
         }
     };
-    let weight = |i: usize, j: usize, cx: f64, cy: f64, gx: &[f64; IWC_SIDE], gy: &[f64; IWC_SIDE]| {
-        if separable {
-            gx[i] * gy[j]
-        } else {
-            let (dx, dy) = (i as f64 - cx, j as f64 - cy);
-            math::exp(-(dx * dx + dy * dy) * inv2s2)
-        }
-    };
+    let weight =
+        |i: usize, j: usize, cx: f64, cy: f64, gx: &[f64; IWC_SIDE], gy: &[f64; IWC_SIDE]| {
+            if separable {
+                gx[i] * gy[j]
+            } else {
+                let (dx, dy) = (i as f64 - cx, j as f64 - cy);
+                math::exp(-(dx * dx + dy * dy) * inv2s2)
+            }
+        };
     let (mut cx, mut cy) = (com.cx, com.cy);
     let mut converged = false;
     let mut iterations = 0;
@@ -756,7 +764,12 @@ struct Pass {
     worst: (f64, usize),
 }
 
-fn evaluate(win: &Win<'_>, p: &[f64; NP], old_weights: Option<&[f64]>, new_weights: &mut [f64]) -> Pass {
+fn evaluate(
+    win: &Win<'_>,
+    p: &[f64; NP],
+    old_weights: Option<&[f64]>,
+    new_weights: &mut [f64],
+) -> Pass {
     let prof = Profile::new(p[3], p[4]);
     let mut out = Pass {
         jtj: [[0.0; NP]; NP],
@@ -808,8 +821,6 @@ fn fit(
     win: &mut Win<'_>,
     weights: &mut [f64],
     spare: &mut [f64],
-    cx: f64,
-    cy: f64,
     com: &Com,
     max_iterations: u32,
     sun_radius_px: f64,
@@ -822,7 +833,8 @@ fn fit(
     // Start: plateau at the peak, hole radius from the area above half the peak.
     let r0 = math::sqrt(f64::from(com.n_half.max(1)) / core::f64::consts::PI);
     let b0 = sun_radius_px.clamp(0.05, 0.5 * r0.max(0.2));
-    let mut p = [cx, cy, com.peak, r0.max(0.3), b0];
+    // The centre of mass (hot pixels cleaned) is a close enough start.
+    let mut p = [com.cx, com.cy, com.peak, r0.max(0.3), b0];
     let mut lambda = 1e-3;
     let mut iterations = 1;
     let mut masked = 0u32;
@@ -853,17 +865,26 @@ fn fit(
                 lambda *= 10.0;
                 continue;
             }
+            let step = delta[0] * delta[0] + delta[1] * delta[1];
+            if step < 1e-10 {
+                // The centre would move less than 10⁻⁵ px (200 times below the noise of a
+                // bright spot): converged. Closer to the minimum χ² differences are rounding
+                // and the tabulated profile's kinks, and steps would be refused at random.
+                converged = true;
+                accepted = true;
+                break;
+            }
             iterations += 1;
             let at_q = evaluate(win, &q, Some(weights), spare);
             if at_q.chi2_old_weights <= at_p.chi2 {
-                let step = delta[0] * delta[0] + delta[1] * delta[1];
+                let gain = at_p.chi2 - at_q.chi2_old_weights;
                 p = q;
                 at_p = at_q;
                 weights[..spare.len()].copy_from_slice(spare);
                 lambda = (lambda * 0.1).max(1e-7);
                 accepted = true;
-                // Converged when the centre moved less than 10⁻⁶ px.
-                converged = step < 1e-12;
+                // Converged when the centre moved less than 10⁻⁵ px, or χ² stopped decreasing.
+                converged = step < 1e-10 || gain <= 1e-9 * at_p.chi2;
                 break;
             }
             lambda *= 10.0;

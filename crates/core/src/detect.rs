@@ -591,7 +591,10 @@ impl RunBuilder<'_> {
         while x < w {
             // Skip whole chunks with no pixel above threshold (most of a lit row).
             const CHUNK: usize = 32;
-            if x % CHUNK == 0 && x + CHUNK <= w && row[x..x + CHUNK].iter().all(|&v| !(v > thr)) {
+            if x.is_multiple_of(CHUNK)
+                && x + CHUNK <= w
+                && row[x..x + CHUNK].iter().all(|&v| !(v > thr))
+            {
                 x += CHUNK;
                 continue;
             }

@@ -11,6 +11,14 @@
 //! - [`centroid`]: three centroid estimators with 1σ and flags;
 //! - [`Flags`]: the status bits; nothing is measured silently.
 //!
+//! # Features
+//!
+//! - `libm` (default): the float backend, the only one, used on the host too so that host and
+//!   flight answers are bit-identical.
+//! - `alloc` (default): `FrameMeasurer`, owned reusable buffers for host programs. A flight
+//!   build turns default features off (`--no-default-features --features libm`) and passes its
+//!   own buffers to [`measure_frame`]; nothing in the core allocates then.
+//!
 //! # Conventions
 //!
 //! SI units and radians inside; degrees only in the `*_deg` helpers. Pixel coordinates are
@@ -66,7 +74,12 @@
 // `!(x > 0.0)` is written on purpose throughout: it is true for NaN, which `x <= 0.0` is not.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+#[cfg(feature = "alloc")]
+extern crate alloc;
+
 mod math;
+#[cfg(feature = "alloc")]
+mod owned;
 
 pub mod centroid;
 pub mod detect;
@@ -83,6 +96,8 @@ pub use flags::Flags;
 pub use frames::{Detector, Sensor, SunAngles, SunVector};
 pub use image::{Binning, ImageError, ImageView, Pixel, Placement};
 pub use model::{FocalPlanePoint, PinholeGeometry, PixelGrid, ZenithModel};
+#[cfg(feature = "alloc")]
+pub use owned::FrameMeasurer;
 
 /// Summary of one frame measured by [`measure_frame`].
 #[derive(Debug, Clone, Copy, PartialEq)]

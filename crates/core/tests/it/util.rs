@@ -1,36 +1,16 @@
 //! Helpers: owned scratch buffers and synthetic spot frames.
 
 use sunline_core::{
-    Centroid, Centroider, Detection, FrameReport, ImageView, Pixel, Run, Scratch, ScratchSizes,
-    SpotFinder, measure_frame,
+    Centroid, Centroider, FrameMeasurer, FrameReport, ImageView, Pixel, SpotFinder,
 };
 use sunline_sim::SpotRenderer;
 
-/// Owned scratch for `measure_frame`.
-pub struct Buffers {
-    sum: Vec<u32>,
-    count: Vec<u32>,
-    level: Vec<f64>,
-    samples: Vec<f64>,
-    runs: Vec<Run>,
-    regions: Vec<Detection>,
-    work: Vec<f64>,
-    pub out: Vec<Option<Centroid>>,
-}
+/// `FrameMeasurer` with the unwrap tests want.
+pub struct Buffers(FrameMeasurer);
 
 impl Buffers {
-    pub fn new(width: usize) -> Self {
-        let n = ScratchSizes::for_width(width);
-        Self {
-            sum: vec![0; n.columns],
-            count: vec![0; n.columns],
-            level: vec![0.0; n.columns],
-            samples: vec![0.0; n.samples],
-            runs: vec![Run::default(); 4096],
-            regions: vec![Detection::default(); 256],
-            work: vec![0.0; 16384],
-            out: vec![None; 128],
-        }
+    pub fn new(_width: usize) -> Self {
+        Self(FrameMeasurer::new())
     }
 
     pub fn measure<P: Pixel>(
@@ -39,19 +19,12 @@ impl Buffers {
         finder: &SpotFinder,
         c: &Centroider,
     ) -> FrameReport {
-        let mut scratch = Scratch {
-            column_sum: &mut self.sum,
-            column_count: &mut self.count,
-            column_level: &mut self.level,
-            samples: &mut self.samples,
-            runs: &mut self.runs,
-            regions: &mut self.regions,
-        };
-        measure_frame(img, finder, c, &mut scratch, &mut self.work, &mut self.out).unwrap()
+        self.0.measure(img, finder, c).unwrap()
     }
 
     pub fn spots(&self, r: &FrameReport) -> Vec<Centroid> {
-        self.out[..r.written].iter().map(|c| c.unwrap()).collect()
+        assert_eq!(self.0.spots().len(), r.written);
+        self.0.spots().to_vec()
     }
 }
 
