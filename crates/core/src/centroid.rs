@@ -460,6 +460,10 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
             // Outside the window (which holds the whole spot and a margin) the reflection
             // sees background: 0.
             let er = bilinear(win.raw, win.w, win.h, rx, ry).unwrap_or(0.0);
+            let excess = e - er - 0.35 * e.max(er);
+            if excess <= 0.0 {
+                continue; // within the relative tolerance: no square root needed
+            }
             let tol = 6.0 * math::sqrt(win.var(e) + win.var(er)) + 0.35 * e.max(er);
             let ratio = (e - er) / tol;
             if ratio > worst.0 {

@@ -593,7 +593,9 @@ impl RunBuilder<'_> {
             const CHUNK: usize = 32;
             if x.is_multiple_of(CHUNK)
                 && x + CHUNK <= w
-                && row[x..x + CHUNK].iter().all(|&v| !(v > thr))
+                && !row[x..x + CHUNK]
+                    .iter()
+                    .fold(false, |any, &v| any | (v > thr))
             {
                 x += CHUNK;
                 continue;
