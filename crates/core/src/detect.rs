@@ -3,10 +3,11 @@
 //!
 //! # Algorithm
 //!
-//! 1. **First guess** of the background level and noise from a grid of at most 32 × 32
-//!    samples: median and 1.4826 × MAD. Robust while fewer than about half the samples
-//!    are lit, so neither one spot nor a hundred move it.
-//! 2. **One streaming pass** over the image. Each pixel at or below the threshold
+//! 1. **First guess** of the background level and noise from a grid of at most 16 × 16
+//!    samples (staggered row to row, so that periodic column patterns are sampled): median and
+//!    1.4826 × MAD. Robust while fewer than about half the samples are lit, so neither one spot
+//!    nor a hundred move it. It sets the threshold only.
+//! 2. **One streaming pass** over the image, two rows at a time. Each pixel at or below the threshold
 //!    `level + k·σ` is added to its column's sum (the per-column background); pixels above
 //!    it form runs, and runs that touch (8-connected) across consecutive rows are joined
 //!    by union–find into regions. A row with no pixel above threshold costs only the

@@ -25,7 +25,9 @@ flags! {
     MULTIPLE_SPOTS = 1, "multiple_spots";
     /// Frame: fewer spots than expected (but at least one) were found.
     MISSING_SPOTS = 2, "missing_spots";
-    /// Frame: the region or spot buffers were full; some candidates were not examined.
+    /// Frame: the run, region or output buffers were full and some candidates were not
+    /// examined. Spot: the work memory was too small for the spot's window, which was cut
+    /// around the peak.
     TRUNCATED = 3, "truncated";
     /// Spot: at least one pixel is at or above the saturation level.
     SATURATED = 4, "saturated";

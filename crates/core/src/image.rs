@@ -140,62 +140,45 @@ macro_rules! int_pixel {
 int_pixel!(u8);
 int_pixel!(u16);
 
-impl Pixel for f32 {
-    const FULL_SCALE: f64 = f64::INFINITY;
-    #[inline]
-    fn to_f64(self) -> f64 {
-        f64::from(self)
-    }
-    #[inline]
-    #[allow(clippy::cast_possible_truncation)]
-    fn threshold_below(t: f64) -> Self {
-        // Round towards −∞ so that p > t ⇒ p > threshold, and p > threshold with p an f32
-        // ⇒ p ≥ next f32 above threshold ≥ t. Equality at t itself is negligible for noise
-        // thresholds.
-        let f = t as f32;
-        if f64::from(f) > t { f.next_down() } else { f }
-    }
-    const INTEGER: bool = false;
-    #[inline]
-    fn accumulate_row(
-        row: &[Self],
-        thr: Self,
-        _partial: &mut [u32],
-        total: &mut [f64],
-        counts: &mut [u32],
-    ) -> bool {
-        accumulate_float(row, thr, total, counts) < row.len()
-    }
-    fn rows_per_flush(_thr: Self) -> usize {
-        usize::MAX
-    }
+macro_rules! float_pixel {
+    ($t:ty, $threshold:expr) => {
+        impl Pixel for $t {
+            const FULL_SCALE: f64 = f64::INFINITY;
+            const INTEGER: bool = false;
+            #[inline]
+            fn to_f64(self) -> f64 {
+                f64::from(self)
+            }
+            #[inline]
+            fn threshold_below(t: f64) -> Self {
+                $threshold(t)
+            }
+            #[inline]
+            fn accumulate_row(
+                row: &[Self],
+                thr: Self,
+                _partial: &mut [u32],
+                total: &mut [f64],
+                counts: &mut [u32],
+            ) -> bool {
+                accumulate_float(row, thr, total, counts) < row.len()
+            }
+            fn rows_per_flush(_thr: Self) -> usize {
+                usize::MAX
+            }
+        }
+    };
 }
 
-impl Pixel for f64 {
-    const FULL_SCALE: f64 = f64::INFINITY;
-    #[inline]
-    fn to_f64(self) -> f64 {
-        self
-    }
-    #[inline]
-    fn threshold_below(t: f64) -> Self {
-        t
-    }
-    const INTEGER: bool = false;
-    #[inline]
-    fn accumulate_row(
-        row: &[Self],
-        thr: Self,
-        _partial: &mut [u32],
-        total: &mut [f64],
-        counts: &mut [u32],
-    ) -> bool {
-        accumulate_float(row, thr, total, counts) < row.len()
-    }
-    fn rows_per_flush(_thr: Self) -> usize {
-        usize::MAX
-    }
+// f32: round towards −∞, so that p > t ⇒ p > threshold, and p > threshold (an f32) ⇒
+// p ≥ the next f32 above it ≥ t; equality at t itself does not matter for noise thresholds.
+#[allow(clippy::cast_possible_truncation)]
+fn f32_below(t: f64) -> f32 {
+    let f = t as f32;
+    if f64::from(f) > t { f.next_down() } else { f }
 }
+float_pixel!(f32, f32_below);
+float_pixel!(f64, core::convert::identity);
 
 /// Float rows: NaN and ±∞ pixels are never background (and never above threshold either).
 fn accumulate_float<P: Pixel>(row: &[P], thr: P, total: &mut [f64], counts: &mut [u32]) -> usize {

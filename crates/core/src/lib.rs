@@ -67,6 +67,12 @@
 //!   local signal are not distinguishable from the spot and are not removed; their effect on
 //!   the centroid is bounded by their excess times their distance from the centre over the flux.
 //! - Without a conversion gain the 1σ estimates count the background noise only.
+//! - A spot less than about 3 px across above half peak (e.g. a small hole read out 4× binned)
+//!   is flagged `unresolved`: every centroid of it has a sub-pixel-phase bias (for the
+//!   benchmark spot binned 4×, up to 0.03 binned px), the fit is not attempted and hot pixels
+//!   cannot be told from it.
+//! - The spot finder's speed is one pass over the frame plus ~2 µs per spot for `com`; the
+//!   profile fit costs some 50–100 µs per spot (see the crate's benchmark).
 
 #![no_std]
 #![deny(unsafe_code)]
