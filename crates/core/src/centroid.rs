@@ -99,7 +99,7 @@ impl Default for CentroidConfig {
     fn default() -> Self {
         Self {
             method: Method::Fit,
-            margin_px: 3,
+            margin_px: 2,
             com_sigma: 3.0,
             gain_e_per_dn: None,
             saturation: None,
@@ -377,19 +377,30 @@ struct Com {
 }
 
 fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
+    let peak = win.clean.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let half = 0.5 * peak;
+    // One pass: the variance of the centre, Σ (x − c)²·v, from the moments Σ v, Σ x·v, Σ x²·v.
     let (mut s, mut sx, mut sy, mut fw) = (0.0, 0.0, 0.0, 0.0);
-    let mut npix = 0u32;
-    let mut peak = f64::NEG_INFINITY;
+    let (mut v0, mut vx1, mut vx2, mut vy1, mut vy2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut npix, mut n_half) = (0u32, 0u32);
     for j in 0..win.h {
-        for i in 0..win.w {
-            let e = win.clean[j * win.w + i];
+        let y = j as f64;
+        let row = &win.clean[j * win.w..(j + 1) * win.w];
+        for (i, &e) in row.iter().enumerate() {
             fw += e;
-            peak = peak.max(e);
+            n_half += u32::from(e > half);
             if e > t {
+                let x = i as f64;
+                let v = win.var(e);
                 s += e;
-                sx += e * i as f64;
-                sy += e * j as f64;
+                sx += e * x;
+                sy += e * y;
                 npix += 1;
+                v0 += v;
+                vx1 += x * v;
+                vx2 += x * x * v;
+                vy1 += y * v;
+                vy2 += y * y * v;
             }
         }
     }
@@ -398,23 +409,8 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
     } else {
         ((win.w as f64 - 1.0) / 2.0, (win.h as f64 - 1.0) / 2.0)
     };
-    let (mut vx, mut vy, mut vf) = (0.0, 0.0, 0.0);
-    let mut n_half = 0u32;
-    for j in 0..win.h {
-        for i in 0..win.w {
-            let e = win.clean[j * win.w + i];
-            if e > t {
-                let v = win.var(e);
-                let (dx, dy) = (i as f64 - cx, j as f64 - cy);
-                vx += dx * dx * v;
-                vy += dy * dy * v;
-                vf += v;
-            }
-            if e > 0.5 * peak {
-                n_half += 1;
-            }
-        }
-    }
+    let vx = (vx2 - 2.0 * cx * vx1 + cx * cx * v0).max(0.0);
+    let vy = (vy2 - 2.0 * cy * vy1 + cy * cy * v0).max(0.0);
     Com {
         cx,
         cy,
@@ -422,7 +418,7 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
         sy: math::sqrt(vy) / s,
         npix,
         flux_window: fw,
-        snr: if vf > 0.0 { s / math::sqrt(vf) } else { 0.0 },
+        snr: if v0 > 0.0 { s / math::sqrt(v0) } else { 0.0 },
         n_half,
         peak,
     }
@@ -433,8 +429,9 @@ fn bilinear(v: &[f64], w: usize, h: usize, x: f64, y: f64) -> Option<f64> {
     if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64) {
         return None;
     }
+    // x, y ≥ 0 here, so truncation is the floor.
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-    let (i, j) = (math::floor(x) as usize, math::floor(y) as usize);
+    let (i, j) = (x as usize, y as usize);
     let (i1, j1) = ((i + 1).min(w - 1), (j + 1).min(h - 1));
     let (fx, fy) = (x - i as f64, y - j as f64);
     let a = v[j * w + i] * (1.0 - fx) + v[j * w + i1] * fx;
