@@ -590,8 +590,9 @@ impl RunBuilder<'_> {
         let start = self.n;
         let mut x = 0usize;
         while x < w {
-            // Skip whole chunks with no pixel above threshold (most of a lit row).
-            const CHUNK: usize = 32;
+            // Skip whole chunks with no pixel above threshold (most of a lit row); 16 pixels
+            // is one vector of u16, and leaves few pixels to scan one by one beside a spot.
+            const CHUNK: usize = 16;
             if x.is_multiple_of(CHUNK)
                 && x + CHUNK <= w
                 && !row[x..x + CHUNK]

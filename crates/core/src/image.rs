@@ -63,6 +63,12 @@ pub trait Pixel: Copy + PartialOrd + Send + Sync + 'static + sealed::Sealed {
     /// How many rows `accumulate_row` may add into `partial` before it must be flushed.
     #[doc(hidden)]
     fn rows_per_flush(thr: Self) -> usize;
+    /// Whether some pixel of `chunk` is above `thr` (without early exit, so it vectorises).
+    #[doc(hidden)]
+    #[inline]
+    fn any_above(chunk: &[Self], thr: Self) -> bool {
+        chunk.iter().fold(false, |any, &v| any | (v > thr))
+    }
 }
 
 mod sealed {
@@ -128,6 +134,10 @@ macro_rules! int_pixel {
                     mb = mb.max(vb);
                 }
                 (ma > thr, mb > thr)
+            }
+            #[inline]
+            fn any_above(chunk: &[Self], thr: Self) -> bool {
+                chunk.iter().copied().fold(0, <$t>::max) > thr
             }
             #[inline]
             fn rows_per_flush(_thr: Self) -> usize {
