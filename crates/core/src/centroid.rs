@@ -424,39 +424,45 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
     }
 }
 
-/// Bilinear interpolation of `v` at window position `(x, y)`; `None` outside.
-fn bilinear(v: &[f64], w: usize, h: usize, x: f64, y: f64) -> Option<f64> {
-    if !(x >= 0.0 && y >= 0.0 && x <= (w - 1) as f64 && y <= (h - 1) as f64) {
-        return None;
-    }
-    // x, y ≥ 0 here, so truncation is the floor.
-    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-    let (i, j) = (x as usize, y as usize);
-    let (i1, j1) = ((i + 1).min(w - 1), (j + 1).min(h - 1));
-    let (fx, fy) = (x - i as f64, y - j as f64);
-    let a = v[j * w + i] * (1.0 - fx) + v[j * w + i1] * fx;
-    let b = v[j1 * w + i] * (1.0 - fx) + v[j1 * w + i1] * fx;
-    Some(a * (1.0 - fy) + b * fy)
-}
-
 /// Finds the pixel that is brightest beyond tolerance compared with its reflection through
 /// `(cx, cy)`, and replaces it by the reflection's value. One pixel per call: a hot pixel
 /// pulls the centre, and at a pulled centre the spot's own edge looks asymmetric, so the
 /// worst offender goes first and the centre is recomputed before the next test. Returns
 /// whether a pixel was replaced.
 fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
+    // The reflection of pixel (i, j) is (2cx − i, 2cy − j): every pixel's reflection has the
+    // same fractional part, so the bilinear weights are computed once, and the interpolation
+    // cell of pixel (i, j) starts at (ix − i, iy − j).
+    let (bx, by) = (2.0 * cx, 2.0 * cy);
+    if !(bx >= 0.0 && by >= 0.0) {
+        return false; // the centre is inside the window; NaN or negative is a caller's bug
+    }
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // bx, by ≥ 0
+    let (ix, iy) = (bx as usize, by as usize);
+    let (fx, fy) = (bx - ix as f64, by - iy as f64);
+    let (w, h) = (win.w, win.h);
     let mut worst = (1.0, usize::MAX, 0.0);
-    for j in 0..win.h {
-        for i in 0..win.w {
-            let k = j * win.w + i;
+    for j in 0..h {
+        // Reflection row: 0 ≤ iy − j + fy ≤ h − 1, else background.
+        let rj = iy.checked_sub(j).filter(|&r| r < h);
+        for i in 0..w {
+            let k = j * w + i;
             let e = win.raw[k];
             if e <= t || win.status[k] == HOT {
                 continue;
             }
-            let (rx, ry) = (2.0 * cx - i as f64, 2.0 * cy - j as f64);
             // Outside the window (which holds the whole spot and a margin) the reflection
             // sees background: 0.
-            let er = bilinear(win.raw, win.w, win.h, rx, ry).unwrap_or(0.0);
+            let er = match (rj, ix.checked_sub(i).filter(|&r| r < w)) {
+                (Some(r), Some(c)) if (r + 1 < h || fy == 0.0) && (c + 1 < w || fx == 0.0) => {
+                    let (r1, c1) = ((r + 1).min(h - 1), (c + 1).min(w - 1));
+                    let v = &win.raw;
+                    let a = v[r * w + c] * (1.0 - fx) + v[r * w + c1] * fx;
+                    let b = v[r1 * w + c] * (1.0 - fx) + v[r1 * w + c1] * fx;
+                    a * (1.0 - fy) + b * fy
+                }
+                _ => 0.0,
+            };
             let excess = e - er - 0.35 * e.max(er);
             if excess <= 0.0 {
                 continue; // within the relative tolerance: no square root needed
