@@ -21,6 +21,16 @@ fn main() {
         saturation: Some(4095.0),
         ..Default::default()
     });
+    // The yardstick: one streaming pass over the frame (a plain sum), timed the same way.
+    let mut tr: Vec<f64> = (0..3000)
+        .map(|_| {
+            let t = Instant::now();
+            std::hint::black_box(std::hint::black_box(&px).iter().map(|&p| u32::from(p)).sum::<u32>());
+            t.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    tr.sort_by(f64::total_cmp);
+    println!("reference one pass: min {:.1} med {:.1} µs", tr[0], tr[tr.len() / 2]);
     for method in [Method::Com, Method::Iwc, Method::Fit] {
         let cen = Centroider::new(CentroidConfig {
             method,

@@ -595,8 +595,13 @@ struct FitResult {
 
 const NP: usize = 5; // x, y, A (plateau level, DN), R (hole image radius, px), b (sun radius, px)
 
-/// Table points across the spot's edge.
-const TABLE: usize = 128;
+/// A centre step below this (px) ends the fit: it is taken without another evaluation.
+/// 1/20 of the Cramér–Rao bound of the benchmark's bright spot (its variance adds 0.25 %);
+/// Gauss–Newton converges quadratically here, so what remains after it is of order 10⁻⁸ px.
+const FINAL_STEP_PX: f64 = 1e-4;
+
+/// Intervals of the profile table across the spot's edge.
+const TABLE: usize = 32;
 /// Sub-samples per pixel axis on the edge (Gauss–Legendre). The edge profile has kinks at
 /// `d = R ± b`, so more than the 3 points a smooth function would need.
 const GL_N: usize = 5;
@@ -607,21 +612,41 @@ const GL_NODES: [(f64, f64); GL_N] = [
     (0.269_234_655_052_841_4, 0.239_314_335_249_683_2),
     (0.453_089_922_969_332_2, 0.118_463_442_528_094_5),
 ];
-/// Half the diagonal of a pixel: a pixel whose centre is farther than this from the edge
-/// zone lies wholly on one side of it.
-const HALF_DIAGONAL: f64 = core::f64::consts::FRAC_1_SQRT_2;
+/// The products of the weights, `GL_WEIGHTS[j][i] = w_j · w_i`.
+const GL_WEIGHTS: [[f64; GL_N]; GL_N] = {
+    let mut w = [[0.0; GL_N]; GL_N];
+    let mut j = 0;
+    while j < GL_N {
+        let mut i = 0;
+        while i < GL_N {
+            w[j][i] = GL_NODES[j].1 * GL_NODES[i].1;
+            i += 1;
+        }
+        j += 1;
+    }
+    w
+};
 
 /// The pinhole spot's radial profile: a disk of radius `R` (the hole) convolved with a disk
 /// of radius `b` (the sun through the hole), normalised so that the fully lit plateau is 1.
-/// `g(d) = lens(R, b, d) / (π b²)`, tabulated with its derivatives over the edge zone
-/// `|R − b| ≤ d ≤ R + b`.
+/// `g(d) = lens(R, b, d) / (π b²)` over the edge zone `|R − b| ≤ d ≤ R + b`, tabulated as a
+/// function of `s = d²` (no square root per sample, and `∂g/∂x = −2 (x_s − x) ∂g/∂s`).
+///
+/// `g` is a cubic Hermite interpolant of the exact values and slopes at the nodes, so its
+/// slope (the centre's Jacobian) is the derivative of the same function the fit evaluates:
+/// Gauss–Newton then stops at the minimum of that function, not near it. With 32 intervals
+/// its error is below 10⁻⁴ of the plateau; the table that it replaced, linear with 128
+/// points, cost four times as many `atan2` pairs per pass. `∂g/∂R` and `∂g/∂b` (which steer
+/// the step, not where it stops) are interpolated linearly.
 struct Profile {
     r: f64,
     b: f64,
     d0: f64,
-    step: f64,
-    /// g, ∂g/∂d, ∂g/∂R, ∂g/∂b at the table points.
-    t: [[f64; 4]; TABLE + 1],
+    s0: f64,
+    inv_step: f64,
+    /// Per interval: `g = c0 + t (c1 + t (c2 + t c3))` for `t ∈ [0, 1)`, then
+    /// `∂g/∂R` and `∂g/∂b` at its start and their increments over it.
+    t: [[f64; 8]; TABLE],
     /// Values inside the zone (d < |R − b|): g, ∂g/∂R, ∂g/∂b.
     inner: [f64; 3],
 }
@@ -630,7 +655,8 @@ impl Profile {
     fn new(r: f64, b: f64) -> Self {
         let pi = core::f64::consts::PI;
         let d0 = math::abs(r - b);
-        let step = (r + b - d0) / TABLE as f64;
+        let (s0, s1) = (d0 * d0, (r + b) * (r + b));
+        let step = (s1 - s0) / TABLE as f64;
         let pb2 = pi * b * b;
         let inner = if r >= b {
             [1.0, 0.0, 0.0]
@@ -642,49 +668,72 @@ impl Profile {
                 -2.0 * r * r / (b * b * b),
             ]
         };
-        let mut t = [[0.0; 4]; TABLE + 1];
-        for (k, row) in t.iter_mut().enumerate() {
-            let d = d0 + step * k as f64;
+        // Node k: [g, Δ·∂g/∂s, ∂g/∂R, ∂g/∂b]; the end points exactly at the plateau and zero.
+        let node = |k: usize| -> [f64; 4] {
+            if k == 0 {
+                return [inner[0], 0.0, inner[1], inner[2]];
+            }
+            if k == TABLE {
+                return [0.0; 4];
+            }
+            let d = math::sqrt(s0 + step * k as f64);
             let (area, dd, dr, db) = lens(r, b, d);
-            *row = [
+            // ∂g/∂s = (∂g/∂d) / (2d)
+            [
                 area / pb2,
-                dd / pb2,
+                step * dd / (pb2 * 2.0 * d),
                 dr / pb2,
                 db / pb2 - 2.0 * area / (pb2 * b),
+            ]
+        };
+        let mut t = [[0.0; 8]; TABLE];
+        let mut lo = node(0);
+        for (k, row) in t.iter_mut().enumerate() {
+            let hi = node(k + 1);
+            let (g0, m0, g1, m1) = (lo[0], lo[1], hi[0], hi[1]);
+            *row = [
+                g0,
+                m0,
+                3.0 * (g1 - g0) - 2.0 * m0 - m1,
+                2.0 * (g0 - g1) + m0 + m1,
+                lo[2],
+                hi[2] - lo[2],
+                lo[3],
+                hi[3] - lo[3],
             ];
+            lo = hi;
         }
-        // End points exactly at the plateau and at zero.
-        t[0] = [inner[0], 0.0, inner[1], inner[2]];
-        t[TABLE] = [0.0; 4];
         Self {
             r,
             b,
             d0,
-            step,
+            s0,
+            inv_step: 1.0 / step,
             t,
             inner,
         }
     }
 
-    /// `[g, ∂g/∂d, ∂g/∂R, ∂g/∂b]` at distance `d` (linear interpolation in the table).
+    /// `[g, ∂g/∂s, ∂g/∂R, ∂g/∂b]` at `s = d²`.
     #[inline]
-    fn at(&self, d: f64) -> [f64; 4] {
-        let u = (d - self.d0) / self.step;
+    fn at(&self, s: f64) -> [f64; 4] {
+        let u = (s - self.s0) * self.inv_step;
         if u <= 0.0 {
             return [self.inner[0], 0.0, self.inner[1], self.inner[2]];
         }
         if u >= TABLE as f64 {
             return [0.0; 4];
         }
+        // 0 < u < TABLE; through i32, one instruction (an f64 → usize cast is many on x86-64).
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-        let k = u as usize; // 0 ≤ u < TABLE
+        let k = u as i32 as usize;
         let f = u - k as f64;
-        let (a, c) = (&self.t[k], &self.t[k + 1]);
+        let c = &self.t[k];
         [
-            a[0] + f * (c[0] - a[0]),
-            a[1] + f * (c[1] - a[1]),
-            a[2] + f * (c[2] - a[2]),
-            a[3] + f * (c[3] - a[3]),
+            c[0] + f * (c[1] + f * (c[2] + f * c[3])),
+            (c[1] + f * (2.0 * c[2] + f * 3.0 * c[3])) * self.inv_step,
+            c[4] + f * c[5],
+            c[6] + f * c[7],
         ]
     }
 }
@@ -704,58 +753,72 @@ fn lens(r: f64, b: f64, d: f64) -> (f64, f64, f64, f64) {
             (pi * r * r, 0.0, 2.0 * pi * r, 0.0)
         };
     }
-    let cr = ((d * d + r * r - b * b) / (2.0 * d * r)).clamp(-1.0, 1.0);
-    let cb = ((d * d + b * b - r * r) / (2.0 * d * b)).clamp(-1.0, 1.0);
-    let (tr, tb) = (math::acos(cr), math::acos(cb));
+    // K is four times the area of the triangle (d, r, b): sin θ_r = K / (2dr) and
+    // cos θ_r = (d² + r² − b²) / (2dr), so θ_r = atan2(K, d² + r² − b²) (and likewise θ_b),
+    // exact at the tangent points where acos of a rounded cosine is not.
     let k = math::sqrt(((-d + r + b) * (d + r - b) * (d - r + b) * (d + r + b)).max(0.0));
+    let tr = math::atan2(k, d * d + r * r - b * b);
+    let tb = math::atan2(k, d * d + b * b - r * r);
     let area = r * r * tr + b * b * tb - 0.5 * k;
     (area, -k / d, 2.0 * r * tr, 2.0 * b * tb)
 }
 
-/// The model of pixel `(i, j)` (mean over its area) and, if asked, its gradient with respect
-/// to `[x, y, A, R, b]`.
+/// Which parameters a pixel's model depends on.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Zone {
+    /// Wholly outside the spot: the model is 0, and so is its gradient.
+    Dark,
+    /// Wholly on the plateau: the gradient is 0 for `x` and `y`.
+    Plateau,
+    /// On the edge: every parameter.
+    Edge,
+}
+
+/// The model of pixel `(i, j)` (mean over its area), its gradient with respect to
+/// `[x, y, A, R, b]` (written into `grad`), and which of them can be non-zero.
 #[inline]
-fn pixel_model(p: &[f64; NP], prof: &Profile, i: f64, j: f64, grad: Option<&mut [f64; NP]>) -> f64 {
+fn pixel_model(p: &[f64; NP], prof: &Profile, i: f64, j: f64, grad: &mut [f64; NP]) -> (f64, Zone) {
     let (dx, dy) = (i - p[0], j - p[1]);
-    let rho = math::sqrt(dx * dx + dy * dy);
     let a = p[2];
-    let inner_edge = prof.d0 - HALF_DIAGONAL;
-    let outer_edge = prof.r + prof.b + HALF_DIAGONAL;
-    if rho >= outer_edge {
-        if let Some(d) = grad {
-            *d = [0.0; NP];
-        }
-        return 0.0;
+    // The pixel's nearest and farthest points from the centre (squared) decide its zone.
+    let (ax, ay) = (math::abs(dx), math::abs(dy));
+    let (nx, ny) = ((ax - 0.5).max(0.0), (ay - 0.5).max(0.0));
+    let (fx, fy) = (ax + 0.5, ay + 0.5);
+    let outer = prof.r + prof.b;
+    if nx * nx + ny * ny >= outer * outer {
+        *grad = [0.0; NP];
+        return (0.0, Zone::Dark);
     }
-    if rho <= inner_edge {
+    if fx * fx + fy * fy <= prof.d0 * prof.d0 {
         let g = prof.inner;
-        if let Some(d) = grad {
-            *d = [0.0, 0.0, g[0], a * g[1], a * g[2]];
-        }
-        return a * g[0];
+        *grad = [0.0, 0.0, g[0], a * g[1], a * g[2]];
+        return (a * g[0], Zone::Plateau);
     }
+    // acc: Σw·g, Σw·∂g/∂s·s_x, Σw·∂g/∂s·s_y, Σw·∂g/∂R, Σw·∂g/∂b
     let mut acc = [0.0; NP];
-    for (oy, wy) in GL_NODES {
+    for (&(oy, _), wrow) in GL_NODES.iter().zip(&GL_WEIGHTS) {
         let sy = dy + oy;
-        for (ox, wx) in GL_NODES {
+        let sy2 = sy * sy;
+        for (&(ox, _), &w) in GL_NODES.iter().zip(wrow) {
             let sx = dx + ox;
-            let d = math::sqrt(sx * sx + sy * sy);
-            let w = wx * wy;
-            let g = prof.at(d);
-            acc[2] += w * g[0];
-            if d > 1e-12 {
-                // ∂d/∂x = −sx/d
-                acc[0] -= w * g[1] * sx / d;
-                acc[1] -= w * g[1] * sy / d;
-            }
+            let g = prof.at(sx * sx + sy2);
+            acc[0] += w * g[0];
+            let wgs = w * g[1];
+            acc[1] += wgs * sx;
+            acc[2] += wgs * sy;
             acc[3] += w * g[2];
             acc[4] += w * g[3];
         }
     }
-    if let Some(d) = grad {
-        *d = [a * acc[0], a * acc[1], acc[2], a * acc[3], a * acc[4]];
-    }
-    a * acc[2]
+    // ∂s/∂x = −2 s_x
+    *grad = [
+        -2.0 * a * acc[1],
+        -2.0 * a * acc[2],
+        acc[0],
+        a * acc[3],
+        a * acc[4],
+    ];
+    (a * acc[0], Zone::Edge)
 }
 
 /// One pass of the fit over the window at parameters `p`: the weighted chi² with the weights
@@ -793,7 +856,7 @@ fn evaluate(
                 continue;
             }
             let mut d = [0.0; NP];
-            let m = pixel_model(p, &prof, i as f64, j as f64, Some(&mut d));
+            let (m, zone) = pixel_model(p, &prof, i as f64, j as f64, &mut d);
             let r = win.raw[k] - m;
             let wgt = 1.0 / win.var(m);
             new_weights[k] = wgt;
@@ -807,10 +870,16 @@ fn evaluate(
             if z > 8.0 && r > 0.1 * p[2] && z > out.worst.0 {
                 out.worst = (z, k);
             }
-            for a in 0..NP {
+            // Only the parameters the pixel depends on (most pixels are dark or plateau).
+            let first = match zone {
+                Zone::Dark => continue,
+                Zone::Plateau => 2,
+                Zone::Edge => 0,
+            };
+            for a in first..NP {
                 let da = d[a] * wgt;
                 out.jtr[a] += da * r;
-                for b in 0..=a {
+                for b in first..=a {
                     out.jtj[a][b] += da * d[b];
                 }
             }
@@ -838,7 +907,16 @@ fn fit(
         return None;
     }
     // Start: plateau at the peak, hole radius from the area above half the peak.
-    let r0 = math::sqrt(f64::from(com.n_half.max(1)) / core::f64::consts::PI);
+    // The model's flux is A·πR² whatever the sun's blur, so the window's flux and the peak
+    // give R far closer than a pixel count does (the area above half the peak, the fallback);
+    // with the shape this close, the centre converges in one or two steps.
+    let pi = core::f64::consts::PI;
+    let r_flux = math::sqrt(com.flux_window / (pi * com.peak));
+    let r0 = if r_flux.is_finite() && r_flux > 0.0 {
+        r_flux
+    } else {
+        math::sqrt(f64::from(com.n_half.max(1)) / pi)
+    };
     let b0 = sun_radius_px.clamp(0.05, 0.5 * r0.max(0.2));
     // The centre of mass (hot pixels cleaned) is a close enough start.
     let mut p = [com.cx, com.cy, com.peak, r0.max(0.3), b0];
@@ -873,10 +951,12 @@ fn fit(
                 continue;
             }
             let step = delta[0] * delta[0] + delta[1] * delta[1];
-            if step < 1e-10 {
-                // The centre would move less than 10⁻⁵ px (200 times below the noise of a
-                // bright spot): converged. Closer to the minimum χ² differences are rounding
-                // and the tabulated profile's kinks, and steps would be refused at random.
+            if step < FINAL_STEP_PX * FINAL_STEP_PX {
+                // A step this small is the last Gauss–Newton step (the next would be of its
+                // square): take it without another pass over the window, and stop. Closer to
+                // the minimum χ² differences are rounding and the profile's kinks, and steps
+                // would be refused at random.
+                p = q;
                 converged = true;
                 accepted = true;
                 break;
@@ -890,8 +970,8 @@ fn fit(
                 weights[..spare.len()].copy_from_slice(spare);
                 lambda = (lambda * 0.1).max(1e-7);
                 accepted = true;
-                // Converged when the centre moved less than 10⁻⁵ px, or χ² stopped decreasing.
-                converged = step < 1e-10 || gain <= 1e-9 * at_p.chi2;
+                // Converged when χ² stopped decreasing.
+                converged = gain <= 1e-9 * at_p.chi2;
                 break;
             }
             lambda *= 10.0;
