@@ -25,12 +25,21 @@ fn main() {
     let mut tr: Vec<f64> = (0..3000)
         .map(|_| {
             let t = Instant::now();
-            std::hint::black_box(std::hint::black_box(&px).iter().map(|&p| u32::from(p)).sum::<u32>());
+            std::hint::black_box(
+                std::hint::black_box(&px)
+                    .iter()
+                    .map(|&p| u32::from(p))
+                    .sum::<u32>(),
+            );
             t.elapsed().as_secs_f64() * 1e6
         })
         .collect();
     tr.sort_by(f64::total_cmp);
-    println!("reference one pass: min {:.1} med {:.1} µs", tr[0], tr[tr.len() / 2]);
+    println!(
+        "reference one pass: min {:.1} med {:.1} µs",
+        tr[0],
+        tr[tr.len() / 2]
+    );
     for method in [Method::Com, Method::Iwc, Method::Fit] {
         let cen = Centroider::new(CentroidConfig {
             method,

@@ -32,6 +32,8 @@ use crate::image::{ImageView, Pixel};
 
 /// Samples per axis of the first background guess (a threshold needs no more).
 const SAMPLE_GRID: usize = 16;
+/// Rows summed into the column levels, at least (integer frames; every row if fewer).
+const BACKGROUND_ROWS: usize = 256;
 /// Samples per axis of the noise estimate about the column levels.
 const NOISE_GRID: usize = 32;
 
@@ -313,7 +315,14 @@ impl SpotFinder {
             prev_y: u32::MAX,
             full: false,
         };
+        // Integer frames sum one pair of rows in `pair_stride` into the column levels, so
+        // that at least BACKGROUND_ROWS rows are summed (all of them in a frame with fewer);
+        // the others are only tested against the threshold, which costs a third as much.
+        // A column level from 256 rows is within σ/16 of its truth; the benchmark's centroid
+        // RMS did not move in its third digit even at 128 rows (README, Benchmarks).
+        let pair_stride = (h / BACKGROUND_ROWS).max(1);
         let mut y = 0;
+        let mut summed_rows = 0usize;
         while y < h {
             if since_flush + 2 > flush_every {
                 flush(partial, totals);
@@ -321,19 +330,27 @@ impl SpotFinder {
             }
             if y + 1 < h {
                 let (a, b) = (image.row(y), image.row(y + 1));
-                let (lit_a, lit_b) = P::accumulate_rows(a, b, thr, partial, totals, counts);
+                // Integer frames: the column sums take every other pair of rows (below).
+                let summed = !P::INTEGER || (y / 2).is_multiple_of(pair_stride);
+                let (lit_a, lit_b) = if summed {
+                    summed_rows += 2;
+                    P::accumulate_rows(a, b, thr, partial, totals, counts)
+                } else {
+                    (P::any_above(a, thr), P::any_above(b, thr))
+                };
                 if lit_a {
-                    runs.scan::<P>(a, y, thr, partial, counts);
+                    runs.scan::<P>(a, y, thr, summed, partial, counts);
                 }
                 if lit_b {
-                    runs.scan::<P>(b, y + 1, thr, partial, counts);
+                    runs.scan::<P>(b, y + 1, thr, summed, partial, counts);
                 }
                 since_flush += 2;
                 y += 2;
             } else {
                 let a = image.row(y);
+                summed_rows += 1;
                 if P::accumulate_row(a, thr, partial, totals, counts) {
-                    runs.scan::<P>(a, y, thr, partial, counts);
+                    runs.scan::<P>(a, y, thr, true, partial, counts);
                 }
                 since_flush += 1;
                 y += 1;
@@ -342,7 +359,7 @@ impl SpotFinder {
         flush(partial, totals);
         if P::INTEGER {
             // `counts` held the excluded pixels; make it the background pixels.
-            let rows = to_u32(h);
+            let rows = to_u32(summed_rows);
             for c in counts.iter_mut() {
                 *c = rows - *c;
             }
@@ -582,6 +599,7 @@ impl RunBuilder<'_> {
         row: &[P],
         y: usize,
         thr: P,
+        summed: bool,
         partial: &mut [u32],
         counts: &mut [u32],
     ) {
@@ -605,7 +623,7 @@ impl RunBuilder<'_> {
             if row[x] > thr {
                 let x0 = x;
                 while x < w && row[x] > thr {
-                    if P::INTEGER {
+                    if P::INTEGER && summed {
                         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
                         let v = row[x].to_f64() as u32; // exact: an integer pixel
                         partial[x] -= v;

@@ -17,7 +17,8 @@ compile_error!("sunline-core needs a float backend: enable the `libm` feature");
 #[inline]
 pub(crate) fn sqrt(x: f64) -> f64 {
     #[cfg(target_arch = "x86_64")]
-    #[allow(unsafe_code)] // the crate's only `unsafe`; host builds only (never the flight target)
+    #[allow(unsafe_code)]
+    // the crate's only `unsafe`; host builds only (never the flight target)
     {
         use core::arch::x86_64::{_mm_cvtsd_f64, _mm_set_sd, _mm_sqrt_pd};
         // SAFETY: SSE2 is part of the x86-64 baseline, so these instructions exist on every

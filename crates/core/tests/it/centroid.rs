@@ -2,8 +2,8 @@
 //! each corner) × binning 1/2/4, all against the same golden spots; then the flags.
 
 use sunline_core::{
-    Binning, CentroidConfig, Centroider, FinderConfig, Flags, ImageView, Method, Pixel, Placement,
-    SpotFinder,
+    Binning, CentroidConfig, Centroider, Detection, FinderConfig, Flags, ImageView, Method, Pixel,
+    Placement, Run, Scratch, ScratchSizes, SpotFinder,
 };
 
 use crate::util::{Buffers, bin, frame, frame_scaled};
@@ -423,4 +423,48 @@ fn column_offsets_are_removed() {
         r.background_sigma,
         r0.background_sigma
     );
+}
+
+/// A tall frame: the column levels come from a subset of the rows (one pair in four here),
+/// spot pixels are taken out of them in the summed rows, and spots on the other rows are
+/// found all the same.
+#[test]
+fn column_levels_from_a_subset_of_rows() {
+    let (w, h) = (64usize, 1024usize);
+    // Spots on summed rows (0–1 of every 8) and on rows that are only tested.
+    let spots = [(20.3, 8.4, FLUX), (40.6, 300.5, FLUX), (12.2, 603.7, FLUX)];
+    let mut img = frame(w, h, BG, &spots, 1.0, 11);
+    let pattern = |x: usize| if (x / 2).is_multiple_of(2) { 6.0 } else { -6.0 };
+    for (k, v) in img.iter_mut().enumerate() {
+        *v += pattern(k % w);
+    }
+    let d = to_type(&img, |v| v.round() as u16);
+    let view = ImageView::new(&d, w, h).unwrap();
+    let n = ScratchSizes::for_width(w);
+    let (mut s, mut c, mut l) = (vec![0; n.columns], vec![0; n.columns], vec![0.0; n.columns]);
+    let mut samples = vec![0.0; n.samples];
+    let (mut runs, mut regions) = (vec![Run::default(); 1024], vec![Detection::default(); 16]);
+    let mut scratch = Scratch {
+        column_sum: &mut s,
+        column_count: &mut c,
+        column_level: &mut l,
+        samples: &mut samples,
+        runs: &mut runs,
+        regions: &mut regions,
+    };
+    let cfg = FinderConfig {
+        expected_spots: 3,
+        ..Default::default()
+    };
+    let found = SpotFinder::new(cfg).find(&view, &mut scratch).unwrap();
+    assert_eq!(found.spots.len(), 3, "{}", found.flags);
+    // Uniform ±1 DN noise, rounded: σ ≈ 0.65 DN; 256 rows give levels within ~0.04 DN. A spot
+    // left in the sums would add its column's flux / 256 rows: tens of DN.
+    for (x, &level) in found.background.columns.iter().enumerate() {
+        let truth = BG + pattern(x);
+        assert!(
+            (level - truth).abs() < 0.2,
+            "column {x}: level {level}, truth {truth}"
+        );
+    }
 }
