@@ -25,6 +25,13 @@
 //! the conversion gain, rounds and clips at its full scale. Every frame is made from an explicit
 //! seed (PCG-64), so a frame is reproduced exactly from `(configuration, seed)`.
 
+// `!(x > 0.0)` is meant: it is true for NaN as well, which is what a guard wants.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+mod optics;
+
+pub use optics::{Optics, PixelGrid, Pointing, Quadrature, Renderer, Sun};
+
 use rand::{Rng, RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal, Poisson};
 use rand_pcg::Pcg64;
