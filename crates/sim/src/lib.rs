@@ -28,8 +28,10 @@
 // `!(x > 0.0)` is meant: it is true for NaN as well, which is what a guard wants.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+mod detector;
 mod optics;
 
+pub use detector::{Detector, DetectorConfig, Effects, FixedPatterns};
 pub use optics::{Optics, PixelGrid, Pointing, Quadrature, Renderer, Sun};
 
 use rand::{Rng, RngExt, SeedableRng};
