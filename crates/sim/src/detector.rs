@@ -282,17 +282,35 @@ impl Detector {
         let c = &self.config;
         let fx = &self.effects;
         let [x0, y0, w, h] = window;
-        assert!(x0 + w <= c.width && y0 + h <= c.height, "window outside the frame");
+        assert!(
+            x0 + w <= c.width && y0 + h <= c.height,
+            "window outside the frame"
+        );
         let (w, h) = (w as usize, h as usize);
-        assert!(signal_e.len() >= w * h && out.len() >= w * h, "buffer shorter than window");
+        assert!(
+            signal_e.len() >= w * h && out.len() >= w * h,
+            "buffer shorter than window"
+        );
         let full = f64::from(c.full_scale_dn());
-        let dark = if fx.dark_current { c.dark_rate_e_per_s() * exposure_s } else { 0.0 };
+        let dark = if fx.dark_current {
+            c.dark_rate_e_per_s() * exposure_s
+        } else {
+            0.0
+        };
         let inv_gain = 1.0 / c.gain_e_per_dn;
-        let read_dn = if fx.read_noise { c.read_noise_e * inv_gain } else { 0.0 };
+        let read_dn = if fx.read_noise {
+            c.read_noise_e * inv_gain
+        } else {
+            0.0
+        };
         // This frame's column offsets (only the window's columns are drawn, in order, so a
         // window and the full frame do not share draws: each acquisition has its own stream).
         let temporal = fx.column_temporal && c.column_temporal_dn > 0.0;
-        let mut cols = if temporal { vec![0.0f64; w] } else { Vec::new() };
+        let mut cols = if temporal {
+            vec![0.0f64; w]
+        } else {
+            Vec::new()
+        };
         for j in 0..h {
             for i in 0..w {
                 let x = x0 as usize + i;
@@ -335,7 +353,11 @@ impl Detector {
         if fx.hot_pixels {
             for &(k, rate) in &self.patterns.hot {
                 let (x, y) = (k % c.width as usize, k / c.width as usize);
-                if x >= x0 as usize && x < x0 as usize + w && y >= y0 as usize && y < y0 as usize + h {
+                if x >= x0 as usize
+                    && x < x0 as usize + w
+                    && y >= y0 as usize
+                    && y < y0 as usize + h
+                {
                     let o = (y - y0 as usize) * w + (x - x0 as usize);
                     let mut e = rate * exposure_s;
                     if fx.shot_noise {
@@ -374,7 +396,13 @@ mod tests {
         let n = (c.width * c.height) as usize;
         let mut out = vec![0; n];
         let mut rng = Pcg64::seed_from_u64(seed);
-        det.read_out([0, 0, c.width, c.height], &vec![e; n], exposure_s, &mut rng, &mut out);
+        det.read_out(
+            [0, 0, c.width, c.height],
+            &vec![e; n],
+            exposure_s,
+            &mut rng,
+            &mut out,
+        );
         out
     }
 
@@ -389,7 +417,10 @@ mod tests {
     fn mean_var(v: &[f64]) -> (f64, f64) {
         let n = v.len() as f64;
         let m = v.iter().sum::<f64>() / n;
-        (m, v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0))
+        (
+            m,
+            v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0),
+        )
     }
 
     /// Mean and variance of a flat field match `bias + e/g` and `(e + read²)/g² + 1/12`.
@@ -405,14 +436,23 @@ mod tests {
         };
         let det = Detector::new(cfg.clone(), fx, 1);
         let e = 20_000.0;
-        let img: Vec<f64> = flat(&det, e, 0.01, 2).iter().map(|&v| f64::from(v)).collect();
+        let img: Vec<f64> = flat(&det, e, 0.01, 2)
+            .iter()
+            .map(|&v| f64::from(v))
+            .collect();
         let (m, v) = mean_var(&img);
         let want_m = cfg.bias_dn + e / cfg.gain_e_per_dn;
         let want_v = (e + cfg.read_noise_e.powi(2)) / cfg.gain_e_per_dn.powi(2) + 1.0 / 12.0;
         let n = img.len() as f64;
-        assert!((m - want_m).abs() < 4.0 * (want_v / n).sqrt(), "mean {m} vs {want_m}");
+        assert!(
+            (m - want_m).abs() < 4.0 * (want_v / n).sqrt(),
+            "mean {m} vs {want_m}"
+        );
         // Standard error of a variance: σ²·√(2/n).
-        assert!((v - want_v).abs() < 4.0 * want_v * (2.0 / n).sqrt(), "var {v} vs {want_v}");
+        assert!(
+            (v - want_v).abs() < 4.0 * want_v * (2.0 / n).sqrt(),
+            "var {v} vs {want_v}"
+        );
     }
 
     /// Dark current grows linearly with exposure and doubles every `dark_doubling_c`.
@@ -429,7 +469,10 @@ mod tests {
         for (temp, t) in [(25.0, 0.1), (25.0, 0.4), (32.0, 0.1)] {
             cfg.temperature_c = temp;
             let det = Detector::new(cfg.clone(), fx, 3);
-            let img: Vec<f64> = flat(&det, 0.0, t, 4).iter().map(|&v| f64::from(v)).collect();
+            let img: Vec<f64> = flat(&det, 0.0, t, 4)
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect();
             let (m, _) = mean_var(&img);
             let want = cfg.bias_dn + 4750.0 * 2f64.powf((temp - 25.0) / 7.0) * t / 10.0;
             assert!((m - want).abs() < 0.5, "T {temp} t {t}: {m} vs {want}");
@@ -454,20 +497,37 @@ mod tests {
             ..Effects::none()
         };
         let det = Detector::new(cfg.clone(), fixed, 5);
-        let (a, b) = (col_means(&flat(&det, 1000.0, 0.0, 6)), col_means(&flat(&det, 1000.0, 0.0, 7)));
+        let (a, b) = (
+            col_means(&flat(&det, 1000.0, 0.0, 6)),
+            col_means(&flat(&det, 1000.0, 0.0, 7)),
+        );
         let (_, va) = mean_var(&a);
-        assert!((va.sqrt() - 5.0).abs() < 1.0, "fixed column σ {}", va.sqrt());
-        assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-9), "fixed offsets moved");
+        assert!(
+            (va.sqrt() - 5.0).abs() < 1.0,
+            "fixed column σ {}",
+            va.sqrt()
+        );
+        assert!(
+            a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-9),
+            "fixed offsets moved"
+        );
         let temporal = Effects {
             column_temporal: true,
             ..Effects::none()
         };
         let det = Detector::new(cfg, temporal, 5);
-        let (a, b) = (col_means(&flat(&det, 1000.0, 0.0, 6)), col_means(&flat(&det, 1000.0, 0.0, 7)));
+        let (a, b) = (
+            col_means(&flat(&det, 1000.0, 0.0, 6)),
+            col_means(&flat(&det, 1000.0, 0.0, 7)),
+        );
         let d: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x - y).collect();
         let (_, vd) = mean_var(&d);
         // The difference of two independent frames: σ·√2.
-        assert!((vd.sqrt() - 3.0 * 2f64.sqrt()).abs() < 0.8, "temporal σ {}", vd.sqrt() / 2f64.sqrt());
+        assert!(
+            (vd.sqrt() - 3.0 * 2f64.sqrt()).abs() < 0.8,
+            "temporal σ {}",
+            vd.sqrt() / 2f64.sqrt()
+        );
     }
 
     /// The same seeds give the same bits; another frame seed gives another frame.

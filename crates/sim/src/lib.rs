@@ -29,10 +29,19 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 mod detector;
+mod facility;
 mod optics;
+mod preset;
+mod twin;
 
 pub use detector::{Detector, DetectorConfig, Effects, FixedPatterns};
+pub use facility::{Facility, StageConfig, StageState, derive_seed};
 pub use optics::{Optics, PixelGrid, Pointing, Quadrature, Renderer, Sun};
+pub use preset::{PRESETS, PresetError, SensorFile};
+pub use twin::{
+    HoleLayout, SensorGeometry, SimCamera, SimError, SimStage, Twin, TwinConfig, TwinEffects,
+    auto_exposure,
+};
 
 use rand::{Rng, RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal, Poisson};

@@ -1,0 +1,572 @@
+//! The twin: sensor + facility, behind the `sunline-hal` traits.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+use sunline_hal::{Camera, ErrorKind, ErrorType, FrameInfo, RotationStage, Window};
+
+use crate::detector::{Detector, DetectorConfig, Effects};
+use crate::facility::{
+    Facility, STREAM_DETECTOR, STREAM_FRAME, STREAM_STAGE, StageState, derive_seed, draw_device,
+};
+use crate::optics::{Optics, PixelGrid, Quadrature, Renderer, Sun};
+
+/// Where the holes are.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum HoleLayout {
+    /// One hole at (x_cf, y_cf).
+    Single,
+    /// An `n × n` array of holes `pitch_m` apart, centred on (x_cf, y_cf).
+    Array {
+        /// Holes per side.
+        n: u32,
+        /// Hole spacing, m.
+        pitch_m: f64,
+    },
+}
+
+/// The true geometry of a sensor (what its twin is; a calibration estimates it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorGeometry {
+    /// Nominal F (to the mask's mid-plane), m.
+    pub focal_length_m: f64,
+    /// True F minus nominal (ΔF), m.
+    pub focal_length_error_m: f64,
+    /// α offset of the optical head (model (2)), rad.
+    pub alpha0_rad: f64,
+    /// β offset of the optical head (model (2)), rad.
+    pub beta0_rad: f64,
+    /// Detector rotation about the boresight relative to the mask, rad.
+    pub boresight_rotation_rad: f64,
+    /// Hole (array centre) position over the focal plane, m: x_cf, y_cf.
+    pub hole_position_m: [f64; 2],
+    /// Hole diameter, m (nominal).
+    pub hole_diameter_m: f64,
+    /// Machined diameter minus nominal, m.
+    pub hole_diameter_error_m: f64,
+    /// Mask thickness, m (0: thin).
+    pub mask_thickness_m: f64,
+    /// Hole layout.
+    pub holes: HoleLayout,
+}
+
+/// Which twin-level effects are on (the detector has its own [`Effects`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(clippy::struct_excessive_bools)] // one switch per effect is the point
+pub struct TwinEffects {
+    /// ΔF, α0, β0, boresight rotation, hole-position and diameter errors.
+    pub misalignment: bool,
+    /// Mask thickness (off: a thin mask at the mid-plane).
+    pub thick_mask: bool,
+    /// The sun's limb darkening.
+    pub limb_darkening: bool,
+    /// Stage resolution, execution and read-back errors.
+    pub stage_errors: bool,
+    /// Stage axis wobble.
+    pub wobble: bool,
+    /// Servo jitter while the shutter is open.
+    pub jitter: bool,
+    /// Mount misalignment.
+    pub mount: bool,
+}
+
+impl Default for TwinEffects {
+    fn default() -> Self {
+        Self {
+            misalignment: true,
+            thick_mask: true,
+            limb_darkening: true,
+            stage_errors: true,
+            wobble: true,
+            jitter: true,
+            mount: true,
+        }
+    }
+}
+
+/// Everything a twin is made from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwinConfig {
+    /// The sensor's true geometry.
+    pub geometry: SensorGeometry,
+    /// The sun.
+    pub sun: Sun,
+    /// The detector.
+    pub detector: DetectorConfig,
+    /// Detector effects.
+    pub detector_effects: Effects,
+    /// Facility.
+    pub facility: Facility,
+    /// Bound of the mount misalignment per axis, rad (drawn from the seed).
+    pub mount_max_rad: f64,
+    /// Twin-level effects.
+    pub effects: TwinEffects,
+    /// Photo-electrons per second in a pixel fully lit by the whole sun at normal incidence.
+    pub irradiance_e_per_s: f64,
+    /// Renderer quadrature.
+    pub quadrature: Quadrature,
+    /// Seed of the device (fixed patterns, wobble phases, mount) and of every frame.
+    pub seed: u64,
+}
+
+/// The twin's state.
+#[derive(Debug)]
+pub struct Twin {
+    config: TwinConfig,
+    renderer: Renderer,
+    detector: Detector,
+    facility: Facility,
+    stages: [StageState; 2],
+    exposure_s: f64,
+    window: Option<Window>,
+    sequence: u64,
+    at_pointing: u64,
+    signal: Vec<f64>,
+}
+
+impl Twin {
+    /// Builds the twin of `config`.
+    pub fn new(config: TwinConfig) -> Self {
+        let g = &config.geometry;
+        let fx = config.effects;
+        let mis = fx.misalignment;
+        let f = g.focal_length_m + if mis { g.focal_length_error_m } else { 0.0 };
+        let d = g.hole_diameter_m + if mis { g.hole_diameter_error_m } else { 0.0 };
+        let c = if mis { g.hole_position_m } else { [0.0, 0.0] };
+        let holes_m = match g.holes {
+            HoleLayout::Single => vec![c],
+            HoleLayout::Array { n, pitch_m } => {
+                let mut v = Vec::with_capacity((n * n) as usize);
+                let off = 0.5 * (f64::from(n) - 1.0);
+                for j in 0..n {
+                    for i in 0..n {
+                        v.push([
+                            c[0] + (f64::from(i) - off) * pitch_m,
+                            c[1] + (f64::from(j) - off) * pitch_m,
+                        ]);
+                    }
+                }
+                v
+            }
+        };
+        let optics = Optics {
+            focal_length_m: f,
+            thickness_m: if fx.thick_mask {
+                g.mask_thickness_m
+            } else {
+                0.0
+            },
+            hole_radius_m: 0.5 * d,
+            holes_m,
+        };
+        let grid = PixelGrid {
+            width: config.detector.width,
+            height: config.detector.height,
+            pitch_m: config.detector.pitch_m,
+            rotation_rad: if mis { g.boresight_rotation_rad } else { 0.0 },
+        };
+        let mut sun = config.sun;
+        if !fx.limb_darkening {
+            sun.limb_darkening = 0.0;
+        }
+        let renderer = Renderer::new(optics, grid, sun, config.quadrature);
+        let detector = Detector::new(
+            config.detector.clone(),
+            config.detector_effects,
+            derive_seed(config.seed, &[STREAM_DETECTOR]),
+        );
+        let (phases, mount) = draw_device(config.seed, config.mount_max_rad);
+        let mut facility = config.facility.clone();
+        if !fx.stage_errors {
+            for s in [&mut facility.stage1, &mut facility.stage2] {
+                s.resolution_rad = 0.0;
+                s.execution_error_rad = 0.0;
+                s.readback_error_rad = 0.0;
+            }
+        }
+        if !fx.wobble {
+            facility.stage1.wobble_rad = 0.0;
+            facility.stage2.wobble_rad = 0.0;
+        }
+        if !fx.jitter {
+            facility.stage1.jitter_rad = 0.0;
+            facility.stage2.jitter_rad = 0.0;
+        }
+        facility.mount_rad = if fx.mount { mount } else { [0.0; 3] };
+        Self {
+            renderer,
+            detector,
+            facility,
+            stages: [StageState::new(phases[0]), StageState::new(phases[1])],
+            exposure_s: 0.01,
+            window: None,
+            sequence: 0,
+            at_pointing: 0,
+            signal: Vec::new(),
+            config,
+        }
+    }
+
+    /// Its configuration.
+    pub fn config(&self) -> &TwinConfig {
+        &self.config
+    }
+    /// Its renderer (true optics and pixel grid).
+    pub fn renderer(&self) -> &Renderer {
+        &self.renderer
+    }
+    /// Its detector.
+    pub fn detector(&self) -> &Detector {
+        &self.detector
+    }
+    /// The stages' states.
+    pub fn stages(&self) -> &[StageState; 2] {
+        &self.stages
+    }
+
+    /// Moves stage `axis` (0 or 1) to `target_rad`.
+    pub fn move_stage(&mut self, axis: usize, target_rad: f64) -> Result<(), SimError> {
+        let cfg = if axis == 0 {
+            self.facility.stage1
+        } else {
+            self.facility.stage2
+        };
+        if !(target_rad >= cfg.travel_rad.0 && target_rad <= cfg.travel_rad.1) {
+            return Err(SimError::new(
+                ErrorKind::LimitSwitch,
+                "target outside the travel range",
+            ));
+        }
+        let seed = derive_seed(self.config.seed, &[STREAM_STAGE, axis as u64]);
+        self.stages[axis].move_to(&cfg, target_rad, seed);
+        self.at_pointing = 0;
+        Ok(())
+    }
+
+    /// The sun in the optical frame with the stages at their actual angles plus `jitter_rad`.
+    pub fn sun_in_optics(&self, jitter_rad: [f64; 2]) -> [f64; 3] {
+        let s = self.facility.sun_in_sensor(
+            self.stages[0].actual_rad + jitter_rad[0],
+            self.stages[1].actual_rad + jitter_rad[1],
+            self.stages[0].wobble_phase_rad,
+            self.stages[1].wobble_phase_rad,
+        );
+        if !self.config.effects.misalignment {
+            return s;
+        }
+        // Model (2): the optical head sees α + α0, β + β0.
+        let g = &self.config.geometry;
+        let a = s[1].clamp(-1.0, 1.0).asin() + g.alpha0_rad;
+        let b = s[0].atan2(s[2]) + g.beta0_rad;
+        [a.cos() * b.sin(), a.sin(), a.cos() * b.cos()]
+    }
+
+    /// Mean photo-electrons of the window for the sun at `sun_optics` and `exposure_s`.
+    pub fn mean_signal(
+        &self,
+        sun_optics: [f64; 3],
+        window: Window,
+        exposure_s: f64,
+        out: &mut [f64],
+    ) {
+        out[..window.len()].fill(0.0);
+        if let Some(p) = self.renderer.pointing(sun_optics) {
+            self.renderer.render(
+                &p,
+                [window.x0, window.y0, window.width, window.height],
+                self.config.irradiance_e_per_s * exposure_s,
+                out,
+            );
+        }
+    }
+
+    /// The exposure that puts the brightest pixel's mean signal (sun and dark current) at
+    /// `fraction` of the linear limit at the current pointing: the facility's rule (§2.2)
+    /// computed from the model. [`auto_exposure`] finds it the way a lab does.
+    pub fn exposure_for_peak(&self, fraction: f64) -> Option<f64> {
+        let s = self.sun_in_optics([0.0, 0.0]);
+        let p = self.renderer.pointing(s)?;
+        let c = self.renderer.spot_centre_px(&p, 0);
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let (x0, y0) = ((c[0] - 8.0).max(0.0) as u32, (c[1] - 8.0).max(0.0) as u32);
+        let w = Window {
+            x0,
+            y0,
+            width: 16.min(self.config.detector.width - x0),
+            height: 16.min(self.config.detector.height - y0),
+        };
+        let mut buf = vec![0.0; w.len()];
+        self.renderer
+            .render(&p, [w.x0, w.y0, w.width, w.height], 1.0, &mut buf);
+        let peak = buf.iter().copied().fold(0.0, f64::max) * self.config.irradiance_e_per_s;
+        let dark = self.detector.config.dark_rate_e_per_s();
+        let rate = peak
+            + if self.config.detector_effects.dark_current {
+                dark
+            } else {
+                0.0
+            };
+        (rate > 0.0).then(|| fraction * self.config.detector.linear_limit_e / rate)
+    }
+
+    /// Acquires one frame of the current window (or the full frame) into `out`.
+    pub fn acquire(&mut self, out: &mut [u16]) -> Result<FrameInfo, SimError> {
+        let (fw, fh) = (self.config.detector.width, self.config.detector.height);
+        let w = self.window.unwrap_or(Window {
+            x0: 0,
+            y0: 0,
+            width: fw,
+            height: fh,
+        });
+        if out.len() < w.len() {
+            return Err(SimError::new(
+                ErrorKind::InvalidArgument,
+                "output buffer shorter than the window",
+            ));
+        }
+        // This acquisition's stream: the run seed, the two commanded targets and the count of
+        // acquisitions since the last move. A resumed campaign that re-commands a pointing
+        // makes the same frames as an uninterrupted one.
+        let key = [
+            STREAM_FRAME,
+            self.stages[0].target_rad.to_bits(),
+            self.stages[1].target_rad.to_bits(),
+            self.at_pointing,
+        ];
+        let mut rng = Pcg64::seed_from_u64(derive_seed(self.config.seed, &key));
+        let j1 = self.facility.stage1.jitter_rad;
+        let j2 = self.facility.stage2.jitter_rad;
+        let jitter = [j1 * gauss(&mut rng), j2 * gauss(&mut rng)];
+        let s = self.sun_in_optics(jitter);
+        let mut signal = std::mem::take(&mut self.signal);
+        signal.resize(w.len(), 0.0);
+        self.mean_signal(s, w, self.exposure_s, &mut signal);
+        self.detector.read_out(
+            [w.x0, w.y0, w.width, w.height],
+            &signal,
+            self.exposure_s,
+            &mut rng,
+            out,
+        );
+        self.signal = signal;
+        let info = FrameInfo {
+            window: w,
+            exposure_s: self.exposure_s,
+            sequence: self.sequence,
+            saturation_dn: self.config.detector.full_scale_dn(),
+        };
+        self.sequence += 1;
+        self.at_pointing += 1;
+        Ok(info)
+    }
+
+    /// Splits the twin into the devices a campaign drives.
+    pub fn into_devices(self) -> (SimStage, SimStage, SimCamera) {
+        let t = Rc::new(RefCell::new(self));
+        (
+            SimStage {
+                twin: Rc::clone(&t),
+                axis: 0,
+            },
+            SimStage {
+                twin: Rc::clone(&t),
+                axis: 1,
+            },
+            SimCamera { twin: t },
+        )
+    }
+}
+
+fn gauss(rng: &mut Pcg64) -> f64 {
+    rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, rng)
+}
+
+/// An error of the twin's devices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimError {
+    kind: ErrorKind,
+    message: &'static str,
+}
+
+impl SimError {
+    fn new(kind: ErrorKind, message: &'static str) -> Self {
+        Self { kind, message }
+    }
+}
+
+impl core::fmt::Display for SimError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "simulated device: {} ({})", self.message, self.kind)
+    }
+}
+
+impl std::error::Error for SimError {}
+
+impl sunline_hal::Error for SimError {
+    fn kind(&self) -> ErrorKind {
+        self.kind
+    }
+}
+
+/// One of the twin's rotation stages.
+#[derive(Debug)]
+pub struct SimStage {
+    twin: Rc<RefCell<Twin>>,
+    axis: usize,
+}
+
+impl SimStage {
+    /// The twin behind it (for tests and reports: the truth a real lab does not have).
+    pub fn twin(&self) -> Rc<RefCell<Twin>> {
+        Rc::clone(&self.twin)
+    }
+}
+
+impl ErrorType for SimStage {
+    type Error = SimError;
+}
+
+impl RotationStage for SimStage {
+    fn move_to(&mut self, target_rad: f64) -> Result<(), SimError> {
+        self.twin.borrow_mut().move_stage(self.axis, target_rad)
+    }
+    fn wait_settled(&mut self) -> Result<(), SimError> {
+        Ok(())
+    }
+    fn position(&mut self) -> Result<f64, SimError> {
+        Ok(self.twin.borrow().stages[self.axis].readback_rad)
+    }
+}
+
+/// The twin's camera.
+#[derive(Debug)]
+pub struct SimCamera {
+    twin: Rc<RefCell<Twin>>,
+}
+
+impl SimCamera {
+    /// The twin behind it.
+    pub fn twin(&self) -> Rc<RefCell<Twin>> {
+        Rc::clone(&self.twin)
+    }
+}
+
+impl ErrorType for SimCamera {
+    type Error = SimError;
+}
+
+impl Camera for SimCamera {
+    fn frame_size(&self) -> (u32, u32) {
+        let t = self.twin.borrow();
+        (t.config.detector.width, t.config.detector.height)
+    }
+    fn set_exposure(&mut self, exposure_s: f64) -> Result<f64, SimError> {
+        if !(exposure_s > 0.0 && exposure_s <= 1000.0) {
+            return Err(SimError::new(
+                ErrorKind::InvalidArgument,
+                "exposure must be in (0, 1000] s",
+            ));
+        }
+        self.twin.borrow_mut().exposure_s = exposure_s;
+        Ok(exposure_s)
+    }
+    fn set_window(&mut self, window: Option<Window>) -> Result<(), SimError> {
+        let mut t = self.twin.borrow_mut();
+        if let Some(w) = window {
+            let (fw, fh) = (t.config.detector.width, t.config.detector.height);
+            if w.is_empty() || w.x0 + w.width > fw || w.y0 + w.height > fh {
+                return Err(SimError::new(
+                    ErrorKind::InvalidArgument,
+                    "window empty or outside the frame",
+                ));
+            }
+        }
+        t.window = window;
+        Ok(())
+    }
+    fn acquire(&mut self, out: &mut [u16]) -> Result<FrameInfo, SimError> {
+        self.twin.borrow_mut().acquire(out)
+    }
+}
+
+/// The facility's exposure rule as a lab runs it (§2.2): acquire a full frame, take the
+/// spot-centre pixel (the brightest pixel whose neighbours are lit too, so a hot pixel does
+/// not count) above the frame's median (the background), and scale the exposure until that
+/// pixel's signal is `target_dn` above the background, within `tolerance` (relative).
+/// Returns the exposure; after `max_iterations` the last one tried.
+///
+/// # Errors
+/// The camera's errors.
+pub fn auto_exposure<C: Camera>(
+    cam: &mut C,
+    target_dn: f64,
+    start_s: f64,
+    tolerance: f64,
+    max_iterations: u32,
+) -> Result<f64, C::Error> {
+    let (w, h) = cam.frame_size();
+    cam.set_window(None)?;
+    let mut buf = vec![0u16; w as usize * h as usize];
+    let mut t = cam.set_exposure(start_s)?;
+    for _ in 0..max_iterations {
+        let info = cam.acquire(&mut buf)?;
+        let (bg, peak) = centre_pixel(&buf, w as usize, h as usize);
+        let sat = f64::from(info.saturation_dn);
+        let signal = peak - bg;
+        let next = if peak >= 0.98 * sat {
+            t * 0.3 // saturated: back off and look again
+        } else if signal <= 0.0 {
+            t * 10.0
+        } else {
+            let r = target_dn / signal;
+            if (r - 1.0).abs() <= tolerance {
+                return Ok(t);
+            }
+            t * r
+        };
+        t = cam.set_exposure(next)?;
+    }
+    Ok(t)
+}
+
+/// (median, spot-centre pixel) of a frame: the brightest pixel whose four neighbours all hold
+/// at least half its signal above the median (a hot pixel's do not).
+fn centre_pixel(buf: &[u16], w: usize, h: usize) -> (f64, f64) {
+    let mut hist = vec![0u32; 65536];
+    for &v in buf {
+        hist[v as usize] += 1;
+    }
+    let half = buf.len() / 2;
+    let (mut acc, mut med) = (0usize, 0u16);
+    for (v, &c) in hist.iter().enumerate() {
+        acc += c as usize;
+        if acc > half {
+            #[allow(clippy::cast_possible_truncation)]
+            let m = v as u16;
+            med = m;
+            break;
+        }
+    }
+    let bg = f64::from(med);
+    let mut best = bg;
+    for y in 1..h.saturating_sub(1) {
+        for x in 1..w.saturating_sub(1) {
+            let v = f64::from(buf[y * w + x]);
+            if v <= best {
+                continue;
+            }
+            let n = [
+                buf[y * w + x - 1],
+                buf[y * w + x + 1],
+                buf[(y - 1) * w + x],
+                buf[(y + 1) * w + x],
+            ];
+            if n.iter().all(|&m| f64::from(m) - bg >= 0.5 * (v - bg)) {
+                best = v;
+            }
+        }
+    }
+    (bg, best)
+}

@@ -1,0 +1,150 @@
+use sunline_core::{FocalPlanePoint, PinholeGeometry, PixelGrid, SunAngles};
+use sunline_hal::{Camera, RotationStage, Window};
+use sunline_sim::{Effects, SensorFile, Twin, TwinConfig, TwinEffects, auto_exposure};
+
+fn quiet(mut c: TwinConfig) -> TwinConfig {
+    c.detector_effects = Effects::none();
+    c.effects = TwinEffects {
+        misalignment: true,
+        thick_mask: false,
+        limb_darkening: false,
+        stage_errors: false,
+        wobble: false,
+        jitter: false,
+        mount: false,
+    };
+    c
+}
+
+/// Centre of light of the mean signal in a 24 × 24 window around `guess` (full-frame px).
+fn centre(twin: &Twin, guess: (f64, f64)) -> (f64, f64) {
+    let w = Window {
+        x0: (guess.0 - 12.0).floor() as u32,
+        y0: (guess.1 - 12.0).floor() as u32,
+        width: 24,
+        height: 24,
+    };
+    let mut buf = vec![0.0; w.len()];
+    twin.mean_signal(twin.sun_in_optics([0.0, 0.0]), w, 0.1, &mut buf);
+    let (mut f, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for j in 0..24 {
+        for i in 0..24 {
+            let v = buf[j * 24 + i];
+            f += v;
+            sx += v * f64::from(w.x0 + i as u32);
+            sy += v * f64::from(w.y0 + j as u32);
+        }
+    }
+    (sx / f, sy / f)
+}
+
+/// Noise-free, thin mask, ideal stages: the prototype twin's spot is where model (2) with the
+/// twin's true ΔF, α0, β0 puts it (to the thin-mask rendering's 0.005 px), over the paper's
+/// grids and beyond.
+#[test]
+fn prototype_twin_follows_model_2() {
+    let cfg = quiet(SensorFile::preset("paper-prototype").unwrap().config);
+    let g = &cfg.geometry;
+    let model = PinholeGeometry {
+        focal_length_m: g.focal_length_m + g.focal_length_error_m,
+        alpha0: g.alpha0_rad,
+        beta0: g.beta0_rad,
+        hole_foot: FocalPlanePoint {
+            x_m: g.hole_position_m[0],
+            y_m: g.hole_position_m[1],
+        },
+    };
+    let grid = PixelGrid {
+        pitch_m: 25e-6,
+        centre_x_px: 255.5,
+        centre_y_px: 255.5,
+    };
+    let (mut s1, mut s2, cam) = Twin::new(cfg).into_devices();
+    for &(a, b) in &[
+        (0.0, 0.0),
+        (-16.5, 16.5),
+        (-5.0, -1.0),
+        (0.5, 8.0),
+        (-30.0, 25.0),
+    ] {
+        let (a, b): (f64, f64) = (f64::to_radians(a), f64::to_radians(b));
+        s1.move_to(a).unwrap();
+        s2.move_to(b).unwrap();
+        let want = grid.to_pixels(model.project(SunAngles { alpha: a, beta: b }).unwrap());
+        let twin = cam.twin();
+        let got = centre(&twin.borrow(), want);
+        let e = ((got.0 - want.0).powi(2) + (got.1 - want.1).powi(2)).sqrt();
+        assert!(e < 0.005, "α {a} β {b}: spot {got:?}, model (2) {want:?}");
+        // The read-back of ideal stages is the command, bit for bit.
+        assert_eq!(s1.position().unwrap().to_bits(), a.to_bits());
+        assert_eq!(s2.position().unwrap().to_bits(), b.to_bits());
+    }
+}
+
+/// Frames depend on the seed, the pointing and the acquisition's index there, not on what the
+/// twin did before: a campaign resumed at pointing k makes the frames an uninterrupted one
+/// made.
+#[test]
+fn frames_are_reproducible_and_resumable() {
+    let cfg = SensorFile::preset("paper-prototype").unwrap().config;
+    let w = Window {
+        x0: 230,
+        y0: 200,
+        width: 32,
+        height: 32,
+    };
+    let run = |pointings: &[(f64, f64)]| -> Vec<Vec<u16>> {
+        let (mut s1, mut s2, mut cam) = Twin::new(cfg.clone()).into_devices();
+        cam.set_window(Some(w)).unwrap();
+        cam.set_exposure(0.2).unwrap();
+        let mut frames = Vec::new();
+        for &(a, b) in pointings {
+            s1.move_to(f64::to_radians(a)).unwrap();
+            s2.move_to(f64::to_radians(b)).unwrap();
+            for _ in 0..3 {
+                let mut f = vec![0u16; w.len()];
+                cam.acquire(&mut f).unwrap();
+                frames.push(f);
+            }
+        }
+        frames
+    };
+    let all = run(&[(-3.0, 2.0), (-4.0, 3.0)]);
+    let resumed = run(&[(-4.0, 3.0)]);
+    assert_eq!(all[3..], resumed[..]);
+    assert_ne!(all[3], all[4], "acquisitions at one pointing must differ");
+    assert_eq!(all, run(&[(-3.0, 2.0), (-4.0, 3.0)]));
+}
+
+/// The lab's auto-exposure puts the spot-centre pixel at 80 % of the linear limit.
+#[test]
+fn auto_exposure_reaches_80_percent_of_the_linear_limit() {
+    let cfg = SensorFile::preset("paper-prototype").unwrap().config;
+    let det = cfg.detector.clone();
+    let (mut s1, mut s2, mut cam) = Twin::new(cfg).into_devices();
+    s1.move_to(f64::to_radians(-6.0)).unwrap();
+    s2.move_to(f64::to_radians(4.0)).unwrap();
+    let target_dn = 0.8 * det.linear_limit_e / det.gain_e_per_dn;
+    let t = auto_exposure(&mut cam, target_dn, 0.01, 0.02, 10).unwrap();
+    let oracle = cam.twin().borrow().exposure_for_peak(0.8).unwrap();
+    assert!(
+        (t / oracle - 1.0).abs() < 0.06,
+        "auto {t} s, model {oracle} s"
+    );
+}
+
+#[test]
+fn sensor_file_errors_name_the_file_and_the_key() {
+    let good = sunline_sim::PRESETS[0].1;
+    let bad = good.replace("focal_length_mm = 3.0", "focal_lenght_mm = 3.0");
+    let e = SensorFile::parse(&bad, "my-sensor.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("my-sensor.toml: "), "{e}");
+    assert!(e.contains("focal_lenght_mm"), "{e}");
+    let bad = good.replace("model = \"ibis4-binned\"", "model = \"ibis5\"");
+    let e = SensorFile::parse(&bad, "x.toml").unwrap_err().to_string();
+    assert!(e.contains("[detector] model") && e.contains("ibis5"), "{e}");
+    let e = SensorFile::preset("nope").unwrap_err().to_string();
+    assert!(e.contains("paper-prototype"), "{e}");
+}
