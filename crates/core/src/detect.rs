@@ -389,6 +389,35 @@ impl SpotFinder {
         };
         let sigma = noise_sigma.map_or(sigma0, |s| robust_sigma(s, P::INTEGER));
 
+        // 3b. Strong column structure (column offsets several times the pixel noise, as in a
+        // CMOS window): one threshold for the whole view segments such a view wrongly, a
+        // bright column becoming a region of its own and a spot on a dark one losing its
+        // wings. Where some column's own threshold (its level plus the margin) is more than
+        // half the margin away from the one used, segment again against each column's level:
+        // a second pass, on such views only.
+        let margin = cfg.detect_sigma * sigma;
+        let (n_runs, runs_full) = if levels
+            .iter()
+            .any(|&l| (l + margin - threshold).abs() > 0.5 * margin)
+        {
+            let mut again = RunBuilder {
+                runs: &mut *scratch.runs,
+                n: 0,
+                prev: (0, 0),
+                prev_y: u32::MAX,
+                full: false,
+            };
+            for y in 0..h {
+                again.scan_levels(image.row(y), y, levels, margin);
+            }
+            if again.full {
+                flags.insert(Flags::TRUNCATED);
+            }
+            (again.n, again.full)
+        } else {
+            (n_runs, runs_full)
+        };
+
         // 4. Regions.
         let runs = &mut scratch.runs[..n_runs];
         let regions = &mut *scratch.regions;
@@ -443,6 +472,14 @@ impl SpotFinder {
         for i in 0..n_regions {
             let mut d = regions[i];
             if d.npix < cfg.min_pixels || d.width() == 1 {
+                rejected += 1;
+                continue;
+            }
+            // The threshold was one level for the whole view (the column levels come from
+            // the same pass); a column brighter than it by more than the threshold's margin
+            // makes regions of its own. Judged against its column's level, such a region's
+            // brightest pixel is noise.
+            if d.peak - levels[d.peak_x as usize] < cfg.detect_sigma * sigma {
                 rejected += 1;
                 continue;
             }
@@ -655,6 +692,43 @@ impl RunBuilder<'_> {
     }
 }
 
+impl RunBuilder<'_> {
+    /// Scans row `y` for runs of pixels above their column's level plus `margin`.
+    fn scan_levels<P: Pixel>(&mut self, row: &[P], y: usize, levels: &[f64], margin: f64) {
+        let w = row.len();
+        let yy = to_u32(y);
+        let start = self.n;
+        let above = |x: usize| row[x].to_f64() > levels[x] + margin;
+        let mut x = 0usize;
+        while x < w {
+            if above(x) {
+                let x0 = x;
+                while x < w && above(x) {
+                    x += 1;
+                }
+                if self.n == self.runs.len().min(MAX_RECORDS) {
+                    self.full = true;
+                    continue;
+                }
+                self.runs[self.n] = Run {
+                    y: yy,
+                    x0: to_u32(x0),
+                    x1: to_u32(x - 1),
+                    parent: to_u32(self.n),
+                };
+                self.n += 1;
+            } else {
+                x += 1;
+            }
+        }
+        if self.prev_y != u32::MAX && self.prev_y + 1 == yy {
+            join_rows(self.runs, self.prev, (start, self.n));
+        }
+        self.prev = (start, self.n);
+        self.prev_y = yy;
+    }
+}
+
 fn flush(partial: &mut [u32], totals: &mut [f64]) {
     for (p, t) in partial.iter_mut().zip(totals.iter_mut()) {
         *t += f64::from(*p);
@@ -721,11 +795,34 @@ fn column_levels<P: Pixel>(
     let mut dev_sq = 0.0;
     let mut inv_n = 0.0;
     let mut m = 0.0f64;
+    let h = image.height();
     for x in 0..w {
         let n = counts[x];
         if n == 0 {
-            ok = false;
-            out[x] = level0;
+            // No pixel of the column below the first threshold: a column brighter than the
+            // view's level by more than the threshold's margin (CMOS column offsets in a
+            // small window). Its median (up to `samples.len()` rows, evenly spread) is its
+            // level, unless it has too few pixels to say.
+            let m = h.min(samples.len());
+            if m < 3 {
+                ok = false;
+                out[x] = level0;
+                continue;
+            }
+            let mut k = 0;
+            for i in 0..m {
+                let v = image.row(i * h / m)[x].to_f64();
+                if v.is_finite() {
+                    samples[k] = v;
+                    k += 1;
+                }
+            }
+            if k < 3 {
+                ok = false;
+                out[x] = level0;
+                continue;
+            }
+            out[x] = select_median(&mut samples[..k]);
             continue;
         }
         let v = out[x] / f64::from(n);

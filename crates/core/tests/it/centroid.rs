@@ -468,3 +468,30 @@ fn column_levels_from_a_subset_of_rows() {
         );
     }
 }
+
+/// A CMOS window whose column offsets are many times its pixel noise (σ ≈ 0.6 DN, columns
+/// ±10 DN): one global threshold would make the bright columns regions of their own (a false
+/// spot at the window's edge) and cut a spot's wings on a dark column.
+#[test]
+fn strong_column_offsets_in_a_small_window() {
+    let (w, h) = (32usize, 32usize);
+    let (x, y) = (15.3, 16.6);
+    let mut img = frame(w, h, BG, &[(x, y, FLUX)], 1.0, 21);
+    let offset = |c: usize| match c {
+        1 | 2 => 10.0,
+        14 => -8.0,
+        17 | 25 => 9.0,
+        _ => 0.0,
+    };
+    for (k, v) in img.iter_mut().enumerate() {
+        *v += offset(k % w);
+    }
+    let d = to_type(&img, |v| v.round() as u16);
+    let view = ImageView::new(&d, w, h).unwrap();
+    let mut b = Buffers::new(w);
+    let r = b.measure(&view, &SpotFinder::default(), &centroider(Method::Fit));
+    assert_eq!(r.spots, 1, "{}: {:?}", r.flags, b.spots(&r));
+    let s = b.spots(&r)[0];
+    assert!(!s.flags.contains(Flags::WINDOW_EDGE), "{s:?}");
+    assert!((s.x - x).abs() < 0.003 && (s.y - y).abs() < 0.003, "{s:?}");
+}
