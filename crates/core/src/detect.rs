@@ -396,7 +396,7 @@ impl SpotFinder {
         // half the margin away from the one used, segment again against each column's level:
         // a second pass, on such views only.
         let margin = cfg.detect_sigma * sigma;
-        let (n_runs, runs_full) = if levels
+        let n_runs = if levels
             .iter()
             .any(|&l| (l + margin - threshold).abs() > 0.5 * margin)
         {
@@ -413,9 +413,9 @@ impl SpotFinder {
             if again.full {
                 flags.insert(Flags::TRUNCATED);
             }
-            (again.n, again.full)
+            again.n
         } else {
-            (n_runs, runs_full)
+            n_runs
         };
 
         // 4. Regions.

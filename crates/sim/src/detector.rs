@@ -112,7 +112,7 @@ impl DetectorConfig {
             dsnu: 0.15,
             prnu: 0.01,
             column_fpn_dn: 1.0,
-            column_temporal_dn: 2.4,
+            column_temporal_dn: 2.0,
             hot_pixels: 30,
             hot_rate_e_per_s: (5e4, 5e5),
         }
