@@ -1,6 +1,7 @@
 //! `sunline`: the command line of the sunline sun-sensor toolkit.
 
 mod centroid;
+mod simulate;
 
 use std::process::ExitCode;
 
@@ -18,12 +19,15 @@ struct Cli {
 enum Command {
     /// Find and centroid the sun spots of image files (FITS, 16-bit PNG, TIFF).
     Centroid(centroid::Args),
+    /// Simulate frames of a sensor on the test facility (the digital twin) as FITS files.
+    Simulate(simulate::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Centroid(args) => centroid::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -978,7 +978,10 @@ fn fit(
         }
         // No downhill step at any damping: at the minimum to numerical precision.
         if converged || !accepted {
-            if at_p.worst.1 != usize::MAX && masked < MAX_HOT_PIXELS {
+            if at_p.worst.1 != usize::MAX
+                && masked < MAX_HOT_PIXELS
+                && asymmetric_outlier(win, &p, at_p.worst.1)
+            {
                 // A hot pixel: leave it out and go on from here.
                 win.status[at_p.worst.1] = HOT;
                 masked += 1;
@@ -1007,6 +1010,57 @@ fn fit(
         iterations,
         masked,
     })
+}
+
+/// Whether the residual of pixel `k` at parameters `p` is a hot pixel's: one that its mirror
+/// image through the fitted centre does not share. A spot that the round profile does not
+/// quite describe (a thick mask's lens-shaped aperture off axis, an elongated sun image) is
+/// still point-symmetric, and so are its residuals; a hot pixel's signal is on one side only.
+/// The mirror residual is interpolated bilinearly; outside the window it is 0 (background).
+fn asymmetric_outlier(win: &Win<'_>, p: &[f64; NP], k: usize) -> bool {
+    let prof = Profile::new(p[3], p[4]);
+    let residual = |i: usize, j: usize| -> Option<f64> {
+        let q = j * win.w + i;
+        if win.status[q] != 0.0 {
+            return None;
+        }
+        let mut g = [0.0; NP];
+        let (m, _) = pixel_model(p, &prof, i as f64, j as f64, &mut g);
+        Some(win.raw[q] - m)
+    };
+    let (i, j) = (k % win.w, k / win.w);
+    let Some(r) = residual(i, j) else {
+        return false;
+    };
+    let (mx, my) = (2.0 * p[0] - i as f64, 2.0 * p[1] - j as f64);
+    let (fx0, fy0) = (math::floor(mx), math::floor(my));
+    let (tx, ty) = (mx - fx0, my - fy0);
+    let mut mirror = 0.0;
+    for (dx, dy, wgt) in [
+        (0.0, 0.0, (1.0 - tx) * (1.0 - ty)),
+        (1.0, 0.0, tx * (1.0 - ty)),
+        (0.0, 1.0, (1.0 - tx) * ty),
+        (1.0, 1.0, tx * ty),
+    ] {
+        let (x, y) = (fx0 + dx, fy0 + dy);
+        if wgt == 0.0 || x < 0.0 || y < 0.0 || x > (win.w - 1) as f64 || y > (win.h - 1) as f64 {
+            continue; // background
+        }
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in the window
+        let (x, y) = (x as usize, y as usize);
+        match residual(x, y) {
+            Some(v) => mirror += wgt * v,
+            // A masked or saturated pixel in the mirror: no evidence either way; the
+            // residual alone decides, as without this test.
+            None => return true,
+        }
+    }
+    // Its own excess over the mirror's must dominate its residual, and be a real fraction
+    // of the plateau: a lens-shaped spot at 23° (the prototype's thick mask) is not quite
+    // point-symmetric either (its two edges are blurred by different lengths), and leaves
+    // mirror differences of up to ~0.1 of the plateau where the round profile misfits it.
+    let excess = r - mirror;
+    excess > 0.5 * r && excess > 0.15 * p[2]
 }
 
 /// Cholesky factor of a symmetric positive-definite matrix; `None` if it is not.

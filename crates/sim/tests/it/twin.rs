@@ -148,3 +148,59 @@ fn sensor_file_errors_name_the_file_and_the_key() {
     let e = SensorFile::preset("nope").unwrap_err().to_string();
     assert!(e.contains("paper-prototype"), "{e}");
 }
+
+/// The thick mask's lens-shaped spots off axis are not round, but they are point-symmetric:
+/// the profile fit must neither take their misfit for hot pixels nor move off their centre.
+#[test]
+fn thick_mask_spots_are_not_hot_pixels() {
+    use sunline_core::{
+        CentroidConfig, Centroider, Flags, FrameMeasurer, ImageView, Method, SpotFinder,
+    };
+    let mut cfg = SensorFile::preset("paper-prototype").unwrap().config;
+    cfg.detector_effects = Effects::none();
+    let gain = cfg.detector.gain_e_per_dn;
+    let (mut s1, mut s2, cam) = Twin::new(cfg).into_devices();
+    for &(a, b) in &[(-10.0, 7.0), (-16.5, 16.5), (0.0, 16.0), (-20.0, 3.0)] {
+        s1.move_to(f64::to_radians(a)).unwrap();
+        s2.move_to(f64::to_radians(b)).unwrap();
+        let twin = cam.twin();
+        let t = twin.borrow();
+        let s = t.sun_in_optics([0.0, 0.0]);
+        let p = t.renderer().pointing(s).unwrap();
+        let c = t.renderer().spot_centre_px(&p, 0);
+        let w = Window {
+            x0: (c[0] - 16.0) as u32,
+            y0: (c[1] - 16.0) as u32,
+            width: 32,
+            height: 32,
+        };
+        let mut e = vec![0.0; w.len()];
+        t.mean_signal(s, w, 0.2, &mut e);
+        let dn: Vec<f64> = e.iter().map(|v| 30.0 + v / gain).collect();
+        let view = ImageView::new(&dn, 32, 32).unwrap();
+        let mut m = FrameMeasurer::new();
+        let mut xy = Vec::new();
+        for method in [Method::Com, Method::Fit] {
+            let cen = Centroider::new(CentroidConfig {
+                method,
+                gain_e_per_dn: Some(gain),
+                ..Default::default()
+            });
+            let r = m.measure(&view, &SpotFinder::default(), &cen).unwrap();
+            assert_eq!(r.spots, 1, "α {a} β {b}: {}", r.flags);
+            let spot = m.spots()[0];
+            assert!(
+                !spot.flags.contains(Flags::HOT_PIXEL),
+                "α {a} β {b} {method:?}: {spot:?}"
+            );
+            xy.push((spot.x, spot.y));
+        }
+        // The centre of mass is the centre of light here (noise-free). The round profile fit
+        // misfits the lens and, sampled at an off-centre pixel phase, moves by what the misfit
+        // allows: measured 5·10⁻⁵ px at 12°, 0.006 px at 23° and 0.03 px in y at (0°, 16°).
+        // A known limit of the fit on thick-mask spots (README): bounded here, not hidden.
+        let d = ((xy[0].0 - xy[1].0).powi(2) + (xy[0].1 - xy[1].1).powi(2)).sqrt();
+        let bound = if b < 10.0 && a > -15.0 { 1e-3 } else { 0.05 };
+        assert!(d < bound, "α {a} β {b}: com {:?} fit {:?}", xy[0], xy[1]);
+    }
+}
