@@ -283,7 +283,25 @@ impl Pointing {
     }
 
     fn edge_irradiance(&self, optics: &Optics, h: [f64; 2], q: [f64; 2]) -> f64 {
-        let circles = self.circles(optics, h, q);
+        let all = self.circles(optics, h, q);
+        // A circle that holds the whole sun's image constrains nothing (a thin mask's two
+        // circles are one): only the others are tested along the chords.
+        let mut circles = [([0.0; 2], 0.0); 2];
+        let mut n_active = 0;
+        for (k, &(c, r)) in all.iter().enumerate() {
+            if k == 1 && optics.thickness_m == 0.0 {
+                break;
+            }
+            let d = ((self.p_sun[0] - c[0]).powi(2) + (self.p_sun[1] - c[1]).powi(2)).sqrt();
+            if d + self.reach > r {
+                circles[n_active] = (c, r);
+                n_active += 1;
+            }
+        }
+        if n_active == 0 {
+            return self.full;
+        }
+        let circles = &circles[..n_active];
         // Chords across the boundary, not along it: a chord parallel to the circle's edge is
         // all in or all out, and the sum over chords would be a step function's quadrature.
         // The nearer circle's normal at the sun, n = p(s) − C in the p-plane, is mapped into
@@ -323,7 +341,7 @@ impl Pointing {
             };
             let c = &c;
             let (mut lo, mut hi) = (-c.half, c.half);
-            for &(centre, r) in &circles {
+            for &(centre, r) in circles {
                 // |p(u) − C| < r with p(u) = (a + u b)_xy / (a + u b)_z: multiply by the
                 // (positive) z² to get a quadratic α u² + 2β u + γ < 0.
                 let pv = [c.a[0] - centre[0] * c.a[2], c.a[1] - centre[1] * c.a[2]];

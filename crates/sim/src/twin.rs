@@ -124,6 +124,15 @@ pub struct Twin {
     sequence: u64,
     at_pointing: u64,
     signal: Vec<f64>,
+    cache: Option<RenderCache>,
+}
+
+/// One pointing's renderings (exposure 1 s): the spot, and its change per jitter σ by axis.
+#[derive(Debug)]
+struct RenderCache {
+    key: (u64, u64, Window),
+    base: Vec<f64>,
+    moved: [Vec<f64>; 2],
 }
 
 impl Twin {
@@ -205,6 +214,7 @@ impl Twin {
             sequence: 0,
             at_pointing: 0,
             signal: Vec::new(),
+            cache: None,
             config,
         }
     }
@@ -339,10 +349,9 @@ impl Twin {
         let j1 = self.facility.stage1.jitter_rad;
         let j2 = self.facility.stage2.jitter_rad;
         let jitter = [j1 * gauss(&mut rng), j2 * gauss(&mut rng)];
-        let s = self.sun_in_optics(jitter);
         let mut signal = std::mem::take(&mut self.signal);
         signal.resize(w.len(), 0.0);
-        self.mean_signal(s, w, self.exposure_s, &mut signal);
+        self.jittered_signal(w, jitter, &mut signal);
         self.detector.read_out(
             [w.x0, w.y0, w.width, w.height],
             &signal,
@@ -360,6 +369,57 @@ impl Twin {
         self.sequence += 1;
         self.at_pointing += 1;
         Ok(info)
+    }
+
+    /// The mean signal of window `w` at the current pointing moved by `jitter_rad`.
+    ///
+    /// Jitter moves the spot by hundredths of a pixel. The spot is rendered once per pointing
+    /// and window, with one more rendering per jittering axis moved by its σ; an acquisition is
+    /// the first-order blend `I₀ + Σ (j/σ)(I_σ − I₀)`. Its centre of light moves exactly
+    /// linearly with j, as the spot's does to first order (the shape change is of order
+    /// (j/σ)² × 10⁻³ of the edge): 30 acquisitions cost three renderings, not thirty.
+    fn jittered_signal(&mut self, w: Window, jitter_rad: [f64; 2], out: &mut [f64]) {
+        let key = (
+            self.stages[0].target_rad.to_bits(),
+            self.stages[1].target_rad.to_bits(),
+            w,
+        );
+        let eps = [
+            self.facility.stage1.jitter_rad,
+            self.facility.stage2.jitter_rad,
+        ];
+        if self.cache.as_ref().is_none_or(|c| c.key != key) {
+            let mut base = vec![0.0; w.len()];
+            self.mean_signal(self.sun_in_optics([0.0, 0.0]), w, 1.0, &mut base);
+            let mut moved = [Vec::new(), Vec::new()];
+            for axis in 0..2 {
+                if eps[axis] > 0.0 {
+                    let mut j = [0.0; 2];
+                    j[axis] = eps[axis];
+                    let mut m = vec![0.0; w.len()];
+                    self.mean_signal(self.sun_in_optics(j), w, 1.0, &mut m);
+                    for (v, b) in m.iter_mut().zip(&base) {
+                        *v -= b;
+                    }
+                    moved[axis] = m;
+                }
+            }
+            self.cache = Some(RenderCache { key, base, moved });
+        }
+        let c = self.cache.as_ref().expect("just filled");
+        let t = self.exposure_s;
+        out[..w.len()].copy_from_slice(&c.base);
+        for axis in 0..2 {
+            if eps[axis] > 0.0 {
+                let k = jitter_rad[axis] / eps[axis];
+                for (v, d) in out.iter_mut().zip(&c.moved[axis]) {
+                    *v += k * d;
+                }
+            }
+        }
+        for v in &mut out[..w.len()] {
+            *v = (*v * t).max(0.0);
+        }
     }
 
     /// Splits the twin into the devices a campaign drives.
