@@ -306,48 +306,72 @@ impl Detector {
         // This frame's column offsets (only the window's columns are drawn, in order, so a
         // window and the full frame do not share draws: each acquisition has its own stream).
         let temporal = fx.column_temporal && c.column_temporal_dn > 0.0;
-        let mut cols = if temporal {
-            vec![0.0f64; w]
+        // This frame's column offsets, DN (fixed and temporal): one draw per column.
+        let cols: Vec<f64> = (0..w)
+            .map(|i| {
+                let fixed = if fx.column_fpn {
+                    f64::from(self.patterns.columns[x0 as usize + i])
+                } else {
+                    0.0
+                };
+                fixed
+                    + if temporal {
+                        c.column_temporal_dn * normal(rng)
+                    } else {
+                        0.0
+                    }
+            })
+            .collect();
+        let read_var_e = if fx.read_noise {
+            c.read_noise_e * c.read_noise_e
         } else {
-            Vec::new()
+            0.0
         };
         for j in 0..h {
+            let row0 = (y0 as usize + j) * c.width as usize + x0 as usize;
+            let resp = &self.patterns.response[row0..row0 + w];
+            let dfac = &self.patterns.dark_factor[row0..row0 + w];
+            let sig = &signal_e[j * w..(j + 1) * w];
+            let o = &mut out[j * w..(j + 1) * w];
             for i in 0..w {
-                let x = x0 as usize + i;
-                let k = (y0 as usize + j) * c.width as usize + x;
-                let mut e = signal_e[j * w + i];
+                let mut e = sig[i];
                 if fx.prnu {
-                    e *= f64::from(self.patterns.response[k]);
+                    e *= f64::from(resp[i]);
                 }
-                let mut d = dark;
-                if fx.dsnu {
-                    d *= f64::from(self.patterns.dark_factor[k]);
-                }
-                e += d;
-                if fx.shot_noise {
-                    e = shot(e, rng);
-                }
-                if fx.nonlinearity {
-                    e = c.response(e);
-                }
-                let mut dn = c.bias_dn + e * inv_gain;
-                if read_dn > 0.0 {
-                    dn += read_dn * normal(rng);
-                }
-                if fx.column_fpn {
-                    dn += f64::from(self.patterns.columns[x]);
-                }
-                if temporal {
-                    if j == 0 {
-                        cols[i] = c.column_temporal_dn * normal(rng);
+                e += if fx.dsnu {
+                    dark * f64::from(dfac[i])
+                } else {
+                    dark
+                };
+                // Shot and read noise in one draw where the shot noise is Gaussian (the sum of
+                // two independent normals is the normal of the summed variance) and no draw
+                // can leave the linear range; otherwise the non-linear response acts on the
+                // noisy charge and the read noise is added after it, at the output.
+                let mut read_done = false;
+                let gaussian = fx.shot_noise && e >= 30.0;
+                if gaussian && (!fx.nonlinearity || e + 6.0 * e.sqrt() <= c.linear_limit_e) {
+                    // Linear whatever the draw: one normal for both noises.
+                    e = (e + (e + read_var_e).sqrt() * normal(rng)).min(c.full_well_e);
+                    read_done = true;
+                } else {
+                    if fx.shot_noise {
+                        e = shot(e, rng);
                     }
-                    dn += cols[i];
+                    e = if fx.nonlinearity {
+                        c.response(e.max(0.0))
+                    } else {
+                        e.min(c.full_well_e)
+                    };
+                }
+                let mut dn = c.bias_dn + e * inv_gain + cols[i];
+                if !read_done && read_dn > 0.0 {
+                    dn += read_dn * normal(rng);
                 }
                 // The ADC always rounds: frames are u16, as a camera's are. (Its cost in an
                 // error budget is measured with a finer gain, not by switching it off.)
                 #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
                 let v = dn.round().clamp(0.0, full) as u16;
-                out[j * w + i] = v;
+                o[i] = v;
             }
         }
         if fx.hot_pixels {

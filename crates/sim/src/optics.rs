@@ -114,8 +114,10 @@ impl PixelGrid {
 /// edge is split in four `depth` times where its parts still straddle the edge, and
 /// integrated by `pixel_points × pixel_points` Gauss–Legendre points at the last level.
 /// Measured on the prototype's spot (0.1 mm hole, 0.1 mm foil, 3 mm, 25 µm pixels) against
-/// 96 chords, 6 points, depth 3 (`optics` tests and README): the default is within 1·10⁻⁴ px
-/// of it at ~0.9 ms per spot; [`fast`](Self::fast) within 5·10⁻⁴ px at ~0.16 ms.
+/// 96 chords, 6 points, depth 3 (`optics` tests and README), over six pointings from 0° to
+/// 21° off axis: the default (12 chords, 4 × 4 points, one split) is within 1.2·10⁻⁴ px of
+/// it at ~0.5 ms per spot; [`fast`](Self::fast) within 7·10⁻⁴ px at ~0.13 ms. The pixel
+/// integration, not the chords, limits both.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Quadrature {
     /// Chords across the sun's disk (Gauss–Chebyshev).
@@ -129,7 +131,7 @@ pub struct Quadrature {
 impl Default for Quadrature {
     fn default() -> Self {
         Self {
-            chords: 24,
+            chords: 12,
             pixel_points: 4,
             depth: 1,
         }

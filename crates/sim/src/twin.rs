@@ -255,6 +255,16 @@ impl Twin {
         Ok(())
     }
 
+    /// Sets the exposure time, s (as the camera does; no range check here).
+    pub fn set_exposure(&mut self, exposure_s: f64) {
+        self.exposure_s = exposure_s;
+    }
+
+    /// Sets the readout window (`None`: the full frame); unchecked here, the camera checks.
+    pub fn set_window(&mut self, window: Option<Window>) {
+        self.window = window;
+    }
+
     /// The sun in the optical frame with the stages at their actual angles plus `jitter_rad`.
     pub fn sun_in_optics(&self, jitter_rad: [f64; 2]) -> [f64; 3] {
         let s = self.facility.sun_in_sensor(
