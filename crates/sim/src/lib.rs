@@ -1,29 +1,87 @@
-//! `sunline-sim`: sunline's digital twin, image by image.
+//! `sunline-sim`: sunline's digital twin — the sensor and the laboratory that tests it,
+//! image by image.
 //!
-//! This first part renders what a pinhole sun sensor's detector records: the spot a hole
-//! makes, and the detector's noise on it. The facility (stages, exposure rule, the paper's
-//! campaign) builds on it.
+//! [`Twin`] is the paper's facility (Rufino, Perrotta & Grassi, ICSO 2004, §2–3) with its
+//! sensor mounted: two rotation stages in front of a fixed sun, a pinhole sensor on them, and a
+//! camera reading its detector. [`Twin::into_devices`] splits it into a [`SimStage`] per axis
+//! and a [`SimCamera`], which implement `sunline-hal`'s `RotationStage` and `Camera`: a
+//! campaign cannot tell them from hardware. [`SensorFile`] reads a sensor description (TOML;
+//! the presets `paper-prototype` and `star250-design` ship in `presets/`).
 //!
-//! # The spot ([`SpotRenderer`])
+//! # What is modelled, where it comes from, how big it is
 //!
-//! A hole of radius `R` at height `F` over the focal plane, lit by a sun disk of angular
-//! radius `ρ`, makes an image that is the hole's disk convolved with the sun's disk projected
-//! through the hole, of radius `r = F·tan ρ` (for the 0.53° sun at 3 mm: 13.9 µm, 0.56 px of
-//! 25 µm). The irradiance at distance `d` from the spot centre is therefore proportional to the
-//! overlap area of a disk of radius `R` and one of radius `r` whose centres are `d` apart,
-//! which has a closed form (the lens area). Each pixel integrates it over its area; the
-//! renderer does that by an `n × n` midpoint rule (16 × 16 by default: the error of the rule
-//! on the centroid is below 10⁻⁵ px for these spots).
+//! Every effect can be switched off ([`TwinEffects`], [`Effects`]), one by one, for an
+//! error budget. Sizes are for the `paper-prototype` preset at its 80 % exposure.
 //!
-//! Not yet modelled here (the twin's later parts): the thick mask's vignetting, diffraction,
-//! off-axis deformation and fall-off, a cover glass. A spot from this renderer is round.
+//! | effect | model | source | size |
+//! |---|---|---|---|
+//! | focal length, ΔF | hole height `F + ΔF` over the focal plane | paper §4 LSQ: ΔF = 0.094 mm | 3.1 % scale: 0.5° at 16° |
+//! | head misalignment α0, β0 | the optical head sees α + α0, β + β0 (model (2) exactly) | paper §4: 1.864°, 0.415° | 3.9 px, 0.9 px |
+//! | boresight rotation, hole position, hole diameter | detector rotated about ẑ; hole at (x_cf, y_cf); diameter error | paper §3 (EDM: ±0.01 mm) | 0 in the preset |
+//! | thick mask | two circles (exit and entrance faces) per sun direction | paper §3: 0.1 mm foil, "deformation beyond 20–22°" | flux −45 % and a lens-shaped spot at 23° |
+//! | sun disk | exact cone of directions, gnomonic chords, obliquity `cos θ'` | paper §2.1: 0.53° | blur 0.56 px; light centre off the central ray by ≤ 1.3·10⁻³ px (thin mask, to 60°) |
+//! | limb darkening | linear law `1 − u(1 − μ)` | solar physics (u ≈ 0.6); the lab's source is uniform | off in the presets |
+//! | off-axis fall-off | `cos θ` of the hole's projected area, obliquity per ray | geometry | −9 % at 24° |
+//! | shot noise | Poisson (normal above 30 e⁻) | physics | 0.25 % of the spot-centre pixel |
+//! | read noise | Gaussian | IBIS4-class: 60 e⁻ (assumed); STAR250: 76 e⁻ (datasheet) | 0.25 DN |
+//! | dark current | rate × exposure, doubling every 7 °C | STAR250 datasheet 4750 e⁻/s; IBIS4 3000 e⁻/s (assumed) | 600 e⁻ in 0.2 s |
+//! | DSNU, PRNU | per-pixel log-normal dark factor, normal response | assumed 15 %, 1 % | PRNU 1 % of the spot |
+//! | column offsets | fixed (FPN) and drawn per frame (APS column noise) | paper §5 suspects APS column noise | 1 DN, 2 DN |
+//! | hot pixels | 30 pixels with dark rates 5·10⁴–5·10⁵ e⁻/s | typical CMOS | 40–400 DN in 0.2 s |
+//! | non-linearity, full well, ADC | linear to the linear limit, then exponential to the full well; 10-bit ADC | assumed 200 ke⁻ / 250 ke⁻ | the spot at 80 % of linear |
+//! | stage resolution, execution, read-back | rounding to 0.001°; error ≤ 9″ (σ 3″); read-back σ 0.5″ | paper Tab. 1, §2.3 | the truth a campaign records is good to 0.5″ |
+//! | stage wobble | axis tilt 0.0086° turning once per revolution | paper Tab. 1 | up to 31″ |
+//! | servo jitter | per acquisition, while the shutter is open, not in the read-back | set from Table 4 (below) | 0.0102° (axis 1), 0.0030° (axis 2) |
+//! | mount misalignment | small fixed rotation, uniform in ±150 µrad per axis | issue #3 | ≤ 31″ |
 //!
-//! # The detector ([`DetectorModel`])
+//! **F is measured to the mask's mid-plane.** The aperture a ray of the sun's centre clears
+//! is the lens between the hole's exit and entrance circles, point-symmetric about the point
+//! `h − F·p(s)` with F to the mid-plane; so model (1) holds for the spot's centre with this F
+//! whatever the thickness. Measured to a face, F would move the spot by `t/2·tan θ`, a pixel at
+//! 20° for the prototype's foil.
 //!
-//! Electrons are Poisson; read noise is Gaussian; each column carries a fixed offset (APS
-//! column fixed-pattern noise); hot pixels add a fixed signal; the ADC adds a bias, divides by
-//! the conversion gain, rounds and clips at its full scale. Every frame is made from an explicit
-//! seed (PCG-64), so a frame is reproduced exactly from `(configuration, seed)`.
+//! **Not modelled**: diffraction by the hole (Fresnel number ≈ 1.4 at 600 nm: a near-field
+//! pattern whose fringes are symmetric about the geometric spot, blurring its edge rather than
+//! moving it); a cover glass (a plane-parallel plate shifts the rays of one direction alike, by
+//! a smooth function of θ that calibration absorbs); table vibration (the jitter stands in for
+//! it); the temperature dependence of anything but the dark current.
+//!
+//! # Calibrated against the paper's Table 4
+//!
+//! Table 4 (nominal model (1), TrS) has M − μ = 0.0210° on α and 0.0063° on β: with a
+//! systematic error far above the noise, that is the expected maximum of 30 acquisitions'
+//! noise, about 2σ, so σ ≈ 0.01° on α (0.022 px on y) and 0.003° on β (0.007 px on x) per
+//! acquisition, far above the shot noise of so bright a spot (0.001 px). The detector's noise
+//! (shot, read, dark, the APS column noise, quantisation) gives the twin only 0.0028° of M − μ
+//! on β and less than that on α. The paper suspects a rotation stage; the twin puts
+//! servo jitter on both stages, 0.0102° on axis 1 and 0.0030° on axis 2, which reproduces
+//! both: over the whole TrS the twin gives M − μ = 0.0210° (α) and 0.0063° (β), μ = 0.1748°
+//! and 0.2445° (paper 0.1716°, 0.2587°) (`cargo run --release -p sunline-sim --example
+//! table4_scatter`; the test `table4` checks 54 TrS pointings to 20 %). The per-frame
+//! column offsets hardly count: the spot finder estimates each column's level in the window
+//! and removes it. These are assumptions that fit, not measurements of the paper's stages.
+//!
+//! # Reproducibility
+//!
+//! Everything random comes from the preset's seed through [`derive_seed`]: the device (fixed
+//! patterns, wobble phases, mount) from its own stream, each stage move from (axis, target),
+//! each frame from (both targets, the acquisition's index at that pointing). A campaign resumed
+//! at pointing k, or split across threads, makes exactly the frames an uninterrupted one makes.
+//!
+//! # Speed (`cargo bench -p sunline-sim --bench twin`, this project's 2-core machine)
+//!
+//! A noise-free 32 × 32 window of the thick-mask spot: 0.5 ms with the default quadrature
+//! (1.2·10⁻⁴ px from the reference), 0.13 ms with [`Quadrature::fast`]; one noisy realisation
+//! 21 µs; the paper's whole campaign (1154 pointings × 30 windows) 2.1 s on 2 threads, since
+//! a pointing is rendered three times (once, and once per jittering axis) and its 30
+//! acquisitions blend those to first order in the jitter.
+//!
+//! # The benchmark spot ([`SpotRenderer`]) and detector ([`DetectorModel`])
+//!
+//! The core crate's centroiding benchmark (issue #2) uses a simpler, round spot: the hole's
+//! disk convolved with the sun's (the lens area, closed form), integrated over pixels by a
+//! 16 × 16 midpoint rule, and a detector with Poisson electrons, Gaussian read noise, fixed
+//! column offsets and hot pixels of fixed signal, each frame from an explicit seed (PCG-64).
 
 // `!(x > 0.0)` is meant: it is true for NaN as well, which is what a guard wants.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
