@@ -16,3 +16,16 @@ pub extern "C" fn sunline_canary(x: f64) -> f64 {
     let w = sunline_core::ImageView::new(&px, 4, 4).map_or(0, |v| v.width());
     s.to_angles().alpha + w as f64
 }
+
+/// Uses the hal's types, so that the hal is linked too.
+#[unsafe(no_mangle)]
+pub extern "C" fn sunline_canary_hal(w: u32) -> usize {
+    let win = sunline_hal::Window {
+        x0: 0,
+        y0: 0,
+        width: w,
+        height: w,
+    };
+    let kind = sunline_hal::ErrorKind::Timeout;
+    win.len() + usize::from(kind == sunline_hal::ErrorKind::Other)
+}

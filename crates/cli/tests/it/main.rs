@@ -4,3 +4,4 @@
 #![allow(clippy::cast_possible_truncation)]
 
 mod centroid;
+mod simulate;
