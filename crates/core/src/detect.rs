@@ -391,15 +391,13 @@ impl SpotFinder {
 
         // 3b. Strong column structure (column offsets several times the pixel noise, as in a
         // CMOS window): one threshold for the whole view segments such a view wrongly, a
-        // bright column becoming a region of its own and a spot on a dark one losing its
-        // wings. Where some column's own threshold (its level plus the margin) is more than
-        // half the margin away from the one used, segment again against each column's level:
-        // a second pass, on such views only.
+        // bright column's background crossing it and making regions of its own. Where some
+        // column's level is within 2σ of the threshold used (more than 2 % of its background
+        // pixels above it), segment again against each column's own level plus the margin: a
+        // second pass, on such views only. (A dark column only loses a spot's faint wings to
+        // the single threshold; the centroid window's margin takes them back.)
         let margin = cfg.detect_sigma * sigma;
-        let n_runs = if levels
-            .iter()
-            .any(|&l| (l + margin - threshold).abs() > 0.5 * margin)
-        {
+        let n_runs = if levels.iter().any(|&l| l + 2.0 * sigma > threshold) {
             let mut again = RunBuilder {
                 runs: &mut *scratch.runs,
                 n: 0,
