@@ -36,34 +36,60 @@ fn card(path: &std::path::Path, key: &str) -> String {
 fn windows_are_centroided_where_model_2_puts_the_spot() {
     let out = tmpdir("windows");
     let st = sunline()
-        .args(["simulate", "--preset", "paper-prototype", "--alpha", "-10", "--beta", "7"])
+        .args([
+            "simulate",
+            "--preset",
+            "paper-prototype",
+            "--alpha",
+            "-10",
+            "--beta",
+            "7",
+        ])
         .args(["--frames", "3", "--window", "32", "--out"])
         .arg(&out)
         .status()
         .unwrap();
     assert!(st.success());
-    let files: Vec<PathBuf> = (0..3).map(|k| out.join(format!("frame-{k:04}.fits"))).collect();
-    let run: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let files: Vec<PathBuf> = (0..3)
+        .map(|k| out.join(format!("frame-{k:04}.fits")))
+        .collect();
+    let run: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     assert_eq!(run["seed"], 2004);
     assert_eq!(run["frames"].as_array().unwrap().len(), 3);
     assert_eq!(card(&files[0], "NAXIS1"), "32");
     let x0: f64 = card(&files[0], "XORGSUBF").parse().unwrap();
     assert!((0.0..480.0).contains(&x0));
     assert_eq!(card(&files[1], "FRAMENO"), "1");
-    let o = sunline().arg("centroid").arg("--json").args(&files).output().unwrap();
+    let o = sunline()
+        .arg("centroid")
+        .arg("--json")
+        .args(&files)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let g = SensorFile::preset("paper-prototype").unwrap().config.geometry;
+    let g = SensorFile::preset("paper-prototype")
+        .unwrap()
+        .config
+        .geometry;
     let model = PinholeGeometry {
         focal_length_m: g.focal_length_m + g.focal_length_error_m,
         alpha0: g.alpha0_rad,
         beta0: g.beta0_rad,
         hole_foot: FocalPlanePoint { x_m: 0.0, y_m: 0.0 },
     };
-    let grid = PixelGrid { pitch_m: 25e-6, centre_x_px: 255.5, centre_y_px: 255.5 };
+    let grid = PixelGrid {
+        pitch_m: 25e-6,
+        centre_x_px: 255.5,
+        centre_y_px: 255.5,
+    };
     let rb = |k: &str| card(&files[0], k).parse::<f64>().unwrap().to_radians();
     let want = grid.to_pixels(
         model
-            .project(SunAngles { alpha: rb("ALPHARB"), beta: rb("BETARB") })
+            .project(SunAngles {
+                alpha: rb("ALPHARB"),
+                beta: rb("BETARB"),
+            })
             .unwrap(),
     );
     // Pixels per degree of sun angle: Fe·(π/180)/pitch.
@@ -88,7 +114,15 @@ fn same_seed_same_frames_other_seed_other_frames() {
     let run = |seed: &str, name: &str| {
         let out = tmpdir(name);
         let st = sunline()
-            .args(["simulate", "--preset", "star250-design", "--alpha", "3", "--beta", "-4"])
+            .args([
+                "simulate",
+                "--preset",
+                "star250-design",
+                "--alpha",
+                "3",
+                "--beta",
+                "-4",
+            ])
             .args(["--window", "16", "--seed", seed, "--out"])
             .arg(&out)
             .status()
@@ -105,7 +139,9 @@ fn bad_sensor_files_and_presets_are_named() {
     let dir = tmpdir("bad");
     std::fs::create_dir_all(&dir).unwrap();
     let f = dir.join("typo.toml");
-    let text = sunline_sim::PRESETS[0].1.replace("alpha0_deg", "alpha_0_deg");
+    let text = sunline_sim::PRESETS[0]
+        .1
+        .replace("alpha0_deg", "alpha_0_deg");
     std::fs::write(&f, text).unwrap();
     let o = sunline()
         .args(["simulate", "--sensor"])
@@ -116,12 +152,20 @@ fn bad_sensor_files_and_presets_are_named() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("typo.toml") && err.contains("alpha_0_deg"), "{err}");
+    assert!(
+        err.contains("typo.toml") && err.contains("alpha_0_deg"),
+        "{err}"
+    );
     let o = sunline()
-        .args(["simulate", "--preset", "paper", "--alpha", "0", "--beta", "0", "--out"])
+        .args([
+            "simulate", "--preset", "paper", "--alpha", "0", "--beta", "0", "--out",
+        ])
         .arg(dir.join("out"))
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("paper-prototype") && err.contains("star250-design"), "{err}");
+    assert!(
+        err.contains("paper-prototype") && err.contains("star250-design"),
+        "{err}"
+    );
 }
