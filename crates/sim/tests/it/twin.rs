@@ -204,3 +204,52 @@ fn thick_mask_spots_are_not_hot_pixels() {
         assert!(d < bound, "α {a} β {b}: com {:?} fit {:?}", xy[0], xy[1]);
     }
 }
+
+/// The 10 × 10 hole array: every hole whose spot the geometry puts on the detector is imaged,
+/// the others are not (at 40°, 35° a third of the array's spots leave the detector).
+#[test]
+fn hole_array_renders_every_spot_that_lands_on_the_detector() {
+    use sunline_core::{FinderConfig, FrameMeasurer, ImageView, SpotFinder};
+    use sunline_sim::HoleLayout;
+    let mut cfg = quiet(SensorFile::preset("star250-design").unwrap().config);
+    cfg.geometry.holes = HoleLayout::Array {
+        n: 10,
+        pitch_m: 1.0e-3,
+    };
+    let det = cfg.detector.clone();
+    let (mut s1, mut s2, mut cam) = Twin::new(cfg).into_devices();
+    for &(a, b, on_axis) in &[(0.0, 0.0, true), (-40.0, 35.0, false)] {
+        s1.move_to(f64::to_radians(a)).unwrap();
+        s2.move_to(f64::to_radians(b)).unwrap();
+        let twin = cam.twin();
+        // The spots the geometry puts on the detector, at least 4 px inside.
+        let expected = {
+            let t = twin.borrow();
+            let p = t.renderer().pointing(t.sun_in_optics([0.0, 0.0])).unwrap();
+            (0..100)
+                .filter(|&k| {
+                    let c = t.renderer().spot_centre_px(&p, k);
+                    c.iter().all(|&v| (4.0..508.0).contains(&v))
+                })
+                .count()
+        };
+        cam.set_exposure(0.2).unwrap();
+        let mut frame = vec![0u16; (det.width * det.height) as usize];
+        cam.acquire(&mut frame).unwrap();
+        let img = ImageView::new(&frame, 512, 512).unwrap();
+        let mut m = FrameMeasurer::new();
+        let finder = SpotFinder::new(FinderConfig {
+            expected_spots: 100,
+            ..Default::default()
+        });
+        let r = m
+            .measure(&img, &finder, &sunline_core::Centroider::default())
+            .unwrap();
+        assert_eq!(r.spots, expected, "α {a} β {b}: {}", r.flags);
+        if on_axis {
+            assert_eq!(expected, 100);
+        } else {
+            assert!(expected < 100 && expected > 50, "{expected}");
+        }
+    }
+}
