@@ -20,6 +20,9 @@
 //! - while the shutter is open, servo jitter (Gaussian, per acquisition) moves it about the
 //!   settled angle; the read-back, taken once per pointing, cannot see that either.
 //!
+//! The table itself may vibrate: a random tilt about the lab's x̂ and ŷ per acquisition,
+//! applied outside both stages (`R = V·R_x(θ₁)…`).
+//!
 //! The mount holds the sensor with a small fixed misalignment (≤ 150 µrad per axis).
 
 use rand::{RngExt, SeedableRng};
@@ -204,6 +207,9 @@ pub struct Facility {
     pub stage2: StageConfig,
     /// Mount misalignment, small rotation vector, rad.
     pub mount_rad: [f64; 3],
+    /// Table vibration: a tilt of the whole table about the lab's x̂ and ŷ, drawn anew while
+    /// each shutter is open, 1σ per axis, rad.
+    pub vibration_rad: f64,
 }
 
 impl Facility {
@@ -213,12 +219,26 @@ impl Facility {
             stage1: StageConfig::ideal(),
             stage2: StageConfig::ideal(),
             mount_rad: [0.0; 3],
+            vibration_rad: 0.0,
         }
     }
 
     /// The sun unit vector in the sensor frame for stage angles (θ₁, θ₂) held with wobble
     /// phases (φ₁, φ₂) (module docs).
     pub fn sun_in_sensor(&self, theta1: f64, theta2: f64, phase1: f64, phase2: f64) -> [f64; 3] {
+        self.sun_in_sensor_tilted(theta1, theta2, phase1, phase2, [0.0, 0.0])
+    }
+
+    /// [`sun_in_sensor`](Self::sun_in_sensor) with the table tilted by `tilt_rad` about the
+    /// lab's x̂ and ŷ (vibration).
+    pub fn sun_in_sensor_tilted(
+        &self,
+        theta1: f64,
+        theta2: f64,
+        phase1: f64,
+        phase2: f64,
+        tilt_rad: [f64; 2],
+    ) -> [f64; 3] {
         // Wobble: the axis tilts by w about a direction perpendicular to it that turns with the
         // stage angle.
         let w1 = self.stage1.wobble_rad;
@@ -227,7 +247,10 @@ impl Facility {
         let wob1 = rot_vec([0.0, w1 * a1.cos(), w1 * a1.sin()]);
         let wob2 = rot_vec([w2 * a2.cos(), 0.0, w2 * a2.sin()]);
         let r = mul(
-            &mul(&mul(&rot_x(theta1), &wob1), &mul(&rot_y(-theta2), &wob2)),
+            &mul(
+                &rot_vec([tilt_rad[0], tilt_rad[1], 0.0]),
+                &mul(&mul(&rot_x(theta1), &wob1), &mul(&rot_y(-theta2), &wob2)),
+            ),
             &rot_vec(self.mount_rad),
         );
         mul_t(&r, [0.0, 0.0, 1.0])

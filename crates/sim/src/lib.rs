@@ -32,6 +32,7 @@
 //! | stage resolution, execution, read-back | rounding to 0.001°; error ≤ 9″ (σ 3″); read-back σ 0.5″ | paper Tab. 1, §2.3 | the truth a campaign records is good to 0.5″ |
 //! | stage wobble | axis tilt 0.0086° turning once per revolution | paper Tab. 1 | up to 31″ |
 //! | servo jitter | per acquisition, while the shutter is open, not in the read-back | set from Table 4 (below) | 0.0102° (axis 1), 0.0030° (axis 2) |
+//! | table vibration | a tilt of the table about the lab's x̂, ŷ drawn per acquisition | option | off in the presets |
 //! | mount misalignment | small fixed rotation, uniform in ±150 µrad per axis | issue #3 | ≤ 31″ |
 //!
 //! **F is measured to the mask's mid-plane.** The aperture a ray of the sun's centre clears
@@ -43,8 +44,8 @@
 //! **Not modelled**: diffraction by the hole (Fresnel number ≈ 1.4 at 600 nm: a near-field
 //! pattern whose fringes are symmetric about the geometric spot, blurring its edge rather than
 //! moving it); a cover glass (a plane-parallel plate shifts the rays of one direction alike, by
-//! a smooth function of θ that calibration absorbs); table vibration (the jitter stands in for
-//! it); the temperature dependence of anything but the dark current.
+//! a smooth function of θ that calibration absorbs); the temperature dependence of anything
+//! but the dark current.
 //!
 //! # Calibrated against the paper's Table 4
 //!

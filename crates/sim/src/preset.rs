@@ -118,6 +118,7 @@ struct FacilityTable {
     stage1_jitter_deg: Option<f64>,
     stage2_jitter_deg: Option<f64>,
     mount_max_urad: Option<f64>,
+    vibration_deg: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -130,6 +131,7 @@ struct EffectsTable {
     stage_errors: Option<bool>,
     wobble: Option<bool>,
     jitter: Option<bool>,
+    vibration: Option<bool>,
     mount: Option<bool>,
     shot_noise: Option<bool>,
     read_noise: Option<bool>,
@@ -324,6 +326,10 @@ impl SensorFile {
             stage1: stage,
             stage2: stage,
             mount_rad: [0.0; 3],
+            vibration_rad: fac
+                .and_then(|f| f.vibration_deg)
+                .unwrap_or(0.0)
+                .to_radians(),
         };
         if let Some(j) = fac.and_then(|f| f.stage1_jitter_deg) {
             facility.stage1.jitter_rad = j.to_radians();
@@ -338,7 +344,7 @@ impl SensorFile {
             macro_rules! set {
                 ($target:ident: $($field:ident),*) => { $( if let Some(v) = e.$field { $target.$field = v; } )* };
             }
-            set!(effects: misalignment, thick_mask, limb_darkening, stage_errors, wobble, jitter, mount);
+            set!(effects: misalignment, thick_mask, limb_darkening, stage_errors, wobble, jitter, vibration, mount);
             set!(detector_effects: shot_noise, read_noise, dark_current, dsnu, prnu, column_fpn,
                 column_temporal, hot_pixels, nonlinearity);
         }

@@ -68,6 +68,8 @@ pub struct TwinEffects {
     pub wobble: bool,
     /// Servo jitter while the shutter is open.
     pub jitter: bool,
+    /// Table vibration while the shutter is open.
+    pub vibration: bool,
     /// Mount misalignment.
     pub mount: bool,
 }
@@ -81,6 +83,7 @@ impl Default for TwinEffects {
             stage_errors: true,
             wobble: true,
             jitter: true,
+            vibration: true,
             mount: true,
         }
     }
@@ -202,6 +205,9 @@ impl Twin {
         if !fx.jitter {
             facility.stage1.jitter_rad = 0.0;
             facility.stage2.jitter_rad = 0.0;
+        }
+        if !fx.vibration {
+            facility.vibration_rad = 0.0;
         }
         facility.mount_rad = if fx.mount { mount } else { [0.0; 3] };
         Self {
@@ -358,7 +364,13 @@ impl Twin {
         let mut rng = Pcg64::seed_from_u64(derive_seed(self.config.seed, &key));
         let j1 = self.facility.stage1.jitter_rad;
         let j2 = self.facility.stage2.jitter_rad;
-        let jitter = [j1 * gauss(&mut rng), j2 * gauss(&mut rng)];
+        let mut jitter = [j1 * gauss(&mut rng), j2 * gauss(&mut rng)];
+        let v = self.facility.vibration_rad;
+        if v > 0.0 {
+            let tilt = [v * gauss(&mut rng), v * gauss(&mut rng)];
+            let d = self.tilt_as_stage_angles(tilt);
+            jitter = [jitter[0] + d[0], jitter[1] + d[1]];
+        }
         let mut signal = std::mem::take(&mut self.signal);
         signal.resize(w.len(), 0.0);
         self.jittered_signal(w, jitter, &mut signal);
@@ -381,6 +393,34 @@ impl Twin {
         Ok(info)
     }
 
+    /// The stage-angle changes that move the sun in the sensor frame as the table tilt
+    /// `tilt_rad` does, to first order (a 3 × 2 least-squares fit of the two stages' effect):
+    /// a vibrating table then enters the per-pointing renderings as jitter does.
+    fn tilt_as_stage_angles(&self, tilt_rad: [f64; 2]) -> [f64; 2] {
+        let (t1, t2) = (self.stages[0].actual_rad, self.stages[1].actual_rad);
+        let (p1, p2) = (
+            self.stages[0].wobble_phase_rad,
+            self.stages[1].wobble_phase_rad,
+        );
+        let f = &self.facility;
+        let h = 1e-6;
+        let s0 = f.sun_in_sensor(t1, t2, p1, p2);
+        let a = f.sun_in_sensor(t1 + h, t2, p1, p2);
+        let b = f.sun_in_sensor(t1, t2 + h, p1, p2);
+        let s = f.sun_in_sensor_tilted(t1, t2, p1, p2, tilt_rad);
+        let ca: [f64; 3] = core::array::from_fn(|k| (a[k] - s0[k]) / h);
+        let cb: [f64; 3] = core::array::from_fn(|k| (b[k] - s0[k]) / h);
+        let cs: [f64; 3] = core::array::from_fn(|k| s[k] - s0[k]);
+        let dot = |x: &[f64; 3], y: &[f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+        let (aa, ab, bb) = (dot(&ca, &ca), dot(&ca, &cb), dot(&cb, &cb));
+        let (sa, sb) = (dot(&ca, &cs), dot(&cb, &cs));
+        let det = aa * bb - ab * ab;
+        if det.abs() < 1e-30 {
+            return [0.0, 0.0];
+        }
+        [(bb * sa - ab * sb) / det, (aa * sb - ab * sa) / det]
+    }
+
     /// The mean signal of window `w` at the current pointing moved by `jitter_rad`.
     ///
     /// Jitter moves the spot by hundredths of a pixel. The spot is rendered once per pointing
@@ -394,9 +434,11 @@ impl Twin {
             self.stages[1].target_rad.to_bits(),
             w,
         );
+        // The renderings' step per axis: the jitter's σ, or the vibration's if larger.
+        let v = self.facility.vibration_rad;
         let eps = [
-            self.facility.stage1.jitter_rad,
-            self.facility.stage2.jitter_rad,
+            self.facility.stage1.jitter_rad.max(v),
+            self.facility.stage2.jitter_rad.max(v),
         ];
         if self.cache.as_ref().is_none_or(|c| c.key != key) {
             let mut base = vec![0.0; w.len()];

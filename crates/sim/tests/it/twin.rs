@@ -11,6 +11,7 @@ fn quiet(mut c: TwinConfig) -> TwinConfig {
         stage_errors: false,
         wobble: false,
         jitter: false,
+        vibration: false,
         mount: false,
     };
     c
@@ -252,4 +253,56 @@ fn hole_array_renders_every_spot_that_lands_on_the_detector() {
             assert!(expected < 100 && expected > 50, "{expected}");
         }
     }
+}
+
+/// Table vibration (σ 0.01° per lab axis) scatters the spot by F·σ on both axes, acquisition by
+/// acquisition, and the stages' read-back does not see it.
+#[test]
+fn table_vibration_scatters_both_axes() {
+    use sunline_core::{FrameMeasurer, ImageView, SpotFinder};
+    let mut cfg = quiet(SensorFile::preset("star250-design").unwrap().config);
+    cfg.effects.vibration = true;
+    cfg.facility.vibration_rad = 0.01f64.to_radians();
+    cfg.detector.adc_bits = 16;
+    cfg.detector.gain_e_per_dn = 10.0;
+    let (mut s1, mut s2, mut cam) = Twin::new(cfg).into_devices();
+    s1.move_to(0.0).unwrap();
+    s2.move_to(0.0).unwrap();
+    cam.set_window(Some(Window {
+        x0: 240,
+        y0: 240,
+        width: 32,
+        height: 32,
+    }))
+    .unwrap();
+    cam.set_exposure(0.2).unwrap();
+    let mut buf = vec![0u16; 1024];
+    let mut m = FrameMeasurer::new();
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for _ in 0..400 {
+        cam.acquire(&mut buf).unwrap();
+        let img = ImageView::new(&buf, 32, 32).unwrap();
+        m.measure(
+            &img,
+            &SpotFinder::default(),
+            &sunline_core::Centroider::default(),
+        )
+        .unwrap();
+        xs.push(m.spots()[0].x);
+        ys.push(m.spots()[0].y);
+    }
+    let sd = |v: &[f64]| {
+        let n = v.len() as f64;
+        let mu = v.iter().sum::<f64>() / n;
+        (v.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    };
+    let want = 3.0e-3 * 0.01f64.to_radians() / 25e-6;
+    for (axis, got) in [("x", sd(&xs)), ("y", sd(&ys))] {
+        // 400 draws: the sample σ is within 15 % of the truth at 4σ.
+        assert!(
+            (got / want - 1.0).abs() < 0.15,
+            "{axis}: σ {got:.4} px, F·σ_v = {want:.4} px"
+        );
+    }
+    assert_eq!(s1.position().unwrap().to_bits(), 0f64.to_bits());
 }
