@@ -666,31 +666,41 @@ impl RunBuilder<'_> {
                     }
                     x += 1;
                 }
-                if self.n == self.runs.len().min(MAX_RECORDS) {
-                    // Out of run records: the background sums stay right, the run is dropped.
-                    self.full = true;
-                    continue;
-                }
-                self.runs[self.n] = Run {
-                    y: yy,
-                    x0: to_u32(x0),
-                    x1: to_u32(x - 1),
-                    parent: to_u32(self.n),
-                };
-                self.n += 1;
+                // Out of run records: the background sums stay right, the run is dropped.
+                self.push(yy, x0, x - 1);
             } else {
                 x += 1;
             }
         }
+        self.end_row(yy, start);
+    }
+
+    /// Records the run `x0..=x1` of row `yy`, unless the records are full (then flags it).
+    #[inline]
+    fn push(&mut self, yy: u32, x0: usize, x1: usize) {
+        if self.n == self.runs.len().min(MAX_RECORDS) {
+            self.full = true;
+            return;
+        }
+        self.runs[self.n] = Run {
+            y: yy,
+            x0: to_u32(x0),
+            x1: to_u32(x1),
+            parent: to_u32(self.n),
+        };
+        self.n += 1;
+    }
+
+    /// Ends row `yy`, whose runs start at record `start`: joins them to the previous row's.
+    #[inline]
+    fn end_row(&mut self, yy: u32, start: usize) {
         if self.prev_y != u32::MAX && self.prev_y + 1 == yy {
             join_rows(self.runs, self.prev, (start, self.n));
         }
         self.prev = (start, self.n);
         self.prev_y = yy;
     }
-}
 
-impl RunBuilder<'_> {
     /// Scans row `y` for runs of pixels above their column's level plus `margin`.
     fn scan_levels<P: Pixel>(&mut self, row: &[P], y: usize, levels: &[f64], margin: f64) {
         let w = row.len();
@@ -704,26 +714,12 @@ impl RunBuilder<'_> {
                 while x < w && above(x) {
                     x += 1;
                 }
-                if self.n == self.runs.len().min(MAX_RECORDS) {
-                    self.full = true;
-                    continue;
-                }
-                self.runs[self.n] = Run {
-                    y: yy,
-                    x0: to_u32(x0),
-                    x1: to_u32(x - 1),
-                    parent: to_u32(self.n),
-                };
-                self.n += 1;
+                self.push(yy, x0, x - 1);
             } else {
                 x += 1;
             }
         }
-        if self.prev_y != u32::MAX && self.prev_y + 1 == yy {
-            join_rows(self.runs, self.prev, (start, self.n));
-        }
-        self.prev = (start, self.n);
-        self.prev_y = yy;
+        self.end_row(yy, start);
     }
 }
 
