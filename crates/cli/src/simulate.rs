@@ -98,8 +98,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         Some(t) => cam.set_exposure(t).context("--exposure")?,
         None => {
             let target = 0.8 * det.linear_limit_e / det.gain_e_per_dn;
-            let start = cam.twin().borrow().exposure_for_peak(0.05).unwrap_or(0.01);
-            let t = auto_exposure(&mut cam, target, start, 0.02, 12)?;
+            // A lab's first guess: 1 ms, then the auto-exposure scales it.
+            let t = auto_exposure(&mut cam, target, 1e-3, 0.02, 12)?;
             cam.set_exposure(t)?
         }
     };
