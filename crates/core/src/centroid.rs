@@ -314,6 +314,15 @@ impl Centroider {
                 method = Method::Com;
                 flags.insert(Flags::FIT_FALLBACK);
             }
+            Method::Fit if roundness(&win, &com, t) < MIN_ROUNDNESS => {
+                // Not round: a thick mask's lens-shaped aperture off axis, or the sun's image
+                // stretched far off axis. The round profile misfits such a spot, and sampled
+                // at an off-centre pixel phase its fit moves by what the misfit allows (0.03
+                // px measured on the prototype's twin at 16°); the centre of mass is the
+                // spot's centre of light, whatever its shape.
+                method = Method::Com;
+                flags.insert(Flags::FIT_FALLBACK);
+            }
             Method::Fit => {
                 // The centre of mass (hot pixels cleaned) is a close enough start.
                 match fit(
@@ -421,6 +430,41 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
         snr: if v0 > 0.0 { s / math::sqrt(v0) } else { 0.0 },
         n_half,
         peak,
+    }
+}
+
+/// Below this ratio of the spot's minor to major axis (from its second moments) the profile
+/// fit is not used. A lens of two 4-px circles 0.5 px apart (the prototype's thick mask at
+/// ~7°) has 0.91; a round spot 1 to within its noise.
+const MIN_ROUNDNESS: f64 = 0.9;
+
+/// Minor over major axis of the spot's second moments about the centre of mass (pixels above
+/// `t`, clean values): 1 for a round spot.
+fn roundness(win: &Win<'_>, com: &Com, t: f64) -> f64 {
+    let (mut s, mut xx, mut yy, mut xy) = (0.0, 0.0, 0.0, 0.0);
+    for j in 0..win.h {
+        let dy = j as f64 - com.cy;
+        for (i, &e) in win.clean[j * win.w..(j + 1) * win.w].iter().enumerate() {
+            if e > t {
+                let dx = i as f64 - com.cx;
+                s += e;
+                xx += e * dx * dx;
+                yy += e * dy * dy;
+                xy += e * dx * dy;
+            }
+        }
+    }
+    if !(s > 0.0) {
+        return 1.0;
+    }
+    let (a, b, c) = (xx / s, yy / s, xy / s);
+    let mean = 0.5 * (a + b);
+    let d = math::sqrt(0.25 * (a - b) * (a - b) + c * c);
+    let (major, minor) = (mean + d, mean - d);
+    if major > 0.0 {
+        math::sqrt(minor.max(0.0) / major)
+    } else {
+        1.0
     }
 }
 

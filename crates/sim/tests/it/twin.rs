@@ -196,12 +196,12 @@ fn thick_mask_spots_are_not_hot_pixels() {
             );
             xy.push((spot.x, spot.y));
         }
-        // The centre of mass is the centre of light here (noise-free). The round profile fit
-        // misfits the lens and, sampled at an off-centre pixel phase, moves by what the misfit
-        // allows: measured 5·10⁻⁵ px at 12°, 0.006 px at 23° and 0.03 px in y at (0°, 16°).
-        // A known limit of the fit on thick-mask spots (README): bounded here, not hidden.
+        // The centre of mass is the centre of light here (noise-free). The round profile
+        // misfits the lens and, at an off-centre pixel phase, would move by what the misfit
+        // allows (0.03 px in y at (0°, 16°) before the roundness test); the fit now gives way
+        // to the centre of mass on spots that are not round, so both agree everywhere.
         let d = ((xy[0].0 - xy[1].0).powi(2) + (xy[0].1 - xy[1].1).powi(2)).sqrt();
-        let bound = if b < 10.0 && a > -15.0 { 1e-3 } else { 0.05 };
+        let bound = 1e-3;
         assert!(d < bound, "α {a} β {b}: com {:?} fit {:?}", xy[0], xy[1]);
     }
 }
