@@ -1,5 +1,6 @@
 //! `sunline`: the command line of the sunline sun-sensor toolkit.
 
+mod campaign;
 mod centroid;
 mod simulate;
 
@@ -19,6 +20,8 @@ struct Cli {
 enum Command {
     /// Find and centroid the sun spots of image files (FITS, 16-bit PNG, TIFF).
     Centroid(centroid::Args),
+    /// Run test campaigns into a store (SQLite), report on them, export them.
+    Campaign(campaign::Args),
     /// Simulate frames of a sensor on the test facility (the digital twin) as FITS files.
     Simulate(simulate::Args),
 }
@@ -28,6 +31,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Centroid(args) => centroid::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Campaign(args) => campaign::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -91,8 +91,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     s1.move_to(args.alpha.to_radians())
         .and_then(|()| s2.move_to(args.beta.to_radians()))
         .with_context(|| format!("pointing α {}°, β {}°", args.alpha, args.beta))?;
-    s1.wait_settled()?;
-    s2.wait_settled()?;
+    s1.wait_on_target(10.0)?;
+    s2.wait_on_target(10.0)?;
     let readback = (s1.position()?, s2.position()?);
     let exposure = match args.exposure {
         Some(t) => cam.set_exposure(t).context("--exposure")?,

@@ -541,14 +541,46 @@ impl ErrorType for SimStage {
 }
 
 impl RotationStage for SimStage {
+    fn identify(&mut self, out: &mut dyn core::fmt::Write) -> Result<(), SimError> {
+        write!(out, "sunline-sim twin stage, axis {}", self.axis + 1)
+            .map_err(|_| SimError::new(ErrorKind::Other, "identification did not fit"))
+    }
+    fn is_referenced(&mut self) -> Result<bool, SimError> {
+        Ok(true)
+    }
+    fn reference(&mut self) -> Result<(), SimError> {
+        self.twin.borrow_mut().move_stage(self.axis, 0.0)
+    }
+    fn limits(&mut self) -> Result<(f64, f64), SimError> {
+        let t = self.twin.borrow();
+        let f = &t.facility;
+        Ok(if self.axis == 0 {
+            f.stage1.travel_rad
+        } else {
+            f.stage2.travel_rad
+        })
+    }
+    fn set_velocity(&mut self, rad_per_s: f64) -> Result<f64, SimError> {
+        // Table 1: at most 90°/s. The twin has no motion time, so nothing else changes.
+        if !(rad_per_s > 0.0 && rad_per_s <= 90f64.to_radians()) {
+            return Err(SimError::new(
+                ErrorKind::InvalidArgument,
+                "velocity must be in (0, 90] °/s",
+            ));
+        }
+        Ok(rad_per_s)
+    }
     fn move_to(&mut self, target_rad: f64) -> Result<(), SimError> {
         self.twin.borrow_mut().move_stage(self.axis, target_rad)
     }
-    fn wait_settled(&mut self) -> Result<(), SimError> {
+    fn wait_on_target(&mut self, _timeout_s: f64) -> Result<(), SimError> {
         Ok(())
     }
     fn position(&mut self) -> Result<f64, SimError> {
         Ok(self.twin.borrow().stages[self.axis].readback_rad)
+    }
+    fn stop(&mut self) -> Result<(), SimError> {
+        Ok(())
     }
 }
 
@@ -570,6 +602,22 @@ impl ErrorType for SimCamera {
 }
 
 impl Camera for SimCamera {
+    fn identify(&mut self, out: &mut dyn core::fmt::Write) -> Result<(), SimError> {
+        let t = self.twin.borrow();
+        let d = &t.config.detector;
+        write!(
+            out,
+            "sunline-sim twin camera, {}x{} px of {} um, seed {}",
+            d.width,
+            d.height,
+            d.pitch_m * 1e6,
+            t.config.seed
+        )
+        .map_err(|_| SimError::new(ErrorKind::Other, "identification did not fit"))
+    }
+    fn temperature_c(&mut self) -> Result<Option<f64>, SimError> {
+        Ok(Some(self.twin.borrow().detector.config.temperature_c))
+    }
     fn frame_size(&self) -> (u32, u32) {
         let t = self.twin.borrow();
         (t.config.detector.width, t.config.detector.height)

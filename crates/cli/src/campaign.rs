@@ -1,0 +1,413 @@
+//! `sunline campaign`: run a test campaign into a store, report on it, export it.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use sunline_campaign::{
+    Observer, Outcome, PLAN_PRESETS, Pacing, Plan, PointingRow, Provenance, Rig, Runner, Setup,
+    Status, Store, write_csv, write_fits_dir,
+};
+use sunline_core::{CentroidConfig, Centroider, FinderConfig, Method, SpotFinder};
+use sunline_sim::{SensorFile, Twin, TwinConfig};
+
+/// Arguments of `sunline campaign`.
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Subcommand)]
+enum Command {
+    /// Run a campaign plan into a store, or resume the store where it stopped.
+    Run(RunArgs),
+    /// Report what a store holds.
+    Status(StatusArgs),
+    /// Export a store: CSV (a row per acquisition) and/or FITS windows.
+    Export(ExportArgs),
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// The plan: a TOML file, or a shipped plan's name (paper-campaign).
+    plan: String,
+    /// The campaign store (SQLite); an existing one is resumed.
+    #[arg(long)]
+    db: PathBuf,
+    /// Try the pointings that failed in earlier runs again.
+    #[arg(long)]
+    retry_failed: bool,
+    /// No progress output.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(clap::Args)]
+struct StatusArgs {
+    /// The campaign store.
+    #[arg(long)]
+    db: PathBuf,
+}
+
+#[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("what").required(true).multiple(true).args(["csv", "fits"])))]
+struct ExportArgs {
+    /// The campaign store.
+    #[arg(long)]
+    db: PathBuf,
+    /// Write a CSV file, one row per acquisition.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Write every window as a FITS file under this directory.
+    #[arg(long)]
+    fits: Option<PathBuf>,
+}
+
+/// Runs `sunline campaign`.
+pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
+    match &args.command {
+        Command::Run(a) => run_campaign(a),
+        Command::Status(a) => status(a),
+        Command::Export(a) => export(a),
+    }
+}
+
+/// The plan, its text and its file name (or `preset NAME`).
+fn load_plan(spec: &str) -> anyhow::Result<(Plan, String, String, Option<PathBuf>)> {
+    let path = Path::new(spec);
+    if path.exists() {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read the plan {}", path.display()))?;
+        let name = path.display().to_string();
+        let plan = Plan::parse(&text, &name)?;
+        return Ok((plan, text, name, path.parent().map(Path::to_path_buf)));
+    }
+    if let Some((n, text)) = PLAN_PRESETS.iter().find(|(n, _)| *n == spec) {
+        let name = format!("preset {n}");
+        let plan = Plan::parse(text, &name)?;
+        return Ok((plan, (*text).to_string(), name, None));
+    }
+    let names: Vec<&str> = PLAN_PRESETS.iter().map(|p| p.0).collect();
+    bail!(
+        "{spec}: no such plan file, and not a shipped plan ({})",
+        names.join(", ")
+    )
+}
+
+/// The sensor file a plan names: a preset, or a path relative to the plan's folder.
+fn load_sensor(
+    plan: &Plan,
+    plan_file: &str,
+    dir: Option<&Path>,
+) -> anyhow::Result<(TwinConfig, String)> {
+    if sunline_sim::PRESETS.iter().any(|p| p.0 == plan.sensor) {
+        return Ok((
+            SensorFile::preset(&plan.sensor)?.config,
+            format!("preset {}", plan.sensor),
+        ));
+    }
+    let p = dir.map_or_else(|| PathBuf::from(&plan.sensor), |d| d.join(&plan.sensor));
+    if !p.exists() {
+        let names: Vec<&str> = sunline_sim::PRESETS.iter().map(|p| p.0).collect();
+        bail!(
+            "{plan_file}: campaign.sensor: \"{}\" is neither a sensor preset ({}) nor a file ({} \
+             does not exist)",
+            plan.sensor,
+            names.join(", "),
+            p.display()
+        );
+    }
+    Ok((SensorFile::read(&p)?.config, p.display().to_string()))
+}
+
+/// How the runner finds and measures this sensor's spots, and its linear limit.
+pub fn setup_for(cfg: &TwinConfig) -> Setup {
+    let det = &cfg.detector;
+    let sat = f64::from(det.full_scale_dn());
+    Setup {
+        finder: SpotFinder::new(FinderConfig {
+            saturation: Some(sat),
+            ..Default::default()
+        }),
+        centroider: Centroider::new(CentroidConfig {
+            method: Method::Fit,
+            gain_e_per_dn: Some(det.gain_e_per_dn),
+            saturation: Some(sat),
+            sun_radius_px: cfg.geometry.focal_length_m * cfg.sun.angular_radius_rad.tan()
+                / det.pitch_m,
+            ..Default::default()
+        }),
+        linear_limit_dn: det.linear_limit_e / det.gain_e_per_dn,
+        offset_dn: det.bias_dn,
+    }
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
+    let (plan, text, plan_file, dir) = load_plan(&args.plan)?;
+    if plan.facility != "twin" {
+        bail!(
+            "{plan_file}: campaign.facility: \"{}\": this version drives the digital twin only \
+             (expected \"twin\")",
+            plan.facility
+        );
+    }
+    let (mut cfg, sensor) = load_sensor(&plan, &plan_file, dir.as_deref())?;
+    if let Some(s) = plan.seed {
+        cfg.seed = s;
+    }
+    let setup = setup_for(&cfg);
+    let pointings = plan.pointings();
+    let provenance = Provenance {
+        plan_file: plan_file.clone(),
+        plan_toml: text,
+        plan_json: serde_json::to_string(&plan)?,
+        sensor,
+        sensor_config: format!("{cfg:#?}"),
+        seed: cfg.seed,
+    };
+    let (mut store, resumed) = Store::create_or_open(&args.db, &provenance, &pointings)?;
+    if args.retry_failed {
+        let n = store.reset_failed()?;
+        if !args.quiet {
+            eprintln!("campaign: {n} failed pointing(s) will be tried again");
+        }
+    }
+    let before = store.progress()?;
+    if resumed && !args.quiet {
+        eprintln!(
+            "campaign: resuming {}: {} of {} pointings done, {} failed",
+            args.db.display(),
+            before.done,
+            before.total,
+            before.failed
+        );
+    }
+    ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            // A second Ctrl-C: the user means it. The store stays consistent (the open
+            // pointing's transaction is rolled back by SQLite).
+            std::process::exit(130);
+        }
+        eprintln!("\ncampaign: stopping after the current acquisition (Ctrl-C again to quit now)");
+    })
+    .context("cannot install the Ctrl-C handler")?;
+    let (s1, s2, cam) = Twin::new(cfg).into_devices();
+    let mut rig = Rig {
+        alpha: s1,
+        beta: s2,
+        camera: cam,
+    };
+    let t0 = Instant::now();
+    let mut observer = Progress::new(args.quiet);
+    let summary = Runner::new(&plan, &setup, Pacing::Simulated)
+        .stop_on(&STOP)
+        .run(&mut rig, &mut store, &mut observer)?;
+    observer.finish();
+    let elapsed = t0.elapsed().as_secs_f64();
+    let after = store.progress()?;
+    let size = std::fs::metadata(&args.db).map_or(0, |m| m.len());
+    println!(
+        "campaign {}: {} — {} pointing(s) measured, {} failed in {:.1} s ({} acquisitions, {} \
+         setup frames); store {}: {} of {} done, {} failed, {:.1} MB",
+        plan.name,
+        summary.outcome.as_str(),
+        summary.done,
+        summary.failed,
+        elapsed,
+        summary.acquisitions,
+        summary.setup_frames,
+        args.db.display(),
+        after.done,
+        after.total,
+        after.failed,
+        mb(size)
+    );
+    if let Some(r) = &summary.reason {
+        eprintln!("campaign: {r}");
+    }
+    Ok(match summary.outcome {
+        Outcome::Finished if after.failed == 0 => ExitCode::SUCCESS,
+        Outcome::Finished => ExitCode::from(1),
+        Outcome::Interrupted => ExitCode::from(130),
+        Outcome::Aborted => ExitCode::from(3),
+    })
+}
+
+#[allow(clippy::cast_precision_loss)]
+fn mb(bytes: u64) -> f64 {
+    bytes as f64 / 1e6
+}
+
+/// Progress: a bar in a terminal, a line every few seconds elsewhere.
+struct Progress {
+    quiet: bool,
+    bar: Option<indicatif::ProgressBar>,
+    total: u64,
+    done: u64,
+    start: Instant,
+    last_line: Instant,
+    first: u64,
+}
+
+impl Progress {
+    fn new(quiet: bool) -> Self {
+        Self {
+            quiet,
+            bar: None,
+            total: 0,
+            done: 0,
+            start: Instant::now(),
+            last_line: Instant::now(),
+            first: 0,
+        }
+    }
+    fn finish(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+    }
+}
+
+impl Observer for Progress {
+    fn start(&mut self, done: u64, total: u64) {
+        self.total = total;
+        self.done = done;
+        self.first = done;
+        if self.quiet {
+            return;
+        }
+        if std::io::stderr().is_terminal() {
+            let b = indicatif::ProgressBar::new(total);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40} {pos}/{len} pointings  {per_sec}  ETA {eta}  {msg}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            b.set_position(done);
+            self.bar = Some(b);
+        }
+    }
+    fn pointing(&mut self, p: &PointingRow, status: Status, reason: Option<&str>) {
+        self.done += 1;
+        if let Some(b) = &self.bar {
+            b.set_position(self.done);
+            b.set_message(format!("{} {}", p.pointing.set, p.pointing.index));
+            if let Some(r) = reason {
+                b.println(format!(
+                    "{} {} failed: {r}",
+                    p.pointing.set, p.pointing.index
+                ));
+            }
+            return;
+        }
+        if self.quiet {
+            return;
+        }
+        if status == Status::Failed {
+            eprintln!(
+                "campaign: {} {} failed: {}",
+                p.pointing.set,
+                p.pointing.index,
+                reason.unwrap_or("")
+            );
+        }
+        if self.last_line.elapsed().as_secs_f64() >= 5.0 || self.done == self.total {
+            self.last_line = Instant::now();
+            let dt = self.start.elapsed().as_secs_f64();
+            #[allow(clippy::cast_precision_loss)]
+            let rate = (self.done - self.first) as f64 / dt.max(1e-9);
+            #[allow(clippy::cast_precision_loss)]
+            let eta = (self.total - self.done) as f64 / rate.max(1e-9);
+            eprintln!(
+                "campaign: {}/{} pointings, {rate:.1}/s, ETA {eta:.0} s",
+                self.done, self.total
+            );
+        }
+    }
+    fn note(&mut self, message: &str) {
+        if self.quiet {
+            return;
+        }
+        match &self.bar {
+            Some(b) => b.println(message),
+            None => eprintln!("campaign: {message}"),
+        }
+    }
+}
+
+fn status(args: &StatusArgs) -> anyhow::Result<ExitCode> {
+    let store = Store::open(&args.db)?;
+    let m = |k: &str| store.meta(k).map(Option::unwrap_or_default);
+    let plan: Plan = serde_json::from_str(&m("plan_json")?)
+        .with_context(|| format!("{}: meta plan_json is not a plan", args.db.display()))?;
+    println!("store     {}", args.db.display());
+    println!("campaign  {} (plan {})", plan.name, m("plan_file")?);
+    println!("sensor    {}, seed {}", m("sensor")?, m("seed")?);
+    println!("created   {} by {}", m("created_utc")?, m("software")?);
+    let rows = store.pointings()?;
+    let mut sets: Vec<(String, [u64; 3])> = Vec::new();
+    for r in &rows {
+        let k = match r.status {
+            Status::Done => 0,
+            Status::Failed => 1,
+            Status::Pending => 2,
+        };
+        match sets.iter_mut().find(|s| s.0 == r.pointing.set) {
+            Some(s) => s.1[k] += 1,
+            None => {
+                let mut c = [0; 3];
+                c[k] = 1;
+                sets.push((r.pointing.set.clone(), c));
+            }
+        }
+    }
+    println!(
+        "{:<10} {:>8} {:>8} {:>8}",
+        "set", "done", "failed", "pending"
+    );
+    for (name, c) in &sets {
+        println!("{name:<10} {:>8} {:>8} {:>8}", c[0], c[1], c[2]);
+    }
+    let p = store.progress()?;
+    let size = std::fs::metadata(&args.db).map_or(0, |m| m.len());
+    println!(
+        "total      {:>8} {:>8} {:>8}   {} acquisitions, {:.1} MB",
+        p.done,
+        p.failed,
+        p.total - p.done - p.failed,
+        p.acquisitions,
+        mb(size)
+    );
+    for r in rows.iter().filter(|r| r.status == Status::Failed).take(20) {
+        println!(
+            "failed    {} {} (α {}°, β {}°): {}",
+            r.pointing.set,
+            r.pointing.index,
+            r.pointing.alpha_deg,
+            r.pointing.beta_deg,
+            r.reason.as_deref().unwrap_or("")
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn export(args: &ExportArgs) -> anyhow::Result<ExitCode> {
+    let store = Store::open(&args.db)?;
+    if let Some(out) = &args.csv {
+        let n = write_csv(&store, out)?;
+        println!("{n} acquisitions → {}", out.display());
+    }
+    if let Some(dir) = &args.fits {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let n = write_fits_dir(&store, dir)?;
+        println!("{n} FITS windows → {}", dir.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
