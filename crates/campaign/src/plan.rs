@@ -58,6 +58,10 @@ pub enum Readout {
     Window {
         /// Side, pixels.
         size: u32,
+        /// Side of the window in which the spot is looked for around the last pointing's
+        /// spot, pixels (0: a full frame at every pointing). A full frame is read whenever
+        /// the spot is not found whole inside it.
+        search: u32,
     },
     /// Full frames.
     FullFrame,
@@ -258,6 +262,7 @@ struct RawExposure {
 #[serde(deny_unknown_fields)]
 struct RawWindow {
     size: Option<i64>,
+    search: Option<i64>,
     full_frame: Option<bool>,
 }
 
@@ -472,10 +477,25 @@ impl Validator<'_> {
                     "a window size and full_frame = true exclude each other",
                 ));
             }
-            (Some(true), None) => Readout::FullFrame,
+            (Some(true), None) => {
+                if raw.window.search.is_some() {
+                    return Err(self.err(
+                        "window.search",
+                        "a search window is for windowed readout, not full_frame = true",
+                    ));
+                }
+                Readout::FullFrame
+            }
             (_, size) => {
-                let s = self.count("window.size", size.unwrap_or(32), 4)?;
-                Readout::Window { size: s }
+                let size = self.count("window.size", size.unwrap_or(32), 4)?;
+                let search = self.count("window.search", raw.window.search.unwrap_or(96), 0)?;
+                if search != 0 && search < size {
+                    return Err(self.err(
+                        "window.search",
+                        format!("expected 0 (always a full frame) or a side ≥ window.size ({size}), found {search}"),
+                    ));
+                }
+                Readout::Window { size, search }
             }
         };
         let zenith = raw

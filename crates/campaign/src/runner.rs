@@ -242,11 +242,11 @@ impl<'a> Runner<'a> {
         }
         // The exposure of the last pointing measured: where the next search starts, also on
         // resume (so that a resumed run takes the same frames as an uninterrupted one).
-        let mut last_exposure = None;
+        let mut last: Option<(f64, [u32; 4])> = None;
         for p in &pointings {
             if p.status != Status::Pending {
                 if p.status == Status::Done {
-                    last_exposure = p.exposure_s;
+                    last = p.exposure_s.zip(p.window);
                 }
                 continue;
             }
@@ -258,7 +258,7 @@ impl<'a> Runner<'a> {
             let mut attempt = 0;
             let outcome = loop {
                 attempt += 1;
-                match self.pointing(rig, p, last_exposure) {
+                match self.pointing(rig, p, last) {
                     Ok(done) => break Ok(done),
                     Err(Stop::Interrupted) => break Err(None),
                     Err(Stop::Fault(f)) => {
@@ -287,7 +287,7 @@ impl<'a> Runner<'a> {
                         ..result
                     };
                     store.finish_pointing(p.id, run_id, &result, &acqs)?;
-                    last_exposure = Some(result.exposure_s);
+                    last = Some((result.exposure_s, result.window));
                     summary.done += 1;
                     summary.acquisitions += acqs.len() as u64;
                     summary.setup_frames += u64::from(setup_frames);
@@ -359,7 +359,7 @@ impl<'a> Runner<'a> {
                 }
             }
         }
-        if let Readout::Window { size } = self.plan.readout {
+        if let Readout::Window { size, .. } = self.plan.readout {
             let (w, h) = rig.camera.frame_size();
             if size > w.min(h) {
                 return Err(RunError::Setup(format!(
@@ -418,7 +418,7 @@ impl<'a> Runner<'a> {
         &mut self,
         rig: &mut Rig<A, B, C>,
         p: &PointingRow,
-        last_exposure: Option<f64>,
+        last: Option<(f64, [u32; 4])>,
     ) -> Result<(PointingResult, Vec<Acquisition>, u32), Stop> {
         let (a, b) = (
             p.pointing.alpha_deg.to_radians(),
@@ -451,7 +451,7 @@ impl<'a> Runner<'a> {
             .temperature_c()
             .map_err(|e| Fault::of("camera", "reading the temperature", &e))?;
         let (exposure, window, frames) =
-            self.expose_and_locate(&mut rig.camera, &p.pointing, last_exposure)?;
+            self.expose_and_locate(&mut rig.camera, &p.pointing, last)?;
         let cam = &mut rig.camera;
         cam.set_window(window)
             .map_err(|e| Fault::of("camera", "setting the window", &e))?;
@@ -547,15 +547,17 @@ impl<'a> Runner<'a> {
 
     /// Chooses the exposure and the window; returns them and the frames it took.
     ///
-    /// A full frame at the last pointing's exposure finds the spot (dimmer or brighter
-    /// frames until one is found unsaturated); the window is cut around it; with the
-    /// automatic policy the exposure is then scaled on windowed frames until the spot-centre
-    /// pixel's output is at the target fraction of the linear limit.
+    /// The spot is looked for at the last pointing's exposure, in a search window around the
+    /// last pointing's spot (or a full frame, at the first pointing, when the plan says so,
+    /// or when the spot is not found whole in the search window); a saturated spot takes a
+    /// shorter exposure, no spot a longer one. The window is cut around it; with the automatic
+    /// policy the exposure is then scaled on windowed frames until the spot-centre pixel's
+    /// output is at the target fraction of the linear limit.
     fn expose_and_locate<C: Camera>(
         &mut self,
         cam: &mut C,
         p: &Pointing,
-        last_exposure: Option<f64>,
+        last: Option<(f64, [u32; 4])>,
     ) -> Result<(f64, Option<Window>, u32), Stop> {
         let (fw, fh) = cam.frame_size();
         let full = Window {
@@ -572,7 +574,7 @@ impl<'a> Runner<'a> {
                 start_s,
                 max_iterations,
             } => (
-                last_exposure.unwrap_or(start_s),
+                last.map_or(start_s, |l| l.0),
                 Some(peak_fraction * self.setup.linear_limit_dn),
                 tolerance,
                 max_iterations,
@@ -584,36 +586,66 @@ impl<'a> Runner<'a> {
         };
         t = set(cam, t)?;
         let mut frames = 0u32;
-        let window_size = match self.plan.readout {
-            Readout::Window { size } => Some(size),
-            Readout::FullFrame => None,
+        let (window_size, search) = match self.plan.readout {
+            Readout::Window { size, search } => (Some(size), search),
+            Readout::FullFrame => (None, 0),
         };
-        // Step 1: a full frame in which the spot is found.
-        cam.set_window(None)
-            .map_err(|e| Fault::of("camera", "setting the full frame", &e))?;
-        let mut full_px = std::mem::take(&mut self.full);
-        full_px.resize(full.len(), 0);
+        let around = |cx: f64, cy: f64, n: u32| {
+            let n = n.min(fw).min(fh);
+            let half = f64::from(n) / 2.0;
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let x0 = ((cx - half + 0.5).round().max(0.0) as u32).min(fw - n);
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let y0 = ((cy - half + 0.5).round().max(0.0) as u32).min(fh - n);
+            Window {
+                x0,
+                y0,
+                width: n,
+                height: n,
+            }
+        };
+        // Step 1: a frame in which the spot is found whole.
+        let mut region = match last {
+            Some((_, w)) if search > 0 && window_size.is_some() => around(
+                f64::from(w[0]) + f64::from(w[2]) / 2.0 - 0.5,
+                f64::from(w[1]) + f64::from(w[3]) / 2.0 - 0.5,
+                search,
+            ),
+            _ => full,
+        };
+        let mut px = std::mem::take(&mut self.full);
         let located = loop {
             if self.stopping() {
-                self.full = full_px;
+                self.full = px;
                 return Err(Stop::Interrupted);
             }
+            let is_full = region == full;
+            cam.set_window((!is_full).then_some(region))
+                .map_err(|e| Fault::of("camera", "setting the search window", &e))?;
+            px.resize(region.len(), 0);
             let info = cam
-                .acquire(&mut full_px)
-                .map_err(|e| Fault::of("camera", "acquiring a full frame", &e))?;
+                .acquire(&mut px)
+                .map_err(|e| Fault::of("camera", "acquiring a frame to find the spot", &e))?;
             frames += 1;
             let sat = f64::from(info.saturation_dn);
-            let m = match self.measure_view(&full_px, full, (fw, fh)) {
+            let (r, c) = match self.measure_view(&px, region, (fw, fh)) {
                 Ok(m) => m,
                 Err(f) => {
-                    self.full = full_px;
+                    self.full = px;
                     return Err(f.into());
                 }
             };
-            let spot = m.1.map(|c| (m.0, c));
-            let next = match spot {
-                Some((r, _)) if r.spots > 1 && window_size.is_some() => {
-                    self.full = full_px;
+            if !is_full
+                && (r.spots != 1
+                    || c.is_some_and(|c| c.flags.contains(sunline_core::Flags::WINDOW_EDGE)))
+            {
+                // Not found whole in the search window: look at the whole frame.
+                region = full;
+                continue;
+            }
+            let next = match c {
+                Some(_) if r.spots > 1 && window_size.is_some() => {
+                    self.full = px;
                     return Err(Fault::measurement(format!(
                         "{} spots in the full frame at α {}°, β {}°: a window needs one \
                          (read full frames for hole arrays)",
@@ -621,7 +653,7 @@ impl<'a> Runner<'a> {
                     ))
                     .into());
                 }
-                Some((r, c)) => {
+                Some(c) => {
                     if c.peak + r.background_level >= 0.98 * sat && target.is_some() {
                         Some(t * 0.3)
                     } else {
@@ -636,7 +668,7 @@ impl<'a> Runner<'a> {
                 _ => break None,
             }
         };
-        self.full = full_px;
+        self.full = px;
         let Some((report, spot)) = located else {
             return Err(Fault::measurement(format!(
                 "no spot in the full frame at α {}°, β {}° after {frames} frame(s) (last \
@@ -645,23 +677,11 @@ impl<'a> Runner<'a> {
             ))
             .into());
         };
-        let window = window_size.map(|n| {
-            let half = f64::from(n) / 2.0;
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            let x0 = ((spot.x - half + 0.5).round().max(0.0) as u32).min(fw - n);
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            let y0 = ((spot.y - half + 0.5).round().max(0.0) as u32).min(fh - n);
-            Window {
-                x0,
-                y0,
-                width: n,
-                height: n,
-            }
-        });
+        let window = window_size.map(|n| around(spot.x, spot.y, n));
         let Some(target) = target else {
             return Ok((t, window, frames));
         };
-        // Step 2: the exposure, on windowed frames (cheap), from the full frame's reading.
+        // Step 2: the exposure, on windowed frames (cheap), from the first frame's reading.
         let w = window.unwrap_or(full);
         cam.set_window(window)
             .map_err(|e| Fault::of("camera", "setting the window", &e))?;
@@ -689,9 +709,8 @@ impl<'a> Runner<'a> {
                     }
                 }
             };
-            // The spot-centre pixel's output above the ADC offset (background included, as
-            // the pixel's output is: dark current counts towards the linear limit).
-            // Sun signal and dark signal both scale with t (the offset does not).
+            // The spot-centre pixel's output above the ADC offset: sun signal and dark signal
+            // both scale with t (the offset does not).
             let output = c.peak + r.background_level - self.setup.offset_dn;
             let ratio = if output > 0.0 && c.peak > 0.0 {
                 target / output

@@ -90,6 +90,8 @@ pub struct PointingRow {
     pub exposure_s: Option<f64>,
     /// Detector temperature, °C.
     pub temperature_c: Option<f64>,
+    /// The window its acquisitions were read in (x0, y0, width, height).
+    pub window: Option<[u32; 4]>,
 }
 
 /// The measured centroid of one acquisition.
@@ -445,14 +447,15 @@ impl Store {
             .conn
             .prepare(
                 "SELECT id, set_name, set_index, alpha_cmd_deg, beta_cmd_deg, acquisitions, \
-                 status, reason, attempts, alpha_rb_deg, beta_rb_deg, exposure_s, temperature_c \
-                 FROM pointing ORDER BY id",
+                 status, reason, attempts, alpha_rb_deg, beta_rb_deg, exposure_s, temperature_c, \
+                 window_x0, window_y0, window_width, window_height FROM pointing ORDER BY id",
             )
             .map_err(|e| self.err(e))?;
         let rows = q
             .query_map([], |r| {
                 let status: String = r.get(6)?;
                 let rb: (Option<f64>, Option<f64>) = (r.get(9)?, r.get(10)?);
+                let w: [Option<u32>; 4] = [r.get(13)?, r.get(14)?, r.get(15)?, r.get(16)?];
                 Ok((
                     PointingRow {
                         id: r.get(0)?,
@@ -469,6 +472,10 @@ impl Store {
                         readback_deg: rb.0.zip(rb.1),
                         exposure_s: r.get(11)?,
                         temperature_c: r.get(12)?,
+                        window: match w {
+                            [Some(a), Some(b), Some(c), Some(d)] => Some([a, b, c, d]),
+                            _ => None,
+                        },
                     },
                     status,
                 ))

@@ -133,9 +133,24 @@ pub struct Twin {
 /// One pointing's renderings (exposure 1 s): the spot, and its change per jitter σ by axis.
 #[derive(Debug)]
 struct RenderCache {
-    key: (u64, u64, Window),
+    /// The two commanded targets' bits.
+    key: (u64, u64),
+    /// The window rendered; any window inside it is a crop (every pixel is rendered on its
+    /// own, so a crop is bit for bit what rendering the smaller window gives).
+    window: Window,
     base: Vec<f64>,
     moved: [Vec<f64>; 2],
+}
+
+impl RenderCache {
+    fn covers(&self, key: (u64, u64), w: Window) -> bool {
+        let c = self.window;
+        self.key == key
+            && w.x0 >= c.x0
+            && w.y0 >= c.y0
+            && w.x0 + w.width <= c.x0 + c.width
+            && w.y0 + w.height <= c.y0 + c.height
+    }
 }
 
 impl Twin {
@@ -432,7 +447,6 @@ impl Twin {
         let key = (
             self.stages[0].target_rad.to_bits(),
             self.stages[1].target_rad.to_bits(),
-            w,
         );
         // The renderings' step per axis: the jitter's σ, or the vibration's if larger.
         let v = self.facility.vibration_rad;
@@ -440,7 +454,7 @@ impl Twin {
             self.facility.stage1.jitter_rad.max(v),
             self.facility.stage2.jitter_rad.max(v),
         ];
-        if self.cache.as_ref().is_none_or(|c| c.key != key) {
+        if self.cache.as_ref().is_none_or(|c| !c.covers(key, w)) {
             let mut base = vec![0.0; w.len()];
             self.mean_signal(self.sun_in_optics([0.0, 0.0]), w, 1.0, &mut base);
             let mut moved = [Vec::new(), Vec::new()];
@@ -456,21 +470,44 @@ impl Twin {
                     moved[axis] = m;
                 }
             }
-            self.cache = Some(RenderCache { key, base, moved });
+            self.cache = Some(RenderCache {
+                key,
+                window: w,
+                base,
+                moved,
+            });
         }
         let c = self.cache.as_ref().expect("just filled");
         let t = self.exposure_s;
-        out[..w.len()].copy_from_slice(&c.base);
-        for axis in 0..2 {
-            if eps[axis] > 0.0 {
-                let k = jitter_rad[axis] / eps[axis];
-                for (v, d) in out.iter_mut().zip(&c.moved[axis]) {
-                    *v += k * d;
+        let k = [
+            if eps[0] > 0.0 {
+                jitter_rad[0] / eps[0]
+            } else {
+                0.0
+            },
+            if eps[1] > 0.0 {
+                jitter_rad[1] / eps[1]
+            } else {
+                0.0
+            },
+        ];
+        let cw = c.window.width as usize;
+        let (dx, dy) = ((w.x0 - c.window.x0) as usize, (w.y0 - c.window.y0) as usize);
+        let ww = w.width as usize;
+        for j in 0..w.height as usize {
+            let from = (dy + j) * cw + dx;
+            let o = &mut out[j * ww..(j + 1) * ww];
+            o.copy_from_slice(&c.base[from..from + ww]);
+            for axis in 0..2 {
+                if eps[axis] > 0.0 {
+                    for (v, d) in o.iter_mut().zip(&c.moved[axis][from..from + ww]) {
+                        *v += k[axis] * d;
+                    }
                 }
             }
-        }
-        for v in &mut out[..w.len()] {
-            *v = (*v * t).max(0.0);
+            for v in o.iter_mut() {
+                *v = (*v * t).max(0.0);
+            }
         }
     }
 
