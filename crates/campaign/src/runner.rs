@@ -43,6 +43,36 @@ pub struct Setup {
     pub offset_dn: f64,
 }
 
+impl Setup {
+    /// The setup of a sensor from its data sheet: conversion gain (e⁻/DN), ADC full scale
+    /// (DN), linear limit (e⁻), ADC offset (DN) and the sun image's radius (px, F·tan of the
+    /// sun's angular radius over the pitch). Spots are fitted with the profile fit
+    /// (`Method::Fit`), pixels at full scale flagged as saturated.
+    pub fn for_sensor(
+        gain_e_per_dn: f64,
+        full_scale_dn: f64,
+        linear_limit_e: f64,
+        offset_dn: f64,
+        sun_radius_px: f64,
+    ) -> Self {
+        Self {
+            finder: SpotFinder::new(sunline_core::FinderConfig {
+                saturation: Some(full_scale_dn),
+                ..Default::default()
+            }),
+            centroider: Centroider::new(sunline_core::CentroidConfig {
+                method: Method::Fit,
+                gain_e_per_dn: Some(gain_e_per_dn),
+                saturation: Some(full_scale_dn),
+                sun_radius_px,
+                ..Default::default()
+            }),
+            linear_limit_dn: linear_limit_e / gain_e_per_dn,
+            offset_dn,
+        }
+    }
+}
+
 /// How waits are spent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Pacing {
@@ -272,10 +302,10 @@ impl<'a> Runner<'a> {
                             "{} {}: attempt {attempt} failed ({}); trying again",
                             p.pointing.set, p.pointing.index, f.message
                         ));
-                        if action == Action::Reference {
-                            if let Err(f) = self.reference(rig) {
-                                break Err(Some((f, Action::Abort)));
-                            }
+                        if action == Action::Reference
+                            && let Err(f) = self.reference(rig)
+                        {
+                            break Err(Some((f, Action::Abort)));
                         }
                     }
                 }

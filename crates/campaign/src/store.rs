@@ -262,6 +262,9 @@ impl Store {
             message: m,
         };
         let conn = Connection::open(path).map_err(|x| e(format!("cannot open: {x}")))?;
+        // A reader (`campaign status` during a run) and the runner may meet on a lock.
+        conn.busy_timeout(std::time::Duration::from_secs(10))
+            .map_err(|x| e(format!("cannot set up SQLite: {x}")))?;
         // 32 KiB pages hold fifteen 32 × 32 windows each (4 KiB pages would hold one 2 KiB
         // window and waste the rest); WAL with synchronous = NORMAL survives a killed process
         // (not a power cut between checkpoints) at a fraction of FULL's cost.
@@ -282,12 +285,17 @@ impl Store {
         provenance: &Provenance,
         pointings: &[Pointing],
     ) -> Result<(Self, bool), StoreError> {
-        let exists = path.exists();
         let mut s = Self {
             conn: Self::connect(path)?,
             path: path.to_path_buf(),
         };
-        if exists {
+        // The schema is created in one transaction: a store killed before it committed has no
+        // table at all, and is started afresh.
+        let tables: i64 = s
+            .conn
+            .query_row("SELECT COUNT(*) FROM sqlite_master", [], |r| r.get(0))
+            .map_err(|e| s.err(format!("not an SQLite file? {e}")))?;
+        if tables > 0 {
             s.check_version()?;
             let stored = s.meta("plan_json")?.unwrap_or_default();
             if stored != provenance.plan_json {

@@ -11,7 +11,6 @@ use sunline_campaign::{
     Observer, Outcome, PLAN_PRESETS, Pacing, Plan, PointingRow, Provenance, Rig, Runner, Setup,
     Status, Store, write_csv, write_fits_dir,
 };
-use sunline_core::{CentroidConfig, Centroider, FinderConfig, Method, SpotFinder};
 use sunline_sim::{SensorFile, Twin, TwinConfig};
 
 /// Arguments of `sunline campaign`.
@@ -127,23 +126,13 @@ fn load_sensor(
 /// How the runner finds and measures this sensor's spots, and its linear limit.
 pub fn setup_for(cfg: &TwinConfig) -> Setup {
     let det = &cfg.detector;
-    let sat = f64::from(det.full_scale_dn());
-    Setup {
-        finder: SpotFinder::new(FinderConfig {
-            saturation: Some(sat),
-            ..Default::default()
-        }),
-        centroider: Centroider::new(CentroidConfig {
-            method: Method::Fit,
-            gain_e_per_dn: Some(det.gain_e_per_dn),
-            saturation: Some(sat),
-            sun_radius_px: cfg.geometry.focal_length_m * cfg.sun.angular_radius_rad.tan()
-                / det.pitch_m,
-            ..Default::default()
-        }),
-        linear_limit_dn: det.linear_limit_e / det.gain_e_per_dn,
-        offset_dn: det.bias_dn,
-    }
+    Setup::for_sensor(
+        det.gain_e_per_dn,
+        f64::from(det.full_scale_dn()),
+        det.linear_limit_e,
+        det.bias_dn,
+        cfg.geometry.focal_length_m * cfg.sun.angular_radius_rad.tan() / det.pitch_m,
+    )
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -164,7 +153,7 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let setup = setup_for(&cfg);
     let pointings = plan.pointings();
     let provenance = Provenance {
-        plan_file: plan_file.clone(),
+        plan_file,
         plan_toml: text,
         plan_json: serde_json::to_string(&plan)?,
         sensor,

@@ -3,5 +3,6 @@
 // Test data is built in range by construction.
 #![allow(clippy::cast_possible_truncation)]
 
+mod campaign;
 mod centroid;
 mod simulate;

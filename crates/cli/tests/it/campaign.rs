@@ -1,0 +1,238 @@
+//! `sunline campaign`: run, kill, resume, status, export.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use sunline_campaign::Store;
+
+fn sunline() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sunline"))
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sunline-campaign-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// 1 + 80 pointings × 10 windows.
+const PLAN: &str = r#"
+[campaign]
+name = "kill-test"
+sensor = "paper-prototype"
+acquisitions = 10
+[exposure]
+mode = "auto"
+[zenith]
+alpha_deg = 0.0
+beta_deg = 0.0
+[[set]]
+name = "G"
+grid = { alpha = { from = -9.0, to = 0.0, step = 1.0 }, beta = { from = 0.0, to = 7.0, step = 1.0 } }
+"#;
+
+type Dump = Vec<(i64, u32, Vec<u16>, Option<[f64; 7]>, f64)>;
+
+fn dump(db: &Path) -> Dump {
+    let store = Store::open(db).unwrap();
+    let mut out = Vec::new();
+    store
+        .for_each_acquisition(|p, a| {
+            out.push((p.id, a.n, a.pixels.clone(), a.measured.spot, a.exposure_s));
+            Ok(())
+        })
+        .unwrap();
+    out
+}
+
+fn run(plan: &Path, db: &Path) -> std::process::Output {
+    sunline()
+        .args(["campaign", "run"])
+        .arg(plan)
+        .arg("--db")
+        .arg(db)
+        .output()
+        .unwrap()
+}
+
+/// The issue's test: SIGKILL at arbitrary moments, 20 times; the finished store holds every
+/// acquisition exactly once, with the same pixels as an uninterrupted run.
+#[test]
+fn killed_twenty_times_the_store_ends_as_an_uninterrupted_run() {
+    let dir = tmpdir("kill");
+    let plan = dir.join("plan.toml");
+    std::fs::write(&plan, PLAN).unwrap();
+    let reference = dir.join("reference.sqlite");
+    let out = run(&plan, &reference);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let want = dump(&reference);
+    assert_eq!(want.len(), 10 * 81);
+
+    let db = dir.join("killed.sqlite");
+    // Where each kill lands, from a fixed LCG: after 0 or 1 more pointing is stored
+    // (watched through the store, as `campaign status` would), then 0–15 ms later, so that
+    // kills fall at arbitrary moments: in start-up, in the store's creation, inside a
+    // pointing's acquisitions, inside its commit.
+    let mut x: u64 = 2004;
+    let mut next = || {
+        x = x
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        x >> 33
+    };
+    let done = |db: &Path| -> u64 {
+        Store::open(db)
+            .ok()
+            .and_then(|s| s.progress().ok())
+            .map_or(0, |p| p.done)
+    };
+    let mut landed = 0;
+    let mut progress = Vec::new();
+    for _ in 0..20 {
+        let target = done(&db) + next() % 2;
+        let extra = Duration::from_millis(next() % 16);
+        let mut child = sunline()
+            .args(["campaign", "run", "-q"])
+            .arg(&plan)
+            .arg("--db")
+            .arg(&db)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let t0 = std::time::Instant::now();
+        while child.try_wait().unwrap().is_none()
+            && done(&db) < target
+            && t0.elapsed() < Duration::from_secs(60)
+        {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        std::thread::sleep(extra);
+        if child.try_wait().unwrap().is_none() {
+            landed += 1;
+        }
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        progress.push(done(&db));
+    }
+    eprintln!(
+        "kills: {landed} of 20 hit a running campaign; pointings done after each: {progress:?}"
+    );
+    assert!(
+        landed >= 15,
+        "only {landed} of 20 kills hit a running campaign"
+    );
+    let mut mid: Vec<u64> = progress
+        .iter()
+        .copied()
+        .filter(|&d| d > 0 && d < 81)
+        .collect();
+    mid.dedup();
+    assert!(
+        mid.len() >= 5,
+        "kills did not land across the campaign: {progress:?}"
+    );
+    let out = run(&plan, &db);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got = dump(&db);
+    assert_eq!(got.len(), want.len(), "every acquisition exactly once");
+    let mut keys: Vec<(i64, u32)> = got.iter().map(|g| (g.0, g.1)).collect();
+    keys.dedup();
+    assert_eq!(keys.len(), want.len());
+    let same = got.iter().zip(&want).filter(|(a, b)| a == b).count();
+    assert_eq!(
+        same,
+        want.len(),
+        "acquisitions differing from the uninterrupted run"
+    );
+
+    // status and export read it.
+    let st = sunline()
+        .args(["campaign", "status", "--db"])
+        .arg(&db)
+        .output()
+        .unwrap();
+    assert!(st.status.success());
+    let text = String::from_utf8_lossy(&st.stdout);
+    assert!(text.contains("kill-test"), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("G ") && l.contains(" 80 ")),
+        "{text}"
+    );
+
+    // The CSV of two runs with the same seed differ only in the time column.
+    let csv = |db: &Path, name: &str| {
+        let p = dir.join(name);
+        let o = sunline()
+            .args(["campaign", "export", "--db"])
+            .arg(db)
+            .arg("--csv")
+            .arg(&p)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(p).unwrap()
+    };
+    let (a, b) = (csv(&reference, "a.csv"), csv(&db, "b.csv"));
+    let header: Vec<&str> = a.lines().next().unwrap().split(',').collect();
+    let strip = |s: &str| -> Vec<String> {
+        s.lines()
+            .map(|l| {
+                l.split(',')
+                    .zip(&header)
+                    .filter(|(_, h)| !h.contains("time"))
+                    .map(|(v, _)| v)
+                    .collect::<Vec<_>>()
+                    .join(",")
+            })
+            .collect()
+    };
+    assert_eq!(a.lines().count(), 1 + want.len());
+    assert!(
+        strip(&a) == strip(&b),
+        "CSV exports differ outside the time columns"
+    );
+}
+
+#[test]
+fn a_bad_plan_is_refused_before_anything_is_created() {
+    let dir = tmpdir("bad");
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        PLAN.replace("to = 7.0, step = 1.0", "to = 7.0, step = 0.0"),
+    )
+    .unwrap();
+    let db = dir.join("x.sqlite");
+    let out = run(&plan, &db);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("plan.toml: set[0].grid.beta.step: expected a positive step"),
+        "{err}"
+    );
+    assert!(!db.exists(), "no store for a plan that does not validate");
+    // A sensor that does not exist.
+    std::fs::write(
+        &plan,
+        PLAN.replace("\"paper-prototype\"", "\"nosuch.toml\""),
+    )
+    .unwrap();
+    let out = run(&plan, &db);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("campaign.sensor: \"nosuch.toml\" is neither a sensor preset"),
+        "{err}"
+    );
+}
