@@ -200,6 +200,7 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
     observer.finish();
     let elapsed = t0.elapsed().as_secs_f64();
     let after = store.progress()?;
+    drop(store); // checkpoints the write-ahead log into the file
     let size = std::fs::metadata(&args.db).map_or(0, |m| m.len());
     println!(
         "campaign {}: {} — {} pointing(s) measured, {} failed in {:.1} s ({} acquisitions, {} \
@@ -219,6 +220,12 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
     );
     if let Some(r) = &summary.reason {
         eprintln!("campaign: {r}");
+    }
+    if summary.outcome == Outcome::Interrupted {
+        eprintln!(
+            "campaign: interrupted; the pointing in progress was not stored, and the same \
+             command resumes the campaign from it"
+        );
     }
     Ok(match summary.outcome {
         Outcome::Finished if after.failed == 0 => ExitCode::SUCCESS,

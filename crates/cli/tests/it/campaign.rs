@@ -205,6 +205,62 @@ fn killed_twenty_times_the_store_ends_as_an_uninterrupted_run() {
     );
 }
 
+/// Ctrl-C (SIGINT) stops after the current acquisition with status 130; the store holds whole
+/// pointings only, and a resume completes it with the frames of an uninterrupted run.
+#[test]
+fn ctrl_c_stops_cleanly_and_the_run_resumes() {
+    let dir = tmpdir("sigint");
+    let plan = dir.join("plan.toml");
+    std::fs::write(&plan, PLAN).unwrap();
+    let reference = dir.join("reference.sqlite");
+    assert!(run(&plan, &reference).status.success());
+    let db = dir.join("interrupted.sqlite");
+    let child = sunline()
+        .args(["campaign", "run"])
+        .arg(&plan)
+        .arg("--db")
+        .arg(&db)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let done = |db: &Path| -> u64 {
+        Store::open(db)
+            .ok()
+            .and_then(|s| s.progress().ok())
+            .map_or(0, |p| p.done)
+    };
+    let t0 = std::time::Instant::now();
+    while done(&db) < 5 && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let st = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(
+        err.contains("stopping after the current acquisition"),
+        "{err}"
+    );
+    assert!(err.contains("interrupted"), "{err}");
+    let s = Store::open(&db).unwrap();
+    let p = s.progress().unwrap();
+    assert!(p.done >= 5 && p.done < 81, "{p:?}");
+    assert_eq!(p.acquisitions, 10 * p.done, "whole pointings only");
+    drop(s);
+    let out = run(&plan, &db);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(dump(&db) == dump(&reference), "the resumed store differs");
+}
+
 #[test]
 fn a_bad_plan_is_refused_before_anything_is_created() {
     let dir = tmpdir("bad");
