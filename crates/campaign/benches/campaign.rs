@@ -45,6 +45,7 @@ fn run(plan: &Plan, text: &str, cfg: &TwinConfig, name: &str) -> (f64, u64, u64,
         sensor: "preset paper-prototype".into(),
         sensor_config: format!("{cfg:?}"),
         seed: cfg.seed,
+        pixel_pitch_m: cfg.detector.pitch_m,
     };
     let s = setup(cfg);
     let t0 = Instant::now();

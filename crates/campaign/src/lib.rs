@@ -43,11 +43,13 @@
 #![warn(missing_docs)]
 
 pub mod export;
+pub mod measurements;
 pub mod plan;
 pub mod runner;
 pub mod store;
 
 pub use export::{CSV_COLUMNS, write_csv, write_fits_dir};
+pub use measurements::{measurements, usable};
 pub use plan::{
     ExposurePolicy, OnFailure, Order, PLAN_PRESETS, Plan, PlanError, PointSet, Pointing, Readout,
 };

@@ -8,7 +8,8 @@
 //! ## Schema (version [`SCHEMA_VERSION`])
 //! - `meta(key, value)`: `schema_version`, `software`, `created_utc`, `plan_file`,
 //!   `plan_toml` (the file as written), `plan_json` (the validated plan), `sensor`,
-//!   `sensor_config` (the resolved sensor and facility configuration), `seed`.
+//!   `sensor_config` (the resolved sensor and facility configuration), `seed`,
+//!   `pixel_pitch_um`, `frame_size` (`WxH`).
 //! - `run(id, started_utc, finished_utc, outcome, software, stage_alpha_id, stage_beta_id,
 //!   camera_id)`: every invocation, with the hardware's identification.
 //! - `pointing(id, set_name, set_index, alpha_cmd_deg, beta_cmd_deg, acquisitions, status,
@@ -175,6 +176,8 @@ pub struct Provenance {
     pub sensor_config: String,
     /// The run seed.
     pub seed: u64,
+    /// The detector's pixel pitch, m (a calibration turns pixels into metres with it).
+    pub pixel_pitch_m: f64,
 }
 
 /// An open campaign store.
@@ -330,6 +333,10 @@ impl Store {
                 ("sensor", provenance.sensor.clone()),
                 ("sensor_config", provenance.sensor_config.clone()),
                 ("seed", provenance.seed.to_string()),
+                (
+                    "pixel_pitch_um",
+                    format!("{:?}", provenance.pixel_pitch_m * 1e6),
+                ),
             ] {
                 m.execute(params![k, v]).map_err(|e| s_err(path, e))?;
             }

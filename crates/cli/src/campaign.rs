@@ -159,6 +159,7 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
         sensor,
         sensor_config: format!("{cfg:#?}"),
         seed: cfg.seed,
+        pixel_pitch_m: cfg.detector.pitch_m,
     };
     let (mut store, resumed) = Store::create_or_open(&args.db, &provenance, &pointings)?;
     if args.retry_failed {

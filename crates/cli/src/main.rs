@@ -1,5 +1,6 @@
 //! `sunline`: the command line of the sunline sun-sensor toolkit.
 
+mod calibrate;
 mod campaign;
 mod centroid;
 mod simulate;
@@ -22,6 +23,10 @@ enum Command {
     Centroid(centroid::Args),
     /// Run test campaigns into a store (SQLite), report on them, export them.
     Campaign(campaign::Args),
+    /// Fit a calibration (nominal, least squares, neural networks) to a campaign store.
+    Calibrate(calibrate::CalibrateArgs),
+    /// Judge a calibration file on a campaign store: the paper's statistics per set and axis.
+    Evaluate(calibrate::EvaluateArgs),
     /// Simulate frames of a sensor on the test facility (the digital twin) as FITS files.
     Simulate(simulate::Args),
 }
@@ -32,6 +37,8 @@ fn main() -> ExitCode {
         Command::Centroid(args) => centroid::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Campaign(args) => campaign::run(&args),
+        Command::Calibrate(args) => calibrate::run_calibrate(&args),
+        Command::Evaluate(args) => calibrate::run_evaluate(&args),
     };
     match result {
         Ok(code) => code,

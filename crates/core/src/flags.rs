@@ -51,6 +51,9 @@ flags! {
     /// carries a sub-pixel-phase bias (pixel locking), and hot pixels inside it cannot be told
     /// from it.
     UNRESOLVED = 13, "unresolved";
+    /// Calibration: the spot or the angles lie outside the domain the calibration was fitted
+    /// on (its centroid and α/β boxes); the value is an extrapolation.
+    OUT_OF_DOMAIN = 14, "out_of_domain";
 }
 
 impl Flags {

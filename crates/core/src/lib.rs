@@ -87,6 +87,7 @@ mod math;
 #[cfg(feature = "alloc")]
 mod owned;
 
+pub mod calibration;
 pub mod centroid;
 pub mod detect;
 mod flags;
@@ -94,6 +95,7 @@ pub mod frames;
 pub mod image;
 pub mod model;
 
+pub use calibration::{Calibration, Domain, Measurement, Mlp, NetworkInput, Networks, Scale};
 pub use centroid::{Centroid, CentroidConfig, Centroider, Method, work_len};
 pub use detect::{
     Background, Detection, FindError, FinderConfig, Run, Scratch, ScratchSizes, SpotFinder, Spots,

@@ -55,6 +55,11 @@ pub(crate) fn hypot(x: f64, y: f64) -> f64 {
     libm::hypot(x, y)
 }
 #[inline]
+pub(crate) fn tanh(x: f64) -> f64 {
+    libm::tanh(x)
+}
+
+#[inline]
 pub(crate) fn exp(x: f64) -> f64 {
     libm::exp(x)
 }

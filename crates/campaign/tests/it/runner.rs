@@ -48,6 +48,7 @@ fn provenance(plan: &Plan, text: &str, cfg: &TwinConfig) -> Provenance {
         sensor: "preset paper-prototype".into(),
         sensor_config: format!("{cfg:?}"),
         seed: cfg.seed,
+        pixel_pitch_m: cfg.detector.pitch_m,
     }
 }
 

@@ -1,0 +1,182 @@
+//! `sunline calibrate` and `sunline evaluate`: fit a calibration to a campaign store, and judge
+//! one on it.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use serde::Serialize;
+use sunline_campaign::{Store, measurements};
+use sunline_fit::calfile::{Options, calibrate, evaluate_set};
+use sunline_fit::stats::{SetStats, set_stats};
+use sunline_fit::{CalFile, Method, TrainConfig};
+
+/// Arguments of `sunline calibrate`.
+#[derive(clap::Args)]
+pub struct CalibrateArgs {
+    /// The campaign store.
+    #[arg(long)]
+    db: PathBuf,
+    /// nominal, lsq, lsq-zenith, nn1, nn2 or nn3.
+    #[arg(long)]
+    method: String,
+    /// The calibration file to write (JSON).
+    #[arg(long)]
+    out: PathBuf,
+    /// Nominal focal length, mm (the paper: 3).
+    #[arg(long, default_value_t = 3.0)]
+    focal_length_mm: f64,
+    /// Hidden neurons of each network.
+    #[arg(long, default_value_t = 25)]
+    hidden: usize,
+    /// Networks trained from different initial weights; the best on the validation set is kept.
+    #[arg(long, default_value_t = 5)]
+    restarts: u32,
+    /// Seed of the networks' initial weights.
+    #[arg(long, default_value_t = 2004)]
+    seed: u64,
+    /// The set fitted on.
+    #[arg(long, default_value = "TrS")]
+    train: String,
+    /// The set the networks stop early on.
+    #[arg(long, default_value = "TTS")]
+    validation: String,
+}
+
+/// Arguments of `sunline evaluate`.
+#[derive(clap::Args)]
+pub struct EvaluateArgs {
+    /// The campaign store.
+    #[arg(long)]
+    db: PathBuf,
+    /// The calibration file.
+    #[arg(long)]
+    cal: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `sunline calibrate`.
+pub fn run_calibrate(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
+    let Some(method) = Method::parse(&args.method) else {
+        let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+        bail!(
+            "--method {}: expected one of {}",
+            args.method,
+            names.join(", ")
+        );
+    };
+    if !(args.focal_length_mm > 0.0) || args.hidden == 0 {
+        bail!("--focal-length-mm must be positive and --hidden at least 1");
+    }
+    let store = Store::open(&args.db)?;
+    let meas = measurements(&store)?;
+    let opts = Options {
+        focal_length_m: args.focal_length_mm * 1e-3,
+        train_set: &args.train,
+        validation_set: &args.validation,
+        train: TrainConfig {
+            hidden: args.hidden,
+            restarts: args.restarts,
+            seed: args.seed,
+            ..TrainConfig::default()
+        },
+    };
+    let t0 = Instant::now();
+    let cal = calibrate(&meas, method, &opts)?;
+    let dt = t0.elapsed().as_secs_f64();
+    std::fs::write(&args.out, cal.to_json())
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    let m = &cal.model;
+    let mut line = format!(
+        "{}: Fe {:.5} mm, α0 {:.4}°, β0 {:.4}°",
+        method.name(),
+        m.focal_length_mm,
+        m.alpha0_deg,
+        m.beta0_deg
+    );
+    if let Some(s) = &m.sigma {
+        line += &format!(
+            " (1σ {:.5} mm, {:.4}°, {:.4}°)",
+            s.focal_length_mm, s.alpha0_deg, s.beta0_deg
+        );
+    }
+    if let Some(n) = &cal.networks {
+        line += &format!(
+            "; networks {}-{}-1 on {}: α {} epochs ({}), β {} epochs ({})",
+            2, n.alpha.hidden, n.input, n.alpha.epochs, n.alpha.stop, n.beta.epochs, n.beta.stop
+        );
+    }
+    println!("{line}; fitted in {dt:.2} s → {}", args.out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(Serialize)]
+struct Report {
+    calibration: String,
+    kind: String,
+    store: String,
+    sets: Vec<(String, SetStats)>,
+}
+
+/// Runs `sunline evaluate`.
+pub fn run_evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
+    let origin = args.cal.display().to_string();
+    let file = CalFile::read(&args.cal)?;
+    let nets = file.networks(&origin)?;
+    let cal = file.calibration(nets.as_ref());
+    let store = Store::open(&args.db)?;
+    let meas = measurements(&store)?;
+    let mut sets = Vec::new();
+    for name in meas.set_names() {
+        let (pts, ood) = evaluate_set(&meas, &cal, &name);
+        sets.push((name, set_stats(&pts, ood)));
+    }
+    if args.json {
+        let r = Report {
+            calibration: origin,
+            kind: file.kind.name().into(),
+            store: args.db.display().to_string(),
+            sets,
+        };
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!(
+        "{} ({}) on {}: errors in degrees",
+        origin,
+        file.kind.name(),
+        args.db.display()
+    );
+    println!(
+        "{:<6} {:<5} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9}",
+        "set", "axis", "μ", "σ", "M", "σ_M", "RMS", "sys RMS", "sys max"
+    );
+    for (name, s) in &sets {
+        for (axis, a) in [("α", &s.alpha), ("β", &s.beta)] {
+            println!(
+                "{name:<6} {axis:<5} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>9.5} {:>9.5}",
+                a.mu, a.sigma, a.m, a.sigma_m, a.rms, a.systematic_rms, a.systematic_max
+            );
+        }
+        println!(
+            "{name:<6} angle  mean {:.4}  RMS {:.4}  p99 {:.4}  max {:.4}; 30-averaged RMS {:.5}  max {:.5}  ({} pointings, {} acquisitions{})",
+            s.angular.mean,
+            s.angular.rms,
+            s.angular.p99,
+            s.angular.max,
+            s.angular_systematic.rms,
+            s.angular_systematic.max,
+            s.pointings,
+            s.acquisitions,
+            if s.out_of_domain > 0 {
+                format!(", {} outside the training domain", s.out_of_domain)
+            } else {
+                String::new()
+            }
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

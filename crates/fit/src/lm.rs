@@ -1,0 +1,340 @@
+//! Levenberg–Marquardt on dense normal equations, with MATLAB `trainlm`'s schedule.
+//!
+//! One step solves `(JᵀJ + μI)·δ = Jᵀr` by Cholesky and tries `p − δ`; a step that lowers
+//! the sum of squares is taken and μ shrinks (×`mu_dec`), one that does not is refused and μ
+//! grows (×`mu_inc`) until one is taken or μ passes `mu_max` (trainlm, documented defaults:
+//! μ = 1e-3, ×0.1, ×10, 1e10, 1000 epochs, gradient 1e-7). With a validation set, training
+//! stops after `max_fail` epochs in a row without a new best validation error, and the best
+//! parameters are returned (early stopping).
+
+/// A least-squares problem: residuals `r(p)` and their Jacobian `∂r/∂p`.
+pub trait Problem {
+    /// Number of parameters.
+    fn params(&self) -> usize;
+    /// Number of residuals.
+    fn residuals(&self) -> usize;
+    /// Writes `r(p)` to `out` (`residuals()` values).
+    fn residual(&self, p: &[f64], out: &mut [f64]);
+    /// Writes `∂r/∂p` to `jac`, row-major (`residuals() × params()`), and `r(p)` to `r`.
+    fn jacobian(&self, p: &[f64], r: &mut [f64], jac: &mut [f64]);
+}
+
+/// The damping schedule and the stopping rules.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Schedule {
+    /// Initial μ.
+    pub mu: f64,
+    /// μ's factor after a taken step.
+    pub mu_dec: f64,
+    /// μ's factor after a refused step.
+    pub mu_inc: f64,
+    /// Give up when μ exceeds it.
+    pub mu_max: f64,
+    /// Iterations (epochs) at most.
+    pub epochs: u32,
+    /// Stop when the gradient's norm `‖Jᵀr‖` falls below it.
+    pub min_grad: f64,
+    /// Stop when a taken step lowers the sum of squares by less than this fraction.
+    pub rel_tol: f64,
+    /// With validation: epochs without a new best validation error before stopping.
+    pub max_fail: u32,
+}
+
+impl Schedule {
+    /// MATLAB `trainlm`'s documented defaults.
+    pub const fn trainlm() -> Self {
+        Self {
+            mu: 1e-3,
+            mu_dec: 0.1,
+            mu_inc: 10.0,
+            mu_max: 1e10,
+            epochs: 1000,
+            min_grad: 1e-7,
+            rel_tol: 0.0,
+            max_fail: 6,
+        }
+    }
+    /// For small geometric fits: the same schedule, stopping at relative change 1e-15.
+    pub const fn geometric() -> Self {
+        Self {
+            mu: 1e-3,
+            mu_dec: 0.1,
+            mu_inc: 10.0,
+            mu_max: 1e10,
+            epochs: 200,
+            min_grad: 0.0,
+            rel_tol: 1e-15,
+            max_fail: 0,
+        }
+    }
+}
+
+/// Why the iteration stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    /// The epoch limit.
+    Epochs,
+    /// The gradient fell below `min_grad`.
+    Gradient,
+    /// μ passed `mu_max`: no step lowers the error.
+    MuMax,
+    /// The sum of squares stopped changing (`rel_tol`).
+    Converged,
+    /// `max_fail` epochs without a better validation error.
+    Validation,
+}
+
+/// The outcome.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    /// The parameters (with validation: those of the best validation error).
+    pub params: Vec<f64>,
+    /// Sum of squared residuals at `params`.
+    pub rss: f64,
+    /// Validation error (mean square) at `params`, if validated.
+    pub validation: Option<f64>,
+    /// Epochs run.
+    pub epochs: u32,
+    /// Why it stopped.
+    pub stop: Stop,
+    /// The sum of squares after each epoch (the learning curve), and the validation error.
+    pub curve: Vec<(f64, Option<f64>)>,
+}
+
+/// A validation error function: the validation set's mean square error at a parameter vector.
+pub type Validate<'a> = &'a mut dyn FnMut(&[f64]) -> f64;
+
+/// Minimises `Σ r²` from `p0`; `validate`, if given, returns the validation error of a
+/// parameter vector.
+pub fn solve(
+    problem: &dyn Problem,
+    p0: &[f64],
+    schedule: &Schedule,
+    mut validate: Option<Validate<'_>>,
+) -> Report {
+    let (n, m) = (problem.params(), problem.residuals());
+    let mut p = p0.to_vec();
+    let mut r = vec![0.0; m];
+    let mut jac = vec![0.0; m * n];
+    let mut jtj = vec![0.0; n * n];
+    let mut g = vec![0.0; n];
+    let mut a = vec![0.0; n * n];
+    let mut step = vec![0.0; n];
+    let mut trial = vec![0.0; n];
+    let mut rt = vec![0.0; m];
+    let mut mu = schedule.mu;
+    let mut best: Option<(f64, Vec<f64>, f64)> = None; // (validation, params, rss)
+    let mut fails = 0;
+    let mut curve = Vec::new();
+    problem.residual(&p, &mut r);
+    let mut rss = sum_sq(&r);
+    if let Some(v) = validate.as_mut() {
+        let e = v(&p);
+        best = Some((e, p.clone(), rss));
+        curve.push((rss, Some(e)));
+    }
+    let mut stop = Stop::Epochs;
+    let mut epochs = 0;
+    while epochs < schedule.epochs {
+        problem.jacobian(&p, &mut r, &mut jac);
+        normal_equations(&jac, &r, m, n, &mut jtj, &mut g);
+        if norm(&g) < schedule.min_grad {
+            stop = Stop::Gradient;
+            break;
+        }
+        epochs += 1;
+        let mut taken = false;
+        while mu <= schedule.mu_max {
+            a.copy_from_slice(&jtj);
+            for i in 0..n {
+                a[i * n + i] += mu;
+            }
+            if cholesky(&mut a, n) {
+                step.copy_from_slice(&g);
+                cholesky_solve(&a, n, &mut step);
+                for i in 0..n {
+                    trial[i] = p[i] - step[i];
+                }
+                problem.residual(&trial, &mut rt);
+                let rss2 = sum_sq(&rt);
+                if rss2 < rss {
+                    let rel = (rss - rss2) / rss.max(f64::MIN_POSITIVE);
+                    p.copy_from_slice(&trial);
+                    r.copy_from_slice(&rt);
+                    rss = rss2;
+                    mu *= schedule.mu_dec;
+                    taken = true;
+                    if rel < schedule.rel_tol {
+                        stop = Stop::Converged;
+                    }
+                    break;
+                }
+            }
+            mu *= schedule.mu_inc;
+        }
+        if !taken {
+            stop = Stop::MuMax;
+            curve.push((rss, None));
+            break;
+        }
+        let mut val = None;
+        if let Some(v) = validate.as_mut() {
+            let e = v(&p);
+            val = Some(e);
+            if let Some(b) = &mut best {
+                if e < b.0 {
+                    *b = (e, p.clone(), rss);
+                    fails = 0;
+                } else {
+                    fails += 1;
+                }
+            }
+        }
+        curve.push((rss, val));
+        if stop == Stop::Converged {
+            break;
+        }
+        if schedule.max_fail > 0 && fails >= schedule.max_fail {
+            stop = Stop::Validation;
+            break;
+        }
+    }
+    match best {
+        Some((e, bp, brss)) => Report {
+            params: bp,
+            rss: brss,
+            validation: Some(e),
+            epochs,
+            stop,
+            curve,
+        },
+        None => Report {
+            params: p,
+            rss,
+            validation: None,
+            epochs,
+            stop,
+            curve,
+        },
+    }
+}
+
+fn sum_sq(r: &[f64]) -> f64 {
+    r.iter().map(|v| v * v).sum()
+}
+
+fn norm(g: &[f64]) -> f64 {
+    sum_sq(g).sqrt()
+}
+
+/// `JᵀJ` (full, symmetric) and `Jᵀr` of a row-major `m × n` Jacobian.
+pub fn normal_equations(
+    jac: &[f64],
+    r: &[f64],
+    m: usize,
+    n: usize,
+    jtj: &mut [f64],
+    g: &mut [f64],
+) {
+    jtj.fill(0.0);
+    g.fill(0.0);
+    for k in 0..m {
+        let row = &jac[k * n..(k + 1) * n];
+        let rk = r[k];
+        for i in 0..n {
+            let ji = row[i];
+            g[i] += ji * rk;
+            let dst = &mut jtj[i * n..i * n + i + 1];
+            for (d, &jj) in dst.iter_mut().zip(&row[..=i]) {
+                *d += ji * jj;
+            }
+        }
+    }
+    for i in 0..n {
+        for j in 0..i {
+            jtj[j * n + i] = jtj[i * n + j];
+        }
+    }
+}
+
+/// In-place Cholesky factor `L` (lower triangle) of a symmetric positive-definite `n × n`
+/// matrix; `false` if it is not positive definite.
+pub fn cholesky(a: &mut [f64], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if !(d > 0.0) || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    true
+}
+
+/// Solves `L·Lᵀ·x = b` in place, `L` from [`cholesky`].
+pub fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i * n + k] * b[k];
+        }
+        b[i] = s / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= l[k * n + i] * b[k];
+        }
+        b[i] = s / l[i * n + i];
+    }
+}
+
+/// The inverse of a symmetric positive-definite matrix (for covariances), or `None`.
+pub fn spd_inverse(a: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = a.to_vec();
+    if !cholesky(&mut l, n) {
+        return None;
+    }
+    let mut inv = vec![0.0; n * n];
+    let mut col = vec![0.0; n];
+    for j in 0..n {
+        col.fill(0.0);
+        col[j] = 1.0;
+        cholesky_solve(&l, n, &mut col);
+        for i in 0..n {
+            inv[i * n + j] = col[i];
+        }
+    }
+    Some(inv)
+}
+
+/// The Jacobian of `problem` at `p` by central differences with relative step `h` (for
+/// checking analytic Jacobians).
+pub fn numeric_jacobian(problem: &dyn Problem, p: &[f64], h: f64) -> Vec<f64> {
+    let (n, m) = (problem.params(), problem.residuals());
+    let mut jac = vec![0.0; m * n];
+    let (mut rp, mut rm) = (vec![0.0; m], vec![0.0; m]);
+    let mut q = p.to_vec();
+    for j in 0..n {
+        let d = h * p[j].abs().max(1.0);
+        q[j] = p[j] + d;
+        problem.residual(&q, &mut rp);
+        q[j] = p[j] - d;
+        problem.residual(&q, &mut rm);
+        q[j] = p[j];
+        for k in 0..m {
+            jac[k * n + j] = (rp[k] - rm[k]) / (2.0 * d);
+        }
+    }
+    jac
+}

@@ -1,0 +1,331 @@
+//! The paper's neural calibration (§4.2, Tab. 2): a 2-input network per angle, one hidden layer
+//! of `tanh` neurons, a linear output, trained by Levenberg–Marquardt with `trainlm`'s schedule
+//! and early stopping on a validation set.
+//!
+//! Inputs and targets are scaled to [−1, 1] over the training set (`mapminmax`); the error is
+//! the scaled target's. Initial weights are Nguyen–Widrow (MATLAB's `initnw`) from a seed;
+//! several restarts are trained and the best on the validation set is kept.
+
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+use sunline_core::{Mlp, Scale};
+
+use crate::lm::{self, Problem, Schedule, Stop};
+
+/// A trained (or initial) network with owned weights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Net {
+    /// Hidden weights, row-major (`2 × hidden`): neuron `j`'s are `w1[2j]`, `w1[2j + 1]`.
+    pub w1: Vec<f64>,
+    /// Hidden biases.
+    pub b1: Vec<f64>,
+    /// Output weights.
+    pub w2: Vec<f64>,
+    /// Output bias.
+    pub b2: f64,
+    /// Input scaling.
+    pub inputs: [Scale; 2],
+    /// Output scaling.
+    pub output: Scale,
+}
+
+impl Net {
+    /// Hidden neurons.
+    pub fn hidden(&self) -> usize {
+        self.b1.len()
+    }
+
+    /// The core's view of it (what a calibration file is evaluated with).
+    pub fn view(&self) -> Mlp<'_> {
+        Mlp {
+            w1: &self.w1,
+            b1: &self.b1,
+            w2: &self.w2,
+            b2: self.b2,
+            inputs: self.inputs,
+            output: self.output,
+        }
+    }
+
+    /// The trainer's own forward pass, in the order `sunline_core::Mlp::eval` documents.
+    pub fn predict(&self, x: [f64; 2]) -> f64 {
+        let u = [self.inputs[0].to_unit(x[0]), self.inputs[1].to_unit(x[1])];
+        self.output
+            .from_unit(forward(&self.params(), self.hidden(), u, None))
+    }
+
+    /// Parameters as one vector: `w1`, `b1`, `w2`, `b2`.
+    pub fn params(&self) -> Vec<f64> {
+        let mut p = Vec::with_capacity(4 * self.hidden() + 1);
+        p.extend(&self.w1);
+        p.extend(&self.b1);
+        p.extend(&self.w2);
+        p.push(self.b2);
+        p
+    }
+
+    fn set_params(&mut self, p: &[f64]) {
+        let h = self.hidden();
+        self.w1.copy_from_slice(&p[..2 * h]);
+        self.b1.copy_from_slice(&p[2 * h..3 * h]);
+        self.w2.copy_from_slice(&p[3 * h..4 * h]);
+        self.b2 = p[4 * h];
+    }
+}
+
+/// The scaled output for scaled inputs `u`; with `hidden_out`, the hidden activations too.
+fn forward(p: &[f64], h: usize, u: [f64; 2], mut hidden_out: Option<&mut [f64]>) -> f64 {
+    let (w1, b1, w2, b2) = (&p[..2 * h], &p[2 * h..3 * h], &p[3 * h..4 * h], p[4 * h]);
+    let mut acc = b2;
+    for j in 0..h {
+        let z = w1[2 * j] * u[0] + w1[2 * j + 1] * u[1] + b1[j];
+        let t = libm::tanh(z);
+        if let Some(o) = hidden_out.as_deref_mut() {
+            o[j] = t;
+        }
+        acc += w2[j] * t;
+    }
+    acc
+}
+
+/// The training problem: scaled inputs and targets.
+struct NetProblem<'a> {
+    u: &'a [[f64; 2]],
+    t: &'a [f64],
+    hidden: usize,
+}
+
+impl Problem for NetProblem<'_> {
+    fn params(&self) -> usize {
+        4 * self.hidden + 1
+    }
+    fn residuals(&self) -> usize {
+        self.t.len()
+    }
+    fn residual(&self, p: &[f64], out: &mut [f64]) {
+        for (k, (u, t)) in self.u.iter().zip(self.t).enumerate() {
+            out[k] = forward(p, self.hidden, *u, None) - t;
+        }
+    }
+    fn jacobian(&self, p: &[f64], r: &mut [f64], jac: &mut [f64]) {
+        let h = self.hidden;
+        let n = self.params();
+        let mut act = vec![0.0; h];
+        let w2 = &p[3 * h..4 * h];
+        for (k, (u, t)) in self.u.iter().zip(self.t).enumerate() {
+            r[k] = forward(p, h, *u, Some(&mut act)) - t;
+            let row = &mut jac[k * n..(k + 1) * n];
+            for j in 0..h {
+                let d = w2[j] * (1.0 - act[j] * act[j]);
+                row[2 * j] = d * u[0];
+                row[2 * j + 1] = d * u[1];
+                row[2 * h + j] = d;
+                row[3 * h + j] = act[j];
+            }
+            row[4 * h] = 1.0;
+        }
+    }
+}
+
+/// Training settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainConfig {
+    /// Hidden neurons (the paper: 20–30).
+    pub hidden: usize,
+    /// Networks trained from different initial weights; the best on validation is kept.
+    pub restarts: u32,
+    /// Seed of the initial weights (restart `i` uses a seed derived from it and `i`).
+    pub seed: u64,
+    /// The LM schedule (default: `trainlm`'s).
+    pub schedule: Schedule,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            hidden: 25,
+            restarts: 5,
+            seed: 2004,
+            schedule: Schedule::trainlm(),
+        }
+    }
+}
+
+/// A trained network and how it got there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trained {
+    /// The network.
+    pub net: Net,
+    /// The restart it came from.
+    pub restart: u32,
+    /// Its seed.
+    pub seed: u64,
+    /// Epochs.
+    pub epochs: u32,
+    /// Why training stopped.
+    pub stop: Stop,
+    /// Mean square error on the training set (scaled units).
+    pub train_mse: f64,
+    /// Mean square error on the validation set (scaled units).
+    pub validation_mse: f64,
+    /// Learning curve: training and validation mean square error per epoch.
+    pub curve: Vec<(f64, f64)>,
+}
+
+fn range(v: impl Iterator<Item = f64>) -> Scale {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for x in v {
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    if !(hi > lo) {
+        // A constant: any non-empty range maps it to −1.
+        hi = lo + 1.0;
+    }
+    Scale { min: lo, max: hi }
+}
+
+/// Nguyen–Widrow initial weights for `hidden` neurons from `seed`.
+pub fn initial(hidden: usize, inputs: [Scale; 2], output: Scale, seed: u64) -> Net {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    #[allow(clippy::cast_precision_loss)]
+    let beta = 0.7 * (hidden as f64).sqrt();
+    let mut w1 = Vec::with_capacity(2 * hidden);
+    let mut b1 = Vec::with_capacity(hidden);
+    for _ in 0..hidden {
+        let (a, b): (f64, f64) = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+        let n = a.hypot(b).max(1e-12);
+        w1.extend([beta * a / n, beta * b / n]);
+        b1.push(rng.random_range(-beta..beta));
+    }
+    let w2 = (0..hidden).map(|_| rng.random_range(-0.5..0.5)).collect();
+    Net {
+        w1,
+        b1,
+        w2,
+        b2: 0.0,
+        inputs,
+        output,
+    }
+}
+
+/// Trains a network mapping `train_x` to `train_t`, stopping early on `(val_x, val_t)`.
+///
+/// # Panics
+/// If the training set is empty or `hidden` is 0.
+pub fn train(
+    train_x: &[[f64; 2]],
+    train_t: &[f64],
+    val_x: &[[f64; 2]],
+    val_t: &[f64],
+    cfg: &TrainConfig,
+) -> Trained {
+    assert!(!train_x.is_empty() && cfg.hidden > 0, "nothing to train");
+    let inputs = [
+        range(train_x.iter().map(|x| x[0])),
+        range(train_x.iter().map(|x| x[1])),
+    ];
+    let output = range(train_t.iter().copied());
+    let scale_x = |x: &[[f64; 2]]| -> Vec<[f64; 2]> {
+        x.iter()
+            .map(|v| [inputs[0].to_unit(v[0]), inputs[1].to_unit(v[1])])
+            .collect()
+    };
+    let (u, uv) = (scale_x(train_x), scale_x(val_x));
+    let t: Vec<f64> = train_t.iter().map(|&v| output.to_unit(v)).collect();
+    let tv: Vec<f64> = val_t.iter().map(|&v| output.to_unit(v)).collect();
+    let prob = NetProblem {
+        u: &u,
+        t: &t,
+        hidden: cfg.hidden,
+    };
+    #[allow(clippy::cast_precision_loss)]
+    let (nt, nv) = (t.len() as f64, tv.len().max(1) as f64);
+    let mut best: Option<Trained> = None;
+    for i in 0..cfg.restarts.max(1) {
+        let seed = crate::derive_seed(cfg.seed, u64::from(i));
+        let mut net = initial(cfg.hidden, inputs, output, seed);
+        let h = cfg.hidden;
+        let mut val = |p: &[f64]| -> f64 {
+            uv.iter()
+                .zip(&tv)
+                .map(|(x, t)| {
+                    let e = forward(p, h, *x, None) - t;
+                    e * e
+                })
+                .sum::<f64>()
+                / nv
+        };
+        let rep = if uv.is_empty() {
+            lm::solve(&prob, &net.params(), &cfg.schedule, None)
+        } else {
+            lm::solve(&prob, &net.params(), &cfg.schedule, Some(&mut val))
+        };
+        net.set_params(&rep.params);
+        let vmse = rep.validation.unwrap_or(f64::NAN);
+        let cand = Trained {
+            net,
+            restart: i,
+            seed,
+            epochs: rep.epochs,
+            stop: rep.stop,
+            train_mse: rep.rss / nt,
+            validation_mse: vmse,
+            curve: rep
+                .curve
+                .iter()
+                .map(|&(r, v)| (r / nt, v.unwrap_or(f64::NAN)))
+                .collect(),
+        };
+        let better = best.as_ref().is_none_or(|b| {
+            if uv.is_empty() {
+                cand.train_mse < b.train_mse
+            } else {
+                cand.validation_mse < b.validation_mse
+            }
+        });
+        if better {
+            best = Some(cand);
+        }
+    }
+    best.expect("at least one restart")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_analytic_jacobian_matches_central_differences() {
+        let u: Vec<[f64; 2]> = (0..40)
+            .map(|k| {
+                let a = f64::from(k) * 0.37;
+                [a.sin(), (1.3 * a).cos()]
+            })
+            .collect();
+        let t: Vec<f64> = u.iter().map(|x| 0.3 * x[0] - 0.2 * x[1] * x[0]).collect();
+        let prob = NetProblem {
+            u: &u,
+            t: &t,
+            hidden: 7,
+        };
+        let unit = Scale {
+            min: -1.0,
+            max: 1.0,
+        };
+        let net = initial(7, [unit, unit], unit, 5);
+        let mut p = net.params();
+        p[28] = 0.4; // a non-zero output bias
+        let (n, m) = (prob.params(), prob.residuals());
+        let mut r = vec![0.0; m];
+        let mut jac = vec![0.0; m * n];
+        prob.jacobian(&p, &mut r, &mut jac);
+        let num = lm::numeric_jacobian(&prob, &p, 1e-6);
+        let worst = jac
+            .iter()
+            .zip(&num)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-8, "{worst}");
+    }
+}
