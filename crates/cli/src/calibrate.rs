@@ -68,7 +68,7 @@ pub fn run_calibrate(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
             names.join(", ")
         );
     };
-    if !(args.focal_length_mm > 0.0) || args.hidden == 0 {
+    if args.focal_length_mm.is_nan() || args.focal_length_mm <= 0.0 || args.hidden == 0 {
         bail!("--focal-length-mm must be positive and --hidden at least 1");
     }
     let store = Store::open(&args.db)?;
