@@ -203,7 +203,7 @@ mod tests {
         // RMS of (1, −3, 2, 2) = sqrt(18/4); the averages are −1 and 2.
         assert!((s.alpha.rms - 4.5f64.sqrt()).abs() < 1e-12);
         assert!((s.alpha.systematic_max - 2.0).abs() < 1e-12);
-        assert_eq!(s.beta.mu, 0.0);
+        assert!(s.beta.mu.abs() < 1e-15);
         assert_eq!((s.pointings, s.acquisitions), (2, 4));
     }
 }
