@@ -451,6 +451,28 @@ fn bounds(v: impl Iterator<Item = f64>) -> [f64; 2] {
 /// of, and a measurement at the edge of the training grid is not an extrapolation.
 pub const DOMAIN_MARGIN: f64 = 0.02;
 
+/// The covariance of the zenith spot's mean (m²), from its acquisitions' scatter.
+fn zenith_covariance(meas: &Measurements, grid: PixelGrid) -> Option<[[f64; 2]; 2]> {
+    let z = meas.set("zenith").next()?;
+    let n = z.centroids.len();
+    if n < 2 {
+        return None;
+    }
+    let c = z.mean_centroid()?;
+    let mut cov = [[0.0; 2]; 2];
+    for p in &z.centroids {
+        let d = [p[0] - c[0], p[1] - c[1]];
+        for (i, row) in cov.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v += d[i] * d[j];
+            }
+        }
+    }
+    #[allow(clippy::cast_precision_loss)]
+    let k = grid.pitch_m * grid.pitch_m / ((n - 1) as f64 * n as f64);
+    Some(cov.map(|r| r.map(|v| v * k)))
+}
+
 /// Fits `method` to `meas`.
 ///
 /// # Errors
@@ -479,7 +501,13 @@ pub fn calibrate(
     let (model, sigma, fit) = match method {
         Method::Nominal | Method::Nn1 | Method::Nn2 => (nominal, None, None),
         Method::Lsq | Method::LsqZenith | Method::Nn3 => {
-            let f = fit_model3(&train_s, grid, &nominal, method == Method::LsqZenith);
+            let f = fit_model3(
+                &train_s,
+                grid,
+                &nominal,
+                method == Method::LsqZenith,
+                zenith_covariance(meas, grid),
+            );
             let s = &f.sigma;
             (
                 f.model,

@@ -132,11 +132,16 @@ pub struct GeometricFit {
 
 /// Fits model (3) to `samples` from `start` (the nominal model zeroed at the measured zenith
 /// spot is a good start; the zenith spot stays `start`'s unless `free_zenith`).
+///
+/// With the zenith spot fixed, its own measurement error moves the fitted parameters too:
+/// give its covariance (`zenith_cov`, m², the 2 × 2 of (x_zp, y_zp)) and it is propagated into
+/// the reported 1σ (`dp/dz = −(JᵀJ)⁻¹·Jᵀ·∂r/∂z`). Without it the 1σ is the fit's alone.
 pub fn fit_model3(
     samples: &[Sample],
     grid: PixelGrid,
     start: &ZenithModel,
     free_zenith: bool,
+    zenith_cov: Option<[[f64; 2]; 2]>,
 ) -> GeometricFit {
     let prob = Model3Problem {
         samples,
@@ -156,11 +161,42 @@ pub fn fit_model3(
     #[allow(clippy::cast_precision_loss)]
     let s2 = rep.rss / (m.saturating_sub(n)).max(1) as f64;
     let units = [1e-3, 1.0, 1.0, 1e-3, 1e-3];
+    // The zenith spot's error, propagated (parameters in the problem's units, zenith in mm).
+    let mut extra = vec![0.0; n];
+    if let (false, Some(c), Some(inv)) = (free_zenith, zenith_cov, lm::spd_inverse(&jtj, n)) {
+        let free = Model3Problem {
+            free_zenith: true,
+            ..prob.clone()
+        };
+        let mut p5 = rep.params.clone();
+        p5.extend([prob.zenith.x_m * 1e3, prob.zenith.y_m * 1e3]);
+        let mut j5 = vec![0.0; m * 5];
+        free.jacobian(&p5, &mut r, &mut j5);
+        // dp/dz (n × 2) = −(JᵀJ)⁻¹ · Jᵀ · ∂r/∂z.
+        let mut jtz = vec![[0.0; 2]; n];
+        for k in 0..m {
+            for (i, row) in jtz.iter_mut().enumerate() {
+                for (z, v) in row.iter_mut().enumerate() {
+                    *v += jac[k * n + i] * j5[k * 5 + 3 + z];
+                }
+            }
+        }
+        let cmm = c.map(|r| r.map(|v| v * 1e6));
+        for (i, e) in extra.iter_mut().enumerate() {
+            let mut d = [0.0; 2];
+            for (l, row) in jtz.iter().enumerate() {
+                d[0] -= inv[i * n + l] * row[0];
+                d[1] -= inv[i * n + l] * row[1];
+            }
+            *e = d[0] * (cmm[0][0] * d[0] + cmm[0][1] * d[1])
+                + d[1] * (cmm[1][0] * d[0] + cmm[1][1] * d[1]);
+        }
+    }
     let sigma = lm::spd_inverse(&jtj, n).map_or_else(
         || vec![f64::NAN; n],
         |inv| {
             (0..n)
-                .map(|i| (s2 * inv[i * n + i]).sqrt() * units[i])
+                .map(|i| (s2 * inv[i * n + i] + extra[i]).sqrt() * units[i])
                 .collect()
         },
     );

@@ -70,7 +70,7 @@ fn least_squares_recovers_the_geometry_from_exact_spots() {
     let samples: Vec<Sample> = trs().iter().map(|&(a, b)| sample(&g, a, b)).collect();
     let zenith = g.zenith_spot();
     let start = sunline_core::ZenithModel::nominal(3e-3, zenith);
-    let f = fit_model3(&samples, grid(), &start, false);
+    let f = fit_model3(&samples, grid(), &start, false, None);
     assert!(
         (f.model.focal_length_m - g.focal_length_m).abs() < 1e-12,
         "{f:?}"
@@ -83,7 +83,7 @@ fn least_squares_recovers_the_geometry_from_exact_spots() {
         3e-3,
         FocalPlanePoint::new(zenith.x_m + 50e-6, zenith.y_m - 50e-6),
     );
-    let f = fit_model3(&samples, grid(), &off, true);
+    let f = fit_model3(&samples, grid(), &off, true, None);
     assert!((f.model.zenith.x_m - zenith.x_m).abs() < 1e-12, "{f:?}");
     assert!((f.model.zenith.y_m - zenith.y_m).abs() < 1e-12);
     assert!((f.model.alpha0 - g.alpha0).abs() < 1e-9);
@@ -119,7 +119,7 @@ fn uncertainties_match_the_scatter_of_repeated_fits() {
                 ..*s
             })
             .collect();
-        let f = fit_model3(&noisy, grid(), &start, false);
+        let f = fit_model3(&noisy, grid(), &start, false, None);
         a0.push(f.model.alpha0);
         reported = f.sigma[1];
     }
