@@ -16,7 +16,8 @@
 //! use sunline_core::{Calibration, Domain, FocalPlanePoint, PixelGrid, ZenithModel};
 //! let grid = PixelGrid::centred(512, 512, 25e-6);
 //! let model = ZenithModel::nominal(3e-3, grid.to_focal_plane(255.5, 255.5));
-//! let cal = Calibration { grid, model, networks: None, domain: Domain::everywhere() };
+//! let cal = Calibration { grid, model, correction: sunline_core::Correction::NONE,
+//!     networks: None, domain: Domain::everywhere() };
 //! let m = cal.measure(255.5, 255.5);
 //! assert_eq!((m.angles.alpha, m.angles.beta), (0.0, 0.0));
 //! assert!(m.flags.is_empty());
@@ -25,7 +26,7 @@
 use crate::flags::Flags;
 use crate::frames::SunAngles;
 use crate::math;
-use crate::model::{PixelGrid, ZenithModel};
+use crate::model::{FocalPlanePoint, PixelGrid, ZenithModel};
 
 /// A linear map of `[min, max]` onto `[−1, 1]` (MATLAB's `mapminmax`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,6 +142,56 @@ impl Domain {
     }
 }
 
+/// A correction of focal-plane points before the geometric model: the extended physical
+/// model's terms beyond model (3). About the zenith spot `z`, with `d = p − z`:
+///
+/// ```text
+/// d₁ = R(rotation)·d                                   detector rotation about the boresight
+/// d₂ = d₁ / (1 + (tilt_x·d₁x + tilt_y·d₁y)/Fe)         focal-plane tilt (perspective, 1st order)
+/// d₃ = d₂·(1 + radial·|d₂|²/Fe²)                       a radial (refraction-like) term
+/// p' = z + d₃
+/// ```
+///
+/// [`Correction::NONE`] leaves points as they are (model (3) alone).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Correction {
+    /// Rotation of the detector about the boresight, radians.
+    pub rotation: f64,
+    /// Focal-plane tilt about y (acts on x), radians.
+    pub tilt_x: f64,
+    /// Focal-plane tilt about x (acts on y), radians.
+    pub tilt_y: f64,
+    /// Radial coefficient (dimensionless).
+    pub radial: f64,
+}
+
+impl Correction {
+    /// No correction.
+    pub const NONE: Correction = Correction {
+        rotation: 0.0,
+        tilt_x: 0.0,
+        tilt_y: 0.0,
+        radial: 0.0,
+    };
+
+    /// The corrected point for `p`, about the zenith spot `z`, with focal length `fe`.
+    pub fn apply(&self, p: FocalPlanePoint, z: FocalPlanePoint, fe: f64) -> FocalPlanePoint {
+        if *self == Self::NONE {
+            return p;
+        }
+        let (dx, dy) = (p.x_m - z.x_m, p.y_m - z.y_m);
+        let (s, c) = (math::sin(self.rotation), math::cos(self.rotation));
+        let (x1, y1) = (c * dx - s * dy, s * dx + c * dy);
+        let q = 1.0 + (self.tilt_x * x1 + self.tilt_y * y1) / fe;
+        let (x2, y2) = (x1 / q, y1 / q);
+        let k = 1.0 + self.radial * (x2 * x2 + y2 * y2) / (fe * fe);
+        FocalPlanePoint {
+            x_m: z.x_m + x2 * k,
+            y_m: z.y_m + y2 * k,
+        }
+    }
+}
+
 /// A calibrated sun line.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Measurement {
@@ -157,6 +208,9 @@ pub struct Calibration<'a> {
     pub grid: PixelGrid,
     /// The geometric model (nominal model (1) or fitted model (3)), zeroed at the zenith spot.
     pub model: ZenithModel,
+    /// The extended model's correction of focal-plane points before `model`
+    /// ([`Correction::NONE`] for model (3) alone).
+    pub correction: Correction,
     /// Networks after it (or on the centroid), if any.
     pub networks: Option<Networks<'a>>,
     /// Where it was fitted.
@@ -164,9 +218,17 @@ pub struct Calibration<'a> {
 }
 
 impl Calibration<'_> {
+    /// The geometric model's angles (correction, then model (3)), without the networks.
+    pub fn angles_of_model(&self, x_px: f64, y_px: f64) -> SunAngles {
+        let p = self.grid.to_focal_plane(x_px, y_px);
+        let m = &self.model;
+        self.model
+            .measure(self.correction.apply(p, m.zenith, m.focal_length_m))
+    }
+
     /// The sun's angles for a spot at `(x_px, y_px)` (full-frame pixels).
     pub fn measure(&self, x_px: f64, y_px: f64) -> Measurement {
-        let geometric = || self.model.measure(self.grid.to_focal_plane(x_px, y_px));
+        let geometric = || self.angles_of_model(x_px, y_px);
         let angles = match &self.networks {
             None => geometric(),
             Some(n) => {
@@ -235,6 +297,7 @@ mod tests {
         let cal = Calibration {
             grid,
             model,
+            correction: Correction::NONE,
             networks: None,
             domain,
         };

@@ -95,7 +95,9 @@ pub mod frames;
 pub mod image;
 pub mod model;
 
-pub use calibration::{Calibration, Domain, Measurement, Mlp, NetworkInput, Networks, Scale};
+pub use calibration::{
+    Calibration, Correction, Domain, Measurement, Mlp, NetworkInput, Networks, Scale,
+};
 pub use centroid::{Centroid, CentroidConfig, Centroider, Method, work_len};
 pub use detect::{
     Background, Detection, FindError, FinderConfig, Run, Scratch, ScratchSizes, SpotFinder, Spots,

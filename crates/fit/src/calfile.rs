@@ -22,8 +22,8 @@
 
 use serde::{Deserialize, Serialize};
 use sunline_core::{
-    Calibration, Domain, FocalPlanePoint, NetworkInput, Networks, PixelGrid, Scale, SunAngles,
-    ZenithModel,
+    Calibration, Correction, Domain, FocalPlanePoint, NetworkInput, Networks, PixelGrid, Scale,
+    SunAngles, ZenithModel,
 };
 
 use crate::mlp::{Net, TrainConfig, Trained, train};
@@ -55,17 +55,24 @@ pub enum Method {
     Nn2,
     /// Networks on the least-squares model's angles (case 3).
     Nn3,
+    /// The extended physical model (model (3) with the zenith spot free, after a rotation,
+    /// tilt and radial correction; the terms chosen on the validation set).
+    Extended,
+    /// Networks on the extended model's angles (a residual correction of it).
+    ExtendedNn,
 }
 
 impl Method {
     /// Every method, in the paper's order.
-    pub const ALL: [Method; 6] = [
+    pub const ALL: [Method; 8] = [
         Method::Nominal,
         Method::Lsq,
         Method::LsqZenith,
         Method::Nn1,
         Method::Nn2,
         Method::Nn3,
+        Method::Extended,
+        Method::ExtendedNn,
     ];
     /// Its name on the command line and in the file.
     pub fn name(self) -> &'static str {
@@ -76,6 +83,8 @@ impl Method {
             Self::Nn1 => "nn1",
             Self::Nn2 => "nn2",
             Self::Nn3 => "nn3",
+            Self::Extended => "extended",
+            Self::ExtendedNn => "extended-nn",
         }
     }
     /// The method called `s`.
@@ -129,6 +138,25 @@ pub struct ModelFile {
     pub sigma: Option<ModelSigma>,
     /// The fit, for fitted models.
     pub fit: Option<FitRecord>,
+    /// The extended model's correction, if any.
+    pub correction: Option<CorrectionFile>,
+}
+
+/// The extended model's correction (see `sunline_core::Correction`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CorrectionFile {
+    /// Detector rotation about the boresight, °.
+    pub rotation_deg: f64,
+    /// Focal-plane tilt acting on x, rad.
+    pub tilt_x_rad: f64,
+    /// Focal-plane tilt acting on y, rad.
+    pub tilt_y_rad: f64,
+    /// Radial coefficient.
+    pub radial: f64,
+    /// The terms kept (`rotation+tilt`, `none`, …).
+    pub terms: String,
+    /// Every subset tried, with its validation RMS (°): how the terms were chosen.
+    pub selection: Vec<(String, f64)>,
 }
 
 /// A network in the file.
@@ -391,6 +419,19 @@ impl CalFile {
         }
     }
 
+    /// The extended model's correction (none for the other methods).
+    pub fn correction(&self) -> Correction {
+        self.model
+            .correction
+            .as_ref()
+            .map_or(Correction::NONE, |c| Correction {
+                rotation: c.rotation_deg.to_radians(),
+                tilt_x: c.tilt_x_rad,
+                tilt_y: c.tilt_y_rad,
+                radial: c.radial,
+            })
+    }
+
     /// The core's calibration over `nets` (from [`networks`](Self::networks)).
     pub fn calibration<'a>(&self, nets: Option<&'a LoadedNets>) -> Calibration<'a> {
         let d = &self.domain;
@@ -398,6 +439,7 @@ impl CalFile {
         Calibration {
             grid: self.grid(),
             model: self.model(),
+            correction: self.correction(),
             networks: nets.map(|n| Networks {
                 input: n.input,
                 alpha: n.alpha.view(),
@@ -498,8 +540,43 @@ pub fn calibrate(
             opts.train_set
         )));
     }
+    let mut correction = None;
     let (model, sigma, fit) = match method {
         Method::Nominal | Method::Nn1 | Method::Nn2 => (nominal, None, None),
+        Method::Extended | Method::ExtendedNn => {
+            let start = fit_model3(&train_s, grid, &nominal, true, None);
+            let val_s = meas.averaged(opts.validation_set);
+            let (f, scores) =
+                crate::extended::select_extended(&train_s, &val_s, grid, &start.model);
+            let s = &f.sigma;
+            correction = Some(CorrectionFile {
+                rotation_deg: f.correction.rotation.to_degrees(),
+                tilt_x_rad: f.correction.tilt_x,
+                tilt_y_rad: f.correction.tilt_y,
+                radial: f.correction.radial,
+                terms: f.terms.name(),
+                selection: scores
+                    .iter()
+                    .map(|(t, v)| (t.name(), v.to_degrees()))
+                    .collect(),
+            });
+            (
+                f.model,
+                Some(ModelSigma {
+                    focal_length_mm: s[0] * 1e3,
+                    alpha0_deg: s[1].to_degrees(),
+                    beta0_deg: s[2].to_degrees(),
+                    zenith_x_mm: s.get(3).map(|v| v * 1e3),
+                    zenith_y_mm: s.get(4).map(|v| v * 1e3),
+                }),
+                Some(FitRecord {
+                    iterations: f.iterations,
+                    rms_deg: f.rms_rad.to_degrees(),
+                    samples: train_s.len(),
+                    stop: format!("{:?}", f.stop).to_lowercase(),
+                }),
+            )
+        }
         Method::Lsq | Method::LsqZenith | Method::Nn3 => {
             let f = fit_model3(
                 &train_s,
@@ -540,10 +617,11 @@ pub fn calibrate(
         zenith_y_mm: model.zenith.y_m * 1e3,
         sigma,
         fit,
+        correction,
     };
     // The networks learn from the model and grid as the file will hold them (in its units),
     // so that the file evaluates to exactly what was trained.
-    let (model, grid) = {
+    let (model, grid, correction) = {
         let probe = CalFile {
             format: String::new(),
             version: 1,
@@ -560,16 +638,23 @@ pub fn calibrate(
                 y_px: [0.0; 2],
             },
         };
-        (probe.model(), probe.grid())
+        (probe.model(), probe.grid(), probe.correction())
+    };
+    let geometric = Calibration {
+        grid,
+        model,
+        correction,
+        networks: None,
+        domain: Domain::everywhere(),
     };
     let networks = match method {
-        Method::Nn1 | Method::Nn2 | Method::Nn3 => {
+        Method::Nn1 | Method::Nn2 | Method::Nn3 | Method::ExtendedNn => {
             let val_s = meas.averaged(opts.validation_set);
             let input = |s: &crate::Sample| -> [f64; 2] {
                 if method == Method::Nn1 {
                     [s.x_px, s.y_px]
                 } else {
-                    let a = model.measure(grid.to_focal_plane(s.x_px, s.y_px));
+                    let a = geometric.angles_of_model(s.x_px, s.y_px);
                     [a.alpha, a.beta]
                 }
             };

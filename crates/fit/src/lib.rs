@@ -4,6 +4,8 @@
 //!
 //! - [`geometric`]: model (3) fitted by least squares (ΔF, α0, β0; optionally the zenith
 //!   spot), Levenberg–Marquardt with an analytic Jacobian, 1σ from the covariance;
+//! - [`extended`]: beyond the paper, model (3) after a detector rotation, focal-plane tilt
+//!   and radial term, the terms chosen on the validation set;
 //! - [`mlp`]: the neural calibration of §4.2 and Table 2, a `tanh` network per angle trained by
 //!   Levenberg–Marquardt with MATLAB `trainlm`'s schedule and early stopping, for the paper's
 //!   three input cases;
@@ -23,6 +25,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod calfile;
+pub mod extended;
 pub mod geometric;
 pub mod lm;
 pub mod mlp;

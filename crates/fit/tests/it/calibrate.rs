@@ -262,3 +262,64 @@ fn outside_the_training_domain_is_flagged_and_bad_files_are_named() {
         "{e}"
     );
 }
+
+#[test]
+fn the_extended_model_recovers_a_rotated_tilted_detector_and_chooses_its_terms() {
+    use sunline_core::Correction;
+    use sunline_fit::extended::{Terms, select_extended};
+    // Spots of the true geometry, seen by a detector rotated by 0.2° and tilted by 3 mrad
+    // about y: the inverse of the correction moves them where the detector records them.
+    let g = truth();
+    let z = g.zenith_spot();
+    let c = Correction {
+        rotation: 0.2f64.to_radians(),
+        tilt_x: 3e-3,
+        tilt_y: 0.0,
+        radial: 0.0,
+    };
+    let fe = g.focal_length_m;
+    let record = |s: Sample| -> Sample {
+        // Solve c.apply(p) = p_true for p by fixed-point iteration (the correction is small).
+        let t = grid().to_focal_plane(s.x_px, s.y_px);
+        let mut p = t;
+        for _ in 0..60 {
+            let q = c.apply(p, z, fe);
+            p = FocalPlanePoint::new(p.x_m + (t.x_m - q.x_m), p.y_m + (t.y_m - q.y_m));
+        }
+        let (x, y) = grid().to_pixels(p);
+        Sample {
+            x_px: x,
+            y_px: y,
+            ..s
+        }
+    };
+    let train: Vec<Sample> = trs()
+        .iter()
+        .map(|&(a, b)| record(sample(&g, a, b)))
+        .collect();
+    let val: Vec<Sample> = (0..25)
+        .flat_map(|i| {
+            (0..25).map(move |j| (-5.0 + 0.25 * f64::from(i), -1.0 + 0.25 * f64::from(j)))
+        })
+        .map(|(a, b)| record(sample(&g, a, b)))
+        .collect();
+    let start = sunline_core::ZenithModel::nominal(3e-3, z);
+    let (f, scores) = select_extended(&train, &val, grid(), &start);
+    assert_eq!(scores.len(), 8);
+    assert!(f.terms.rotation && f.terms.tilt, "{:?} {scores:?}", f.terms);
+    assert!(
+        (f.correction.rotation - c.rotation).abs() < 1e-7,
+        "{:?}",
+        f.correction
+    );
+    assert!(
+        (f.correction.tilt_x - c.tilt_x).abs() < 1e-5,
+        "{:?}",
+        f.correction
+    );
+    assert!((f.model.alpha0 - g.alpha0).abs() < 1e-6, "{:?}", f.model);
+    assert!(f.rms_rad < 1e-9, "{}", f.rms_rad);
+    // Model (3) alone cannot follow it.
+    let none = scores.iter().find(|s| s.0 == Terms::default()).unwrap().1;
+    assert!(none > 1e-5, "{none}");
+}

@@ -1,0 +1,160 @@
+//! `sunline calibrate` and `sunline evaluate` on a small campaign of the twin.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use serde_json::Value;
+
+fn sunline() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sunline"))
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sunline-cal-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const PLAN: &str = r#"
+[campaign]
+name = "cal-test"
+sensor = "paper-prototype"
+acquisitions = 5
+[exposure]
+mode = "auto"
+[zenith]
+alpha_deg = 0.0
+beta_deg = 0.0
+[[set]]
+name = "TrS"
+grid = { alpha = { from = -16.0, to = 0.0, step = 2.0 }, beta = { from = 0.0, to = 16.0, step = 2.0 } }
+[[set]]
+name = "TTS"
+grid = { alpha = { from = -15.0, to = -1.0, step = 2.0 }, beta = { from = 1.0, to = 15.0, step = 2.0 } }
+[[set]]
+name = "TS"
+points = [[-10.0, 7.0], [-3.0, 12.0], [-14.0, 2.0], [-6.0, 5.0]]
+"#;
+
+fn ok(out: &std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+#[test]
+fn calibrations_fit_evaluate_and_the_least_squares_beats_the_nominal_model() {
+    let dir = tmpdir("methods");
+    let plan = dir.join("plan.toml");
+    std::fs::write(&plan, PLAN).unwrap();
+    let db = dir.join("c.sqlite");
+    ok(&sunline()
+        .args(["campaign", "run", "-q"])
+        .arg(&plan)
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap());
+    let mut ts_rms = Vec::new();
+    for m in ["nominal", "lsq", "lsq-zenith", "extended", "nn3"] {
+        let cal = dir.join(format!("{m}.json"));
+        let text = ok(&sunline()
+            .args([
+                "calibrate",
+                "--method",
+                m,
+                "--restarts",
+                "1",
+                "--hidden",
+                "8",
+                "--db",
+            ])
+            .arg(&db)
+            .arg("--out")
+            .arg(&cal)
+            .output()
+            .unwrap());
+        assert!(text.starts_with(&format!("{m}: Fe ")), "{text}");
+        let file: Value = serde_json::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+        assert_eq!(file["format"], "sunline-calibration");
+        assert_eq!(file["kind"], m);
+        assert_eq!(file["campaign"]["name"], "cal-test");
+        let out = ok(&sunline()
+            .args(["evaluate", "--json", "--db"])
+            .arg(&db)
+            .arg("--cal")
+            .arg(&cal)
+            .output()
+            .unwrap());
+        let r: Value = serde_json::from_str(&out).unwrap();
+        let sets = r["sets"].as_array().unwrap();
+        let names: Vec<&str> = sets.iter().map(|s| s[0].as_str().unwrap()).collect();
+        assert_eq!(names, ["TrS", "TTS", "TS"]);
+        let ts = &sets[2][1];
+        assert_eq!(ts["pointings"], 4);
+        assert_eq!(ts["acquisitions"], 20);
+        for axis in ["alpha", "beta"] {
+            for k in ["mu", "sigma", "M", "sigma_M", "rms"] {
+                assert!(ts[axis][k].as_f64().unwrap() >= 0.0, "{m} {axis} {k}");
+            }
+        }
+        ts_rms.push((m, ts["angular"]["rms"].as_f64().unwrap()));
+    }
+    // The nominal model is off by tenths of a degree (the prototype's α0, β0, ΔF); every
+    // fitted calibration comes within a few hundredths.
+    let nominal = ts_rms[0].1;
+    assert!(nominal > 0.1, "{ts_rms:?}");
+    for &(m, v) in &ts_rms[1..] {
+        assert!(v < 0.03, "{m}: {v} ({ts_rms:?})");
+    }
+    // The table form names the sets and axes.
+    let table = ok(&sunline()
+        .args(["evaluate", "--db"])
+        .arg(&db)
+        .arg("--cal")
+        .arg(dir.join("lsq.json"))
+        .output()
+        .unwrap());
+    assert!(table.contains("TS     α"), "{table}");
+}
+
+#[test]
+fn bad_method_and_bad_file_are_named() {
+    let dir = tmpdir("bad");
+    let out = sunline()
+        .args([
+            "calibrate",
+            "--method",
+            "magic",
+            "--db",
+            "x.sqlite",
+            "--out",
+        ])
+        .arg(dir.join("x.json"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        err.contains("--method magic: expected one of nominal, lsq"),
+        "{err}"
+    );
+    let cal = dir.join("broken.json");
+    std::fs::write(
+        &cal,
+        "{\"format\": \"sunline-calibration\", \"version\": 1,",
+    )
+    .unwrap();
+    let out = sunline()
+        .args(["evaluate", "--db", "x.sqlite", "--cal"])
+        .arg(&cal)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("broken.json: EOF while parsing"), "{err}");
+}
