@@ -95,6 +95,8 @@ pub struct Report {
     pub validation: Option<f64>,
     /// Epochs run.
     pub epochs: u32,
+    /// Steps tried (taken or refused): each costs a factorisation and a residual evaluation.
+    pub trials: u32,
     /// Why it stopped.
     pub stop: Stop,
     /// The sum of squares after each epoch (the learning curve), and the validation error.
@@ -135,6 +137,7 @@ pub fn solve(
     }
     let mut stop = Stop::Epochs;
     let mut epochs = 0;
+    let mut trials = 0;
     while epochs < schedule.epochs {
         problem.jacobian(&p, &mut r, &mut jac);
         normal_equations(&jac, &r, m, n, &mut jtj, &mut g);
@@ -150,6 +153,7 @@ pub fn solve(
                 a[i * n + i] += mu;
             }
             if cholesky(&mut a, n) {
+                trials += 1;
                 step.copy_from_slice(&g);
                 cholesky_solve(&a, n, &mut step);
                 for i in 0..n {
@@ -205,6 +209,7 @@ pub fn solve(
             rss: brss,
             validation: Some(e),
             epochs,
+            trials,
             stop,
             curve,
         },
@@ -213,6 +218,7 @@ pub fn solve(
             rss,
             validation: None,
             epochs,
+            trials,
             stop,
             curve,
         },
@@ -228,6 +234,10 @@ fn norm(g: &[f64]) -> f64 {
 }
 
 /// `JᵀJ` (full, symmetric) and `Jᵀr` of a row-major `m × n` Jacobian.
+///
+/// The lower triangle is computed in 4 × 4 tiles (each a pass over the rows, its sixteen sums
+/// in registers): every entry is still summed over the rows in order, so the result is the
+/// same to the bit as the plain triple loop, only faster.
 pub fn normal_equations(
     jac: &[f64],
     r: &[f64],
@@ -236,18 +246,43 @@ pub fn normal_equations(
     jtj: &mut [f64],
     g: &mut [f64],
 ) {
-    jtj.fill(0.0);
+    const T: usize = 4;
     g.fill(0.0);
     for k in 0..m {
         let row = &jac[k * n..(k + 1) * n];
-        let rk = r[k];
-        for i in 0..n {
-            let ji = row[i];
-            g[i] += ji * rk;
-            let dst = &mut jtj[i * n..i * n + i + 1];
-            for (d, &jj) in dst.iter_mut().zip(&row[..=i]) {
-                *d += ji * jj;
+        for (gi, &ji) in g.iter_mut().zip(row) {
+            *gi += ji * r[k];
+        }
+    }
+    let full = n / T * T;
+    for ib in (0..full).step_by(T) {
+        for jb in (0..=ib).step_by(T) {
+            let mut acc = [[0.0f64; T]; T];
+            for k in 0..m {
+                let row = &jac[k * n..(k + 1) * n];
+                let a: [f64; T] = row[ib..ib + T].try_into().expect("tile");
+                let b: [f64; T] = row[jb..jb + T].try_into().expect("tile");
+                for x in 0..T {
+                    for y in 0..T {
+                        acc[x][y] += a[x] * b[y];
+                    }
+                }
             }
+            for x in 0..T {
+                for y in 0..T {
+                    jtj[(ib + x) * n + jb + y] = acc[x][y];
+                }
+            }
+        }
+    }
+    // The rows past the last whole tile.
+    for i in full..n {
+        for j in 0..=i {
+            let mut d = 0.0;
+            for k in 0..m {
+                d += jac[k * n + i] * jac[k * n + j];
+            }
+            jtj[i * n + j] = d;
         }
     }
     for i in 0..n {
@@ -337,4 +372,46 @@ pub fn numeric_jacobian(problem: &dyn Problem, p: &[f64], h: f64) -> Vec<f64> {
         }
     }
     jac
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiled_normal_equations_equal_the_plain_sums_bit_for_bit() {
+        let (m, n) = (37, 11);
+        let jac: Vec<f64> = (0..m * n)
+            .map(|i| (f64::from(u32::try_from(i).unwrap()) * 0.7).sin())
+            .collect();
+        let r: Vec<f64> = (0..m)
+            .map(|i| (f64::from(u32::try_from(i).unwrap())).cos())
+            .collect();
+        let (mut a, mut g) = (vec![0.0; n * n], vec![0.0; n]);
+        normal_equations(&jac, &r, m, n, &mut a, &mut g);
+        for i in 0..n {
+            for j in 0..n {
+                let mut d = 0.0;
+                for k in 0..m {
+                    d += jac[k * n + i] * jac[k * n + j];
+                }
+                assert_eq!(a[i * n + j].to_bits(), d.to_bits(), "({i}, {j})");
+            }
+        }
+    }
+
+    #[test]
+    fn cholesky_solves_and_inverts() {
+        let a = [4.0, 2.0, 0.6, 2.0, 5.0, 1.0, 0.6, 1.0, 3.0];
+        let inv = spd_inverse(&a, 3).unwrap();
+        for i in 0..3 {
+            for j in 0..3 {
+                let v: f64 = (0..3).map(|k| a[i * 3 + k] * inv[k * 3 + j]).sum();
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((v - want).abs() < 1e-14);
+            }
+        }
+        let mut not_pd = [1.0, 2.0, 2.0, 1.0];
+        assert!(!cholesky(&mut not_pd, 2));
+    }
 }

@@ -162,6 +162,8 @@ pub struct Trained {
     pub seed: u64,
     /// Epochs.
     pub epochs: u32,
+    /// Steps tried.
+    pub trials: u32,
     /// Why training stopped.
     pub stop: Stop,
     /// Mean square error on the training set (scaled units).
@@ -268,6 +270,7 @@ pub fn train(
             restart: i,
             seed,
             epochs: rep.epochs,
+            trials: rep.trials,
             stop: rep.stop,
             train_mse: rep.rss / nt,
             validation_mse: vmse,

@@ -29,6 +29,10 @@ pub struct AxisStats {
     pub systematic_rms: f64,
     /// Largest 30-averaged error.
     pub systematic_max: f64,
+    /// The systematic RMS with the averages' own noise taken out:
+    /// `sqrt(max(0, mean_k ē_k² − mean_k s_k²/N_k))`, `s_k` the pointing's sample standard
+    /// deviation (an unbiased estimate of the calibration's systematic error alone).
+    pub systematic_rms_denoised: f64,
 }
 
 /// Angle between true and measured sun vectors, degrees.
@@ -113,6 +117,23 @@ fn angular(mut v: Vec<f64>) -> AngularStats {
     }
 }
 
+fn denoised(errors: &[Vec<f64>], systematic: &[f64]) -> f64 {
+    let mut acc = 0.0;
+    for (e, m) in errors.iter().zip(systematic) {
+        #[allow(clippy::cast_precision_loss)]
+        let n = e.len() as f64;
+        let var = if e.len() > 1 {
+            sample_std(e).powi(2) / n
+        } else {
+            0.0
+        };
+        acc += m * m - var;
+    }
+    #[allow(clippy::cast_precision_loss)]
+    let k = systematic.len().max(1) as f64;
+    (acc / k).max(0.0).sqrt()
+}
+
 fn axis(errors: &[Vec<f64>], systematic: &[f64]) -> AxisStats {
     let local_mean: Vec<f64> = errors
         .iter()
@@ -131,6 +152,7 @@ fn axis(errors: &[Vec<f64>], systematic: &[f64]) -> AxisStats {
         rms: rms(&all),
         systematic_rms: rms(systematic),
         systematic_max: systematic.iter().fold(0.0f64, |m, x| m.max(x.abs())),
+        systematic_rms_denoised: denoised(errors, systematic),
     }
 }
 
