@@ -61,6 +61,7 @@ pub fn measurements(store: &Store) -> Result<Measurements, StoreError> {
             index: r.pointing.index,
             alpha: a.to_radians(),
             beta: b.to_radians(),
+            commanded_deg: [r.pointing.alpha_deg, r.pointing.beta_deg],
             centroids: Vec::with_capacity(r.pointing.acquisitions as usize),
             rejected: 0,
         });

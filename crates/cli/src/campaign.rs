@@ -76,7 +76,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
 }
 
 /// The plan, its text and its file name (or `preset NAME`).
-fn load_plan(spec: &str) -> anyhow::Result<(Plan, String, String, Option<PathBuf>)> {
+pub(crate) fn load_plan(spec: &str) -> anyhow::Result<(Plan, String, String, Option<PathBuf>)> {
     let path = Path::new(spec);
     if path.exists() {
         let text = std::fs::read_to_string(path)
@@ -137,8 +137,26 @@ pub fn setup_for(cfg: &TwinConfig) -> Setup {
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
-fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let (plan, text, plan_file, dir) = load_plan(&args.plan)?;
+/// A campaign that ran (or resumed): how it went and how the store stands.
+pub(crate) struct Executed {
+    pub summary: sunline_campaign::Summary,
+    pub elapsed_s: f64,
+    pub after: sunline_campaign::Progress,
+    pub bytes: u64,
+}
+
+/// Runs `plan` with the sensor `cfg` into `db` (resuming it), with Ctrl-C and progress.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn execute(
+    plan: &Plan,
+    text: String,
+    plan_file: String,
+    mut cfg: TwinConfig,
+    sensor: String,
+    db: &Path,
+    quiet: bool,
+    retry_failed: bool,
+) -> anyhow::Result<Executed> {
     if plan.facility != "twin" {
         bail!(
             "{plan_file}: campaign.facility: \"{}\": this version drives the digital twin only \
@@ -146,7 +164,6 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
             plan.facility
         );
     }
-    let (mut cfg, sensor) = load_sensor(&plan, &plan_file, dir.as_deref())?;
     if let Some(s) = plan.seed {
         cfg.seed = s;
     }
@@ -161,18 +178,18 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
         seed: cfg.seed,
         pixel_pitch_m: cfg.detector.pitch_m,
     };
-    let (mut store, resumed) = Store::create_or_open(&args.db, &provenance, &pointings)?;
-    if args.retry_failed {
+    let (mut store, resumed) = Store::create_or_open(db, &provenance, &pointings)?;
+    if retry_failed {
         let n = store.reset_failed()?;
-        if !args.quiet {
+        if !quiet {
             eprintln!("campaign: {n} failed pointing(s) will be tried again");
         }
     }
     let before = store.progress()?;
-    if resumed && !args.quiet {
+    if resumed && !quiet {
         eprintln!(
             "campaign: resuming {}: {} of {} pointings done, {} failed",
-            args.db.display(),
+            db.display(),
             before.done,
             before.total,
             before.failed
@@ -194,31 +211,15 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
         camera: cam,
     };
     let t0 = Instant::now();
-    let mut observer = Progress::new(args.quiet);
-    let summary = Runner::new(&plan, &setup, Pacing::Simulated)
+    let mut observer = Progress::new(quiet);
+    let summary = Runner::new(plan, &setup, Pacing::Simulated)
         .stop_on(&STOP)
         .run(&mut rig, &mut store, &mut observer)?;
     observer.finish();
-    let elapsed = t0.elapsed().as_secs_f64();
+    let elapsed_s = t0.elapsed().as_secs_f64();
     let after = store.progress()?;
     drop(store); // checkpoints the write-ahead log into the file
-    let size = std::fs::metadata(&args.db).map_or(0, |m| m.len());
-    println!(
-        "campaign {}: {} — {} pointing(s) measured, {} failed in {:.1} s ({} acquisitions, {} \
-         setup frames); store {}: {} of {} done, {} failed, {:.1} MB",
-        plan.name,
-        summary.outcome.as_str(),
-        summary.done,
-        summary.failed,
-        elapsed,
-        summary.acquisitions,
-        summary.setup_frames,
-        args.db.display(),
-        after.done,
-        after.total,
-        after.failed,
-        mb(size)
-    );
+    let bytes = std::fs::metadata(db).map_or(0, |m| m.len());
     if let Some(r) = &summary.reason {
         eprintln!("campaign: {r}");
     }
@@ -228,6 +229,44 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
              command resumes the campaign from it"
         );
     }
+    Ok(Executed {
+        summary,
+        elapsed_s,
+        after,
+        bytes,
+    })
+}
+
+fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
+    let (plan, text, plan_file, dir) = load_plan(&args.plan)?;
+    let (cfg, sensor) = load_sensor(&plan, &plan_file, dir.as_deref())?;
+    let e = execute(
+        &plan,
+        text,
+        plan_file,
+        cfg,
+        sensor,
+        &args.db,
+        args.quiet,
+        args.retry_failed,
+    )?;
+    let (summary, after) = (&e.summary, &e.after);
+    println!(
+        "campaign {}: {} — {} pointing(s) measured, {} failed in {:.1} s ({} acquisitions, {} \
+         setup frames); store {}: {} of {} done, {} failed, {:.1} MB",
+        plan.name,
+        summary.outcome.as_str(),
+        summary.done,
+        summary.failed,
+        e.elapsed_s,
+        summary.acquisitions,
+        summary.setup_frames,
+        args.db.display(),
+        after.done,
+        after.total,
+        after.failed,
+        mb(e.bytes)
+    );
     Ok(match summary.outcome {
         Outcome::Finished if after.failed == 0 => ExitCode::SUCCESS,
         Outcome::Finished => ExitCode::from(1),
@@ -237,7 +276,7 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
 }
 
 #[allow(clippy::cast_precision_loss)]
-fn mb(bytes: u64) -> f64 {
+pub(crate) fn mb(bytes: u64) -> f64 {
     bytes as f64 / 1e6
 }
 

@@ -3,6 +3,7 @@
 mod calibrate;
 mod campaign;
 mod centroid;
+mod paper;
 mod simulate;
 
 use std::process::ExitCode;
@@ -23,6 +24,8 @@ enum Command {
     Centroid(centroid::Args),
     /// Run test campaigns into a store (SQLite), report on them, export them.
     Campaign(campaign::Args),
+    /// The paper in one command: its campaign on the twin, every calibration, Tables 4–10.
+    Paper(paper::Args),
     /// Fit a calibration (nominal, least squares, neural networks) to a campaign store.
     Calibrate(calibrate::CalibrateArgs),
     /// Judge a calibration file on a campaign store: the paper's statistics per set and axis.
@@ -37,6 +40,7 @@ fn main() -> ExitCode {
         Command::Centroid(args) => centroid::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Campaign(args) => campaign::run(&args),
+        Command::Paper(args) => paper::run(&args),
         Command::Calibrate(args) => calibrate::run_calibrate(&args),
         Command::Evaluate(args) => calibrate::run_evaluate(&args),
     };

@@ -61,6 +61,8 @@ pub struct Pointing {
     pub alpha: f64,
     /// Read-back β, radians.
     pub beta: f64,
+    /// Commanded (α, β), degrees, as the plan gives them (for grouping by region).
+    pub commanded_deg: [f64; 2],
     /// The usable acquisitions' centroids (x, y), full-frame pixels.
     pub centroids: Vec<[f64; 2]>,
     /// Acquisitions left out (no spot, or flagged as unusable).

@@ -6,4 +6,5 @@
 mod calibrate;
 mod campaign;
 mod centroid;
+mod paper;
 mod simulate;

@@ -143,6 +143,7 @@ fn synthetic(g: &PinholeGeometry) -> Measurements {
             index: i,
             alpha: s.alpha,
             beta: s.beta,
+            commanded_deg: [a, b],
             centroids: vec![[s.x_px + d, s.y_px - 0.5 * d]],
             rejected: 0,
         });
