@@ -93,6 +93,20 @@ struct NetProblem<'a> {
     u: &'a [[f64; 2]],
     t: &'a [f64],
     hidden: usize,
+    /// The hidden activations of the last residual evaluation and its parameters: the solver
+    /// asks for the Jacobian at the step it just took, whose activations are known.
+    cache: std::cell::RefCell<(Vec<f64>, Vec<f64>)>,
+}
+
+impl<'a> NetProblem<'a> {
+    fn new(u: &'a [[f64; 2]], t: &'a [f64], hidden: usize) -> Self {
+        Self {
+            u,
+            t,
+            hidden,
+            cache: std::cell::RefCell::new((Vec::new(), vec![0.0; u.len() * hidden])),
+        }
+    }
 }
 
 impl Problem for NetProblem<'_> {
@@ -103,17 +117,38 @@ impl Problem for NetProblem<'_> {
         self.t.len()
     }
     fn residual(&self, p: &[f64], out: &mut [f64]) {
+        let h = self.hidden;
+        let mut c = self.cache.borrow_mut();
+        let (cp, act) = &mut *c;
         for (k, (u, t)) in self.u.iter().zip(self.t).enumerate() {
-            out[k] = forward(p, self.hidden, *u, None) - t;
+            out[k] = forward(p, h, *u, Some(&mut act[k * h..(k + 1) * h])) - t;
         }
+        cp.clear();
+        cp.extend_from_slice(p);
     }
     fn jacobian(&self, p: &[f64], r: &mut [f64], jac: &mut [f64]) {
         let h = self.hidden;
         let n = self.params();
-        let mut act = vec![0.0; h];
+        let hit = self.cache.borrow().0.as_slice() == p;
+        if !hit {
+            self.residual(p, r);
+        } else {
+            // The residuals of the cached step, recomputed from its activations (the same
+            // sums in the same order as `forward`, so the same bits).
+            let c = self.cache.borrow();
+            let w2 = &p[3 * h..4 * h];
+            for (k, t) in self.t.iter().enumerate() {
+                let mut acc = p[4 * h];
+                for (w, a) in w2.iter().zip(&c.1[k * h..(k + 1) * h]) {
+                    acc += w * a;
+                }
+                r[k] = acc - t;
+            }
+        }
+        let c = self.cache.borrow();
         let w2 = &p[3 * h..4 * h];
-        for (k, (u, t)) in self.u.iter().zip(self.t).enumerate() {
-            r[k] = forward(p, h, *u, Some(&mut act)) - t;
+        for (k, u) in self.u.iter().enumerate() {
+            let act = &c.1[k * h..(k + 1) * h];
             let row = &mut jac[k * n..(k + 1) * n];
             for j in 0..h {
                 let d = w2[j] * (1.0 - act[j] * act[j]);
@@ -236,11 +271,7 @@ pub fn train(
     let (u, uv) = (scale_x(train_x), scale_x(val_x));
     let t: Vec<f64> = train_t.iter().map(|&v| output.to_unit(v)).collect();
     let tv: Vec<f64> = val_t.iter().map(|&v| output.to_unit(v)).collect();
-    let prob = NetProblem {
-        u: &u,
-        t: &t,
-        hidden: cfg.hidden,
-    };
+    let prob = NetProblem::new(&u, &t, cfg.hidden);
     #[allow(clippy::cast_precision_loss)]
     let (nt, nv) = (t.len() as f64, tv.len().max(1) as f64);
     let mut best: Option<Trained> = None;
@@ -307,11 +338,7 @@ mod tests {
             })
             .collect();
         let t: Vec<f64> = u.iter().map(|x| 0.3 * x[0] - 0.2 * x[1] * x[0]).collect();
-        let prob = NetProblem {
-            u: &u,
-            t: &t,
-            hidden: 7,
-        };
+        let prob = NetProblem::new(&u, &t, 7);
         let unit = Scale {
             min: -1.0,
             max: 1.0,
