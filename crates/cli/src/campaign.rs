@@ -137,6 +137,19 @@ pub fn setup_for(cfg: &TwinConfig) -> Setup {
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
+fn install_ctrl_c() -> anyhow::Result<()> {
+    ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            // A second Ctrl-C: the user means it. The store stays consistent (the open
+            // pointing's transaction is rolled back by SQLite).
+            std::process::exit(130);
+        }
+        eprintln!("\ncampaign: stopping after the current acquisition (Ctrl-C again to quit now)");
+    })
+    .context("cannot install the Ctrl-C handler")?;
+    Ok(())
+}
+
 /// A campaign that ran (or resumed): how it went and how the store stands.
 pub(crate) struct Executed {
     pub summary: sunline_campaign::Summary,
@@ -195,15 +208,10 @@ pub(crate) fn execute(
             before.failed
         );
     }
-    ctrlc::set_handler(|| {
-        if STOP.swap(true, Ordering::SeqCst) {
-            // A second Ctrl-C: the user means it. The store stays consistent (the open
-            // pointing's transaction is rolled back by SQLite).
-            std::process::exit(130);
-        }
-        eprintln!("\ncampaign: stopping after the current acquisition (Ctrl-C again to quit now)");
-    })
-    .context("cannot install the Ctrl-C handler")?;
+    static HANDLER: std::sync::Once = std::sync::Once::new();
+    let mut installed = Ok(());
+    HANDLER.call_once(|| installed = install_ctrl_c());
+    installed?;
     let (s1, s2, cam) = Twin::new(cfg).into_devices();
     let mut rig = Rig {
         alpha: s1,

@@ -1,5 +1,6 @@
 //! `sunline`: the command line of the sunline sun-sensor toolkit.
 
+mod budget;
 mod calibrate;
 mod campaign;
 mod centroid;
@@ -26,6 +27,8 @@ enum Command {
     Campaign(campaign::Args),
     /// The paper in one command: its campaign on the twin, every calibration, Tables 4–10.
     Paper(paper::Args),
+    /// What each effect of the twin costs, alone, after calibration (an error budget).
+    Budget(budget::Args),
     /// Fit a calibration (nominal, least squares, neural networks) to a campaign store.
     Calibrate(calibrate::CalibrateArgs),
     /// Judge a calibration file on a campaign store: the paper's statistics per set and axis.
@@ -41,6 +44,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(&args),
         Command::Campaign(args) => campaign::run(&args),
         Command::Paper(args) => paper::run(&args),
+        Command::Budget(args) => budget::run(&args),
         Command::Calibrate(args) => calibrate::run_calibrate(&args),
         Command::Evaluate(args) => calibrate::run_evaluate(&args),
     };

@@ -3,6 +3,7 @@
 // Test data is built in range by construction.
 #![allow(clippy::cast_possible_truncation)]
 
+mod budget;
 mod calibrate;
 mod campaign;
 mod centroid;
