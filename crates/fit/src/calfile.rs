@@ -493,6 +493,32 @@ fn bounds(v: impl Iterator<Item = f64>) -> [f64; 2] {
 /// of, and a measurement at the edge of the training grid is not an extrapolation.
 pub const DOMAIN_MARGIN: f64 = 0.02;
 
+/// A fit's uncertainties (1σ in the solver's order: Fe m, α0, β0 rad, then x_zp, y_zp m if
+/// fitted) and record, in the file's units.
+fn record(
+    s: &[f64],
+    iterations: u32,
+    rms_rad: f64,
+    samples: usize,
+    stop: crate::lm::Stop,
+) -> (ModelSigma, FitRecord) {
+    (
+        ModelSigma {
+            focal_length_mm: s[0] * 1e3,
+            alpha0_deg: s[1].to_degrees(),
+            beta0_deg: s[2].to_degrees(),
+            zenith_x_mm: s.get(3).map(|v| v * 1e3),
+            zenith_y_mm: s.get(4).map(|v| v * 1e3),
+        },
+        FitRecord {
+            iterations,
+            rms_deg: rms_rad.to_degrees(),
+            samples,
+            stop: format!("{stop:?}").to_lowercase(),
+        },
+    )
+}
+
 /// The covariance of the zenith spot's mean (m²), from its acquisitions' scatter.
 fn zenith_covariance(meas: &Measurements, grid: PixelGrid) -> Option<[[f64; 2]; 2]> {
     let z = meas.set("zenith").next()?;
@@ -560,22 +586,8 @@ pub fn calibrate(
                     .map(|(t, v)| (t.name(), v.to_degrees()))
                     .collect(),
             });
-            (
-                f.model,
-                Some(ModelSigma {
-                    focal_length_mm: s[0] * 1e3,
-                    alpha0_deg: s[1].to_degrees(),
-                    beta0_deg: s[2].to_degrees(),
-                    zenith_x_mm: s.get(3).map(|v| v * 1e3),
-                    zenith_y_mm: s.get(4).map(|v| v * 1e3),
-                }),
-                Some(FitRecord {
-                    iterations: f.iterations,
-                    rms_deg: f.rms_rad.to_degrees(),
-                    samples: train_s.len(),
-                    stop: format!("{:?}", f.stop).to_lowercase(),
-                }),
-            )
+            let (sigma, fit) = record(s, f.iterations, f.rms_rad, train_s.len(), f.stop);
+            (f.model, Some(sigma), Some(fit))
         }
         Method::Lsq | Method::LsqZenith | Method::Nn3 => {
             let f = fit_model3(
@@ -586,22 +598,8 @@ pub fn calibrate(
                 zenith_covariance(meas, grid),
             );
             let s = &f.sigma;
-            (
-                f.model,
-                Some(ModelSigma {
-                    focal_length_mm: s[0] * 1e3,
-                    alpha0_deg: s[1].to_degrees(),
-                    beta0_deg: s[2].to_degrees(),
-                    zenith_x_mm: s.get(3).map(|v| v * 1e3),
-                    zenith_y_mm: s.get(4).map(|v| v * 1e3),
-                }),
-                Some(FitRecord {
-                    iterations: f.iterations,
-                    rms_deg: f.rms_rad.to_degrees(),
-                    samples: train_s.len(),
-                    stop: format!("{:?}", f.stop).to_lowercase(),
-                }),
-            )
+            let (sigma, fit) = record(s, f.iterations, f.rms_rad, train_s.len(), f.stop);
+            (f.model, Some(sigma), Some(fit))
         }
     };
     let pixel_grid = GridFile {

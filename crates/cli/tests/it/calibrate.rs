@@ -1,20 +1,8 @@
 //! `sunline calibrate` and `sunline evaluate` on a small campaign of the twin.
 
-use std::path::PathBuf;
-use std::process::Command;
-
 use serde_json::Value;
 
-fn sunline() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_sunline"))
-}
-
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sunline-cal-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use crate::util::{sunline, tmpdir};
 
 const PLAN: &str = r#"
 [campaign]

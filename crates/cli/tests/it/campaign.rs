@@ -1,21 +1,12 @@
 //! `sunline campaign`: run, kill, resume, status, export.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use sunline_campaign::Store;
 
-fn sunline() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_sunline"))
-}
-
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sunline-campaign-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use crate::util::{sunline, tmpdir};
 
 /// 1 + 80 pointings × 10 windows.
 const PLAN: &str = r#"

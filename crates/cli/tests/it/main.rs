@@ -9,3 +9,4 @@ mod campaign;
 mod centroid;
 mod paper;
 mod simulate;
+mod util;
