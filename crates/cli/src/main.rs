@@ -5,6 +5,7 @@ mod calibrate;
 mod campaign;
 mod centroid;
 mod paper;
+mod plots;
 mod simulate;
 
 use std::process::ExitCode;

@@ -263,7 +263,31 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let store = Store::open(&db)?;
     let meas = measurements(&store)?;
+    // The zenith reference's first window, for the report.
+    let mut spot: Option<(Vec<u16>, [u32; 4])> = None;
+    if args.out.is_some() {
+        store.for_each_acquisition(|_, a| {
+            if spot.is_none() {
+                spot = Some((a.pixels.clone(), a.window));
+            }
+            Ok(())
+        })?;
+    }
     drop(store);
+    let plots = args.out.as_ref().map(|d| d.join("plots"));
+    if let Some(p) = &plots {
+        std::fs::create_dir_all(p).with_context(|| format!("cannot create {}", p.display()))?;
+        if let Some((px, w)) = &spot {
+            crate::plots::spot_window(
+                &p.join("spot-window"),
+                "zenith reference, first window (DN)",
+                px,
+                w[2],
+                w[3],
+                (w[0], w[1]),
+            )?;
+        }
+    }
     let opts = Options {
         train: TrainConfig {
             hidden: args.hidden,
@@ -294,8 +318,46 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         let mut d = serde_json::Map::new();
         let mut a = serde_json::Map::new();
         let mut floor = serde_json::Map::new();
+        let mut map = Vec::new();
         for set in SETS {
             let (pts, ood) = evaluate_set(&meas, &c, set);
+            if let Some(dir) = &plots {
+                for p in pts.iter().filter(|p| !p.measured.is_empty()) {
+                    #[allow(clippy::cast_precision_loss)]
+                    let n = p.measured.len() as f64;
+                    let avg = SunAngles {
+                        alpha: p.measured.iter().map(|m| m.alpha).sum::<f64>() / n,
+                        beta: p.measured.iter().map(|m| m.beta).sum::<f64>() / n,
+                    };
+                    map.push(crate::plots::MapPoint {
+                        beta_deg: p.truth.beta.to_degrees(),
+                        alpha_deg: p.truth.alpha.to_degrees(),
+                        error_mdeg: 1e3
+                            * p.truth
+                                .to_sun_vector()
+                                .angle_to(&avg.to_sun_vector())
+                                .to_degrees(),
+                    });
+                }
+                if set == "TS" {
+                    let err = |f: fn(&SunAngles) -> f64| -> Vec<f64> {
+                        pts.iter()
+                            .flat_map(|p| {
+                                let t = f(&p.truth);
+                                p.measured
+                                    .iter()
+                                    .map(move |m| 1e3 * (f(m) - t).to_degrees())
+                            })
+                            .collect()
+                    };
+                    let (ea, eb) = (err(|a| a.alpha), err(|a| a.beta));
+                    crate::plots::histogram(
+                        &dir.join(format!("histogram-{}", m.name())),
+                        &format!("{}: TS errors of single acquisitions", m.name()),
+                        &[("α", &ea), ("β", &eb)],
+                    )?;
+                }
+            }
             let s = set_stats(&pts, ood);
             t.insert(set.into(), t_set(&s));
             a.insert(
@@ -309,6 +371,29 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         }
         if *m == Method::LsqZenith {
             noise_floor = Value::Object(floor);
+        }
+        if let Some(dir) = &plots {
+            crate::plots::error_map(
+                &dir.join(format!("error-map-{}", m.name())),
+                &format!("{}: 30-averaged error, TrS + TTS + TS", m.name()),
+                &map,
+            )?;
+            if let Some(n) = &cal.networks {
+                let curve = |c: &[[f64; 2]], k: usize| c.iter().map(|v| v[k]).collect::<Vec<_>>();
+                crate::plots::learning_curves(
+                    &dir.join(format!("learning-{}", m.name())),
+                    &format!(
+                        "{}: learning curves (TrS training, TTS validation)",
+                        m.name()
+                    ),
+                    &[
+                        ("α TrS", curve(&n.alpha.curve, 0)),
+                        ("α TTS", curve(&n.alpha.curve, 1)),
+                        ("β TrS", curve(&n.beta.curve, 0)),
+                        ("β TTS", curve(&n.beta.curve, 1)),
+                    ],
+                )?;
+            }
         }
         let tv = Value::Object(t);
         let title = paper["global"][*key]["title"].as_str().map_or_else(
@@ -411,8 +496,23 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             String::from("# sunline paper: Rufino, Perrotta & Grassi (ICSO 2004) on the twin\n\n");
         let _ = writeln!(
             md,
-            "Sensor: {origin}. Values: ours (paper), degrees.\n\n```text\n{text_out}```"
+            "Sensor: {origin}. Values: ours (paper), degrees.\n\n```text\n{text_out}```\n"
         );
+        let _ = writeln!(
+            md,
+            "## Plots (PNG and SVG in `plots/`)\n\n![spot window](plots/spot-window.png)\n"
+        );
+        for (m, _, cal, _) in &cals {
+            let n = m.name();
+            let _ = writeln!(
+                md,
+                "### {n}\n\n![error map](plots/error-map-{n}.png)\n\
+                 ![histogram](plots/histogram-{n}.png)\n"
+            );
+            if cal.networks.is_some() {
+                let _ = writeln!(md, "![learning curves](plots/learning-{n}.png)\n");
+            }
+        }
         std::fs::write(dir.join("report.md"), md)
             .with_context(|| format!("cannot write {}", dir.join("report.md").display()))?;
         std::fs::write(

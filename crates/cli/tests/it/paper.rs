@@ -83,4 +83,18 @@ fn the_paper_in_one_command() {
     }
     assert!(dir.join("report").join("report.md").exists());
     assert!(dir.join("report").join("nn1.json").exists());
+    for f in [
+        "error-map-lsq",
+        "histogram-nn1",
+        "learning-nn1",
+        "spot-window",
+    ] {
+        for ext in ["png", "svg"] {
+            let p = dir.join("report").join("plots").join(format!("{f}.{ext}"));
+            let len = std::fs::metadata(&p).map_or(0, |m| m.len());
+            assert!(len > 1000, "{} ({len} bytes)", p.display());
+        }
+    }
+    let png = std::fs::read(dir.join("report").join("plots").join("error-map-lsq.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 }
