@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use serde::Serialize;
 use sunline_campaign::{Store, measurements};
-use sunline_fit::calfile::{Options, calibrate, evaluate_set};
+use sunline_fit::calfile::{Options, SubRegion, calibrate, evaluate_set, subregions};
 use sunline_fit::stats::{SetStats, set_stats};
 use sunline_fit::{CalFile, Method, TrainConfig};
 
@@ -119,6 +119,8 @@ struct Report {
     kind: String,
     store: String,
     sets: Vec<(String, SetStats)>,
+    /// TS cut as the paper's Tables 9–10, if the store has a TS.
+    ts_subregions: Vec<SubRegion>,
 }
 
 /// Runs `sunline evaluate`.
@@ -134,12 +136,18 @@ pub fn run_evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
         let (pts, ood) = evaluate_set(&meas, &cal, &name);
         sets.push((name, set_stats(&pts, ood)));
     }
+    let ts_subregions = if sets.iter().any(|s| s.0 == "TS") {
+        subregions(&meas, &cal, "TS")
+    } else {
+        Vec::new()
+    };
     if args.json {
         let r = Report {
             calibration: origin,
             kind: file.kind.name().into(),
             store: args.db.display().to_string(),
             sets,
+            ts_subregions,
         };
         println!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(ExitCode::SUCCESS);
@@ -184,6 +192,27 @@ pub fn run_evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
                 String::new()
             }
         );
+    }
+    if !ts_subregions.is_empty() {
+        println!("TS sub-regions (the paper's Tables 9–10): μ, σ, M, σ_M per axis");
+        println!(
+            "{:>7} {:>7} {:>5} {:<2} {:>8} {:>8} {:>8} {:>8}",
+            "β from", "α from", "pts", "", "μ", "σ", "M", "σ_M"
+        );
+        for r in &ts_subregions {
+            for (name, a) in [("α", &r.stats.alpha), ("β", &r.stats.beta)] {
+                println!(
+                    "{:>7} {:>7} {:>5} {name:<2} {:>8.4} {:>8.4} {:>8.4} {:>8.4}",
+                    r.beta_from_deg,
+                    r.alpha_from_deg,
+                    r.stats.pointings,
+                    a.mu,
+                    a.sigma,
+                    a.m,
+                    a.sigma_m
+                );
+            }
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

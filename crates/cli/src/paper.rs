@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use serde_json::{Value, json};
 use sunline_campaign::{Outcome, Store, measurements};
 use sunline_core::SunAngles;
-use sunline_fit::calfile::{Options, calibrate, evaluate_set};
+use sunline_fit::calfile::{Options, calibrate, evaluate_set, subregions};
 use sunline_fit::stats::{AxisStats, Measured, SetStats, set_stats};
 use sunline_fit::{CalFile, Measurements, Method, TrainConfig};
 use sunline_sim::SensorFile;
@@ -61,10 +61,6 @@ const METHODS: [(Method, &str); 8] = [
 
 const SETS: [&str; 3] = ["TrS", "TTS", "TS"];
 
-/// The sub-region edges of Tables 9–10 (TS, degrees, as printed).
-const ALPHA_EDGES: [f64; 4] = [-16.1, -11.6, -5.6, 0.4];
-const BETA_EDGES: [f64; 4] = [-0.4, 5.6, 11.6, 16.1];
-
 fn t_axis(a: &AxisStats) -> Value {
     json!({"mu": a.mu, "sigma": a.sigma, "M": a.m, "sigma_M": a.sigma_m})
 }
@@ -102,35 +98,20 @@ fn noise_only(pts: &[Measured]) -> Vec<Measured> {
         .collect()
 }
 
-/// The TS sub-region rows of a calibration (β outer, α inner, as the paper prints them).
-fn subregions(meas: &Measurements, cal: &CalFile) -> anyhow::Result<Vec<Value>> {
+/// The TS sub-region rows of a calibration, in the paper's layout.
+fn subregion_rows(meas: &Measurements, cal: &CalFile) -> anyhow::Result<Vec<Value>> {
     let nets = cal.networks("calibration")?;
     let c = cal.calibration(nets.as_ref());
-    let (pts, _) = evaluate_set(meas, &c, "TS");
-    let cmd: Vec<[f64; 2]> = meas.set("TS").map(|p| p.commanded_deg).collect();
-    let bin = |v: f64, e: &[f64; 4]| -> Option<usize> {
-        (0..3).find(|&i| v >= e[i] - 1e-9 && (v < e[i + 1] - 1e-9 || (i == 2 && v <= e[3] + 1e-9)))
-    };
-    let mut rows = Vec::new();
-    for (bi, &beta_from) in BETA_EDGES[..3].iter().enumerate() {
-        for (ai, &alpha_from) in ALPHA_EDGES[..3].iter().enumerate() {
-            let sel: Vec<Measured> = pts
-                .iter()
-                .zip(&cmd)
-                .filter(|(_, c)| {
-                    bin(c[0], &ALPHA_EDGES) == Some(ai) && bin(c[1], &BETA_EDGES) == Some(bi)
-                })
-                .map(|(p, _)| p.clone())
-                .collect();
-            let s = set_stats(&sel, 0);
-            rows.push(json!({
-                "beta_from_deg": beta_from, "alpha_from_deg": alpha_from,
-                "pointings": s.pointings,
-                "alpha": t_axis(&s.alpha), "beta": t_axis(&s.beta)
-            }));
-        }
-    }
-    Ok(rows)
+    Ok(subregions(meas, &c, "TS")
+        .iter()
+        .map(|r| {
+            json!({
+                "beta_from_deg": r.beta_from_deg, "alpha_from_deg": r.alpha_from_deg,
+                "pointings": r.stats.pointings,
+                "alpha": t_axis(&r.stats.alpha), "beta": t_axis(&r.stats.beta)
+            })
+        })
+        .collect())
 }
 
 fn cell(ours: f64, paper: Option<f64>) -> String {
@@ -415,7 +396,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let lsq = &cals.iter().find(|c| c.0 == Method::Lsq).expect("lsq").2;
     let nn1 = &cals.iter().find(|c| c.0 == Method::Nn1).expect("nn1").2;
     for (key, cal) in [("9", lsq), ("10", nn1)] {
-        let rows = subregions(&meas, cal)?;
+        let rows = subregion_rows(&meas, cal)?;
         let title = paper["subregion"][key]["title"].as_str().unwrap_or("");
         text_out += &subregion_text(
             &format!("Table {key}: {title}   — ours (paper)"),

@@ -730,3 +730,50 @@ pub fn evaluate_set(
         .collect();
     (pts, out_of_domain)
 }
+
+/// The sub-region edges of the paper's Tables 9–10 (TS, degrees, as printed): α from −16.1,
+/// −11.6, −5.6 to 0.4, β from −0.4, 5.6, 11.6 to 16.1.
+pub const SUBREGION_ALPHA_DEG: [f64; 4] = [-16.1, -11.6, -5.6, 0.4];
+/// See [`SUBREGION_ALPHA_DEG`].
+pub const SUBREGION_BETA_DEG: [f64; 4] = [-0.4, 5.6, 11.6, 16.1];
+
+/// One sub-region's statistics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SubRegion {
+    /// Its lower α edge, °.
+    pub alpha_from_deg: f64,
+    /// Its lower β edge, °.
+    pub beta_from_deg: f64,
+    /// The statistics of its pointings.
+    pub stats: crate::stats::SetStats,
+}
+
+/// Set `name` cut into the paper's nine sub-regions by commanded angle (β outer, α inner, as
+/// Tables 9–10 print them; the last bin of each axis includes its upper edge).
+pub fn subregions(meas: &Measurements, cal: &Calibration<'_>, name: &str) -> Vec<SubRegion> {
+    let (pts, _) = evaluate_set(meas, cal, name);
+    let cmd: Vec<[f64; 2]> = meas.set(name).map(|p| p.commanded_deg).collect();
+    let bin = |v: f64, e: &[f64; 4]| -> Option<usize> {
+        (0..3).find(|&i| v >= e[i] - 1e-9 && (v < e[i + 1] - 1e-9 || (i == 2 && v <= e[3] + 1e-9)))
+    };
+    let mut rows = Vec::new();
+    for (bi, &beta_from_deg) in SUBREGION_BETA_DEG[..3].iter().enumerate() {
+        for (ai, &alpha_from_deg) in SUBREGION_ALPHA_DEG[..3].iter().enumerate() {
+            let sel: Vec<crate::stats::Measured> = pts
+                .iter()
+                .zip(&cmd)
+                .filter(|(_, c)| {
+                    bin(c[0], &SUBREGION_ALPHA_DEG) == Some(ai)
+                        && bin(c[1], &SUBREGION_BETA_DEG) == Some(bi)
+                })
+                .map(|(p, _)| p.clone())
+                .collect();
+            rows.push(SubRegion {
+                alpha_from_deg,
+                beta_from_deg,
+                stats: crate::stats::set_stats(&sel, 0),
+            });
+        }
+    }
+    rows
+}
