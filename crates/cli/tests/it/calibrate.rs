@@ -85,7 +85,10 @@ fn calibrations_fit_evaluate_and_the_least_squares_beats_the_nominal_model() {
         assert_eq!(names, ["TrS", "TTS", "TS"]);
         let sub = r["ts_subregions"].as_array().unwrap();
         assert_eq!(sub.len(), 9);
-        let n: u64 = sub.iter().map(|x| x["stats"]["pointings"].as_u64().unwrap()).sum();
+        let n: u64 = sub
+            .iter()
+            .map(|x| x["stats"]["pointings"].as_u64().unwrap())
+            .sum();
         assert_eq!(n, 4, "every TS point in one sub-region");
         let ts = &sets[2][1];
         assert_eq!(ts["pointings"], 4);
