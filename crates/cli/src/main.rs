@@ -4,6 +4,8 @@ mod budget;
 mod calibrate;
 mod campaign;
 mod centroid;
+mod emulator;
+mod logger;
 mod paper;
 mod plots;
 mod simulate;
@@ -16,6 +18,9 @@ use clap::{Parser, Subcommand};
 #[derive(Parser)]
 #[command(name = "sunline", version, about, long_about = None)]
 struct Cli {
+    /// Log what the drivers send and receive (-v: info, -vv: every line on the wire).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
     #[command(subcommand)]
     command: Command,
 }
@@ -36,10 +41,13 @@ enum Command {
     Evaluate(calibrate::EvaluateArgs),
     /// Simulate frames of a sensor on the test facility (the digital twin) as FITS files.
     Simulate(simulate::Args),
+    /// Emulate PI rotation-stage controllers (GCS 2.0 or Mercury native) on TCP or a pty.
+    StageEmulator(emulator::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    logger::init(cli.verbose);
     let result = match cli.command {
         Command::Centroid(args) => centroid::run(&args),
         Command::Simulate(args) => simulate::run(&args),
@@ -48,6 +56,7 @@ fn main() -> ExitCode {
         Command::Budget(args) => budget::run(&args),
         Command::Calibrate(args) => calibrate::run_calibrate(&args),
         Command::Evaluate(args) => calibrate::run_evaluate(&args),
+        Command::StageEmulator(args) => emulator::run(&args),
     };
     match result {
         Ok(code) => code,

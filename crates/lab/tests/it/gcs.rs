@@ -51,7 +51,10 @@ fn a_stage_references_moves_and_reads_back() {
         (pa + 12.5).abs() < 0.006 && (pb - 3.25).abs() < 0.006,
         "{pa} {pb}"
     );
-    assert!((pa + 12.5).abs() > 1e-9, "the emulated stage has an arrival error");
+    assert!(
+        (pa + 12.5).abs() > 1e-9,
+        "the emulated stage has an arrival error"
+    );
     // What the controller reports is what the emulator holds.
     let truth = emulator::lock(&e).position_deg(0).unwrap();
     assert!((truth - pa).abs() < 1e-6, "{truth} {pa}");
