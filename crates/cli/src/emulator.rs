@@ -64,7 +64,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         EmulatorConfig::gcs2()
     };
     if let Some(d) = args.devices {
-        if d == 0 || (cfg.dialect == Dialect::Mercury && d > 16) || d > 16 {
+        if d == 0 || d > 16 {
             bail!("--devices {d}: expected 1–16");
         }
         cfg.devices = d;
