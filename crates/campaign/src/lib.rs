@@ -55,6 +55,6 @@ pub use plan::{
 };
 pub use runner::{Observer, Outcome, Pacing, Quiet, Rig, RunError, Runner, Setup, Summary};
 pub use store::{
-    Acquisition, Measured, PointingRow, Progress, Provenance, SCHEMA_VERSION, Status, Store,
-    StoreError,
+    Acquisition, Measured, PointingRow, Progress, Provenance, RunRow, SCHEMA_VERSION, Status,
+    Store, StoreError,
 };

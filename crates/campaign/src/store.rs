@@ -72,6 +72,21 @@ impl Status {
     }
 }
 
+/// A run (one invocation of the runner) as the store holds it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunRow {
+    /// Its id.
+    pub id: i64,
+    /// When it started (UTC, ISO 8601).
+    pub started_utc: String,
+    /// When it ended, if it did.
+    pub finished_utc: Option<String>,
+    /// How it ended.
+    pub outcome: Option<String>,
+    /// What stage α, stage β and the camera said they were.
+    pub ids: [String; 3],
+}
+
 /// A pointing as the store holds it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PointingRow {
@@ -451,6 +466,36 @@ impl Store {
             )
             .map_err(|e| self.err(e))?;
         Ok(())
+    }
+
+    /// Every run of the campaign, oldest first, with the hardware each run identified.
+    ///
+    /// # Errors
+    /// SQLite errors.
+    pub fn runs(&self) -> Result<Vec<RunRow>, StoreError> {
+        let mut q = self
+            .conn
+            .prepare(
+                "SELECT id, started_utc, finished_utc, outcome, stage_alpha_id, stage_beta_id, \
+                 camera_id FROM run ORDER BY id",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = q
+            .query_map([], |r| {
+                Ok(RunRow {
+                    id: r.get(0)?,
+                    started_utc: r.get(1)?,
+                    finished_utc: r.get(2)?,
+                    outcome: r.get(3)?,
+                    ids: [
+                        r.get::<_, Option<String>>(4)?.unwrap_or_default(),
+                        r.get::<_, Option<String>>(5)?.unwrap_or_default(),
+                        r.get::<_, Option<String>>(6)?.unwrap_or_default(),
+                    ],
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.err(e))
     }
 
     /// Every pointing, in visiting order.

@@ -136,6 +136,7 @@ fn one(
         &plan,
         text,
         plan_file,
+        None,
         cfg,
         format!("budget: {name}"),
         &db,

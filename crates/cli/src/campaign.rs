@@ -11,6 +11,9 @@ use sunline_campaign::{
     Observer, Outcome, PLAN_PRESETS, Pacing, Plan, PointingRow, Provenance, Rig, Runner, Setup,
     Status, Store, write_csv, write_fits_dir,
 };
+use sunline_hal::{ErrorType, RotationStage};
+use sunline_lab::facility::{CameraSpec, Facility};
+use sunline_lab::replay::Recording;
 use sunline_sim::{SensorFile, Twin, TwinConfig};
 
 /// Arguments of `sunline campaign`.
@@ -164,19 +167,30 @@ pub(crate) fn execute(
     plan: &Plan,
     text: String,
     plan_file: String,
+    plan_dir: Option<&Path>,
     mut cfg: TwinConfig,
     sensor: String,
     db: &Path,
     quiet: bool,
     retry_failed: bool,
 ) -> anyhow::Result<Executed> {
-    if plan.facility != "twin" {
-        bail!(
-            "{plan_file}: campaign.facility: \"{}\": this version drives the digital twin only \
-             (expected \"twin\")",
-            plan.facility
-        );
-    }
+    // The facility: the twin's, or a facility file (relative to the plan's folder).
+    let facility = if plan.facility == "twin" {
+        None
+    } else {
+        let p = plan_dir.map_or_else(|| PathBuf::from(&plan.facility), |d| d.join(&plan.facility));
+        if !p.exists() {
+            bail!(
+                "{plan_file}: campaign.facility: \"{}\" is neither \"twin\" nor a facility file \
+                 ({} does not exist)",
+                plan.facility,
+                p.display()
+            );
+        }
+        let text = std::fs::read_to_string(&p)
+            .with_context(|| format!("cannot read the facility file {}", p.display()))?;
+        Some((Facility::read(&p)?, text, p))
+    };
     if let Some(s) = plan.seed {
         cfg.seed = s;
     }
@@ -212,17 +226,49 @@ pub(crate) fn execute(
     let mut installed = Ok(());
     HANDLER.call_once(|| installed = install_ctrl_c());
     installed?;
-    let (s1, s2, cam) = Twin::new(cfg).into_devices();
-    let mut rig = Rig {
-        alpha: s1,
-        beta: s2,
-        camera: cam,
-    };
     let t0 = Instant::now();
     let mut observer = Progress::new(quiet);
-    let summary = Runner::new(plan, &setup, Pacing::Simulated)
-        .stop_on(&STOP)
-        .run(&mut rig, &mut store, &mut observer)?;
+    let drive = |pacing| Runner::new(plan, &setup, pacing).stop_on(&STOP);
+    let summary = match facility {
+        None => {
+            let (s1, s2, cam) = Twin::new(cfg).into_devices();
+            let mut rig = Rig {
+                alpha: s1,
+                beta: s2,
+                camera: cam,
+            };
+            drive(Pacing::Simulated).run(&mut rig, &mut store, &mut observer)?
+        }
+        Some((f, text, path)) => {
+            store.set_meta("facility_file", &path.display().to_string())?;
+            store.set_meta("facility_toml", &text)?;
+            let origin = path.display().to_string();
+            match &f.camera {
+                CameraSpec::Replay { manifest } => {
+                    let (s1, s2, cam) = Recording::open(manifest)
+                        .with_context(|| format!("{origin}: [camera]"))?
+                        .into_devices();
+                    let mut rig = Rig {
+                        alpha: s1,
+                        beta: s2,
+                        camera: cam,
+                    };
+                    drive(Pacing::Simulated).run(&mut rig, &mut store, &mut observer)?
+                }
+                CameraSpec::Twin => {
+                    let (a, b) = f.open_stages().with_context(|| format!("{origin}"))?;
+                    let (_, _, cam) = Twin::new(cfg).into_devices();
+                    let twin = cam.twin();
+                    let mut rig = Rig {
+                        alpha: Pointed::new(a, &twin, 0),
+                        beta: Pointed::new(b, &twin, 1),
+                        camera: cam,
+                    };
+                    drive(Pacing::RealTime).run(&mut rig, &mut store, &mut observer)?
+                }
+            }
+        }
+    };
     observer.finish();
     let elapsed_s = t0.elapsed().as_secs_f64();
     let after = store.progress()?;
@@ -245,6 +291,59 @@ pub(crate) fn execute(
     })
 }
 
+/// A real stage that points the twin's camera: its read-back is where the twin's stage is.
+struct Pointed<S> {
+    stage: S,
+    twin: std::rc::Rc<std::cell::RefCell<Twin>>,
+    axis: usize,
+}
+
+impl<S> Pointed<S> {
+    fn new(stage: S, twin: &std::rc::Rc<std::cell::RefCell<Twin>>, axis: usize) -> Self {
+        Self {
+            stage,
+            twin: std::rc::Rc::clone(twin),
+            axis,
+        }
+    }
+}
+
+impl<S: RotationStage> ErrorType for Pointed<S> {
+    type Error = S::Error;
+}
+
+impl<S: RotationStage> RotationStage for Pointed<S> {
+    fn identify(&mut self, out: &mut dyn core::fmt::Write) -> Result<(), S::Error> {
+        self.stage.identify(out)
+    }
+    fn is_referenced(&mut self) -> Result<bool, S::Error> {
+        self.stage.is_referenced()
+    }
+    fn reference(&mut self) -> Result<(), S::Error> {
+        self.stage.reference()
+    }
+    fn limits(&mut self) -> Result<(f64, f64), S::Error> {
+        self.stage.limits()
+    }
+    fn set_velocity(&mut self, rad_per_s: f64) -> Result<f64, S::Error> {
+        self.stage.set_velocity(rad_per_s)
+    }
+    fn move_to(&mut self, target_rad: f64) -> Result<(), S::Error> {
+        self.stage.move_to(target_rad)
+    }
+    fn wait_on_target(&mut self, timeout_s: f64) -> Result<(), S::Error> {
+        self.stage.wait_on_target(timeout_s)
+    }
+    fn position(&mut self) -> Result<f64, S::Error> {
+        let p = self.stage.position()?;
+        self.twin.borrow_mut().place_stage(self.axis, p);
+        Ok(p)
+    }
+    fn stop(&mut self) -> Result<(), S::Error> {
+        self.stage.stop()
+    }
+}
+
 fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let (plan, text, plan_file, dir) = load_plan(&args.plan)?;
     let (cfg, sensor) = load_sensor(&plan, &plan_file, dir.as_deref())?;
@@ -252,6 +351,7 @@ fn run_campaign(args: &RunArgs) -> anyhow::Result<ExitCode> {
         &plan,
         text,
         plan_file,
+        dir.as_deref(),
         cfg,
         sensor,
         &args.db,
@@ -395,6 +495,14 @@ fn status(args: &StatusArgs) -> anyhow::Result<ExitCode> {
     println!("campaign  {} (plan {})", plan.name, m("plan_file")?);
     println!("sensor    {}, seed {}", m("sensor")?, m("seed")?);
     println!("created   {} by {}", m("created_utc")?, m("software")?);
+    if let Some(f) = store.meta("facility_file")? {
+        println!("facility  {f}");
+    }
+    if let Some(r) = store.runs()?.last() {
+        println!("stage α   {}", r.ids[0]);
+        println!("stage β   {}", r.ids[1]);
+        println!("camera    {}", r.ids[2]);
+    }
     let rows = store.pointings()?;
     let mut sets: Vec<(String, [u64; 3])> = Vec::new();
     for r in &rows {

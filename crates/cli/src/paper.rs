@@ -217,6 +217,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         &plan,
         text,
         plan_file,
+        None,
         cfg,
         origin.clone(),
         &db,

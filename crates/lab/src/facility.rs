@@ -19,7 +19,8 @@
 //!     "lab.toml",
 //! )
 //! .unwrap();
-//! assert_eq!(f.axis1.link, sunline_lab::facility::LinkSpec::Tcp("127.0.0.1:50000".into()));
+//! let (axis1, _) = f.stages.unwrap();
+//! assert_eq!(axis1.link, sunline_lab::facility::LinkSpec::Tcp("127.0.0.1:50000".into()));
 //! ```
 
 use std::collections::BTreeMap;
@@ -110,10 +111,9 @@ pub enum CameraSpec {
 /// A facility: two stages and a camera.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Facility {
-    /// Stage 1 (α).
-    pub axis1: StageSpec,
-    /// Stage 2 (β).
-    pub axis2: StageSpec,
+    /// Stage 1 (α) and stage 2 (β); `None` with a replay camera, whose recording holds the
+    /// pointings.
+    pub stages: Option<(StageSpec, StageSpec)>,
     /// The camera.
     pub camera: CameraSpec,
 }
@@ -121,6 +121,7 @@ pub struct Facility {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
+    #[serde(default)]
     stage: BTreeMap<String, StageFile>,
     camera: CameraFile,
 }
@@ -194,14 +195,24 @@ impl Facility {
                 )));
             }
         }
+        let replay = f.camera.driver == "replay";
+        if replay && !f.stage.is_empty() {
+            return Err(err(
+                "[stage]: a replay camera brings its recorded pointings; no stage tables with it"
+                    .to_string(),
+            ));
+        }
         let mut take = |k: &str| {
             f.stage
                 .remove(k)
                 .ok_or_else(|| err(format!("[stage.{k}]: missing")))
                 .and_then(|s| stage(s, &format!("[stage.{k}]")).map_err(err))
         };
-        let axis1 = take("axis1")?;
-        let axis2 = take("axis2")?;
+        let stages = if replay {
+            None
+        } else {
+            Some((take("axis1")?, take("axis2")?))
+        };
         let camera = match f.camera.driver.as_str() {
             "twin" => {
                 if f.camera.manifest.is_some() {
@@ -225,11 +236,7 @@ impl Facility {
                 )));
             }
         };
-        Ok(Self {
-            axis1,
-            axis2,
-            camera,
-        })
+        Ok(Self { stages, camera })
     }
 }
 
@@ -480,8 +487,14 @@ impl Facility {
         use std::rc::Rc;
         let mut links: Vec<(LinkSpec, crate::mercury::SharedLink)> = Vec::new();
         let mut controllers: Vec<(LinkSpec, Option<u8>, crate::gcs::SharedGcs)> = Vec::new();
+        let Some((axis1, axis2)) = &self.stages else {
+            return Err(crate::LabError::new(
+                sunline_hal::ErrorKind::InvalidArgument,
+                "a replay facility has no stages to open",
+            ));
+        };
         let mut stages = Vec::with_capacity(2);
-        for (name, s) in [("axis1", &self.axis1), ("axis2", &self.axis2)] {
+        for (name, s) in [("axis1", axis1), ("axis2", axis2)] {
             let ctx = |e: crate::LabError| e.context(format!("[stage.{name}]"));
             let link = match links.iter().find(|l| l.0 == s.link) {
                 Some(l) => Rc::clone(&l.1),

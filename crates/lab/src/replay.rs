@@ -245,8 +245,8 @@ impl Recording {
                     format!(
                         "{}: no frames recorded at α {}°, β {}°",
                         self.manifest.display(),
-                        self.commanded_deg[0],
-                        self.commanded_deg[1]
+                        round9(self.commanded_deg[0]),
+                        round9(self.commanded_deg[1])
                     ),
                 )
             })
@@ -304,6 +304,11 @@ fn to_u16(v: impl Iterator<Item = f64>) -> Result<Vec<u16>, String> {
         }
     })
     .collect()
+}
+
+/// Degrees as a person wrote them (the radian round trip leaves 1e-15 tails).
+fn round9(x: f64) -> f64 {
+    (x * 1e9).round() / 1e9
 }
 
 fn same(a: [f64; 2], b: [f64; 2]) -> bool {

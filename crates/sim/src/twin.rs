@@ -276,6 +276,17 @@ impl Twin {
         Ok(())
     }
 
+    /// Puts stage `axis` (0 or 1) where an external device says it is, rad: the twin's camera
+    /// then sees the sun as a real stage on a real controller points it (the controller's
+    /// read-back is the angle; the twin's own stage errors do not apply, its wobble does).
+    pub fn place_stage(&mut self, axis: usize, angle_rad: f64) {
+        let s = &mut self.stages[axis.min(1)];
+        s.target_rad = angle_rad;
+        s.actual_rad = angle_rad;
+        s.readback_rad = angle_rad;
+        self.at_pointing = 0;
+    }
+
     /// Sets the exposure time, s (as the camera does; no range check here).
     pub fn set_exposure(&mut self, exposure_s: f64) {
         self.exposure_s = exposure_s;

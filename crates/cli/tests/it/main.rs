@@ -7,6 +7,7 @@ mod budget;
 mod calibrate;
 mod campaign;
 mod centroid;
+mod lab;
 mod paper;
 mod simulate;
 mod util;

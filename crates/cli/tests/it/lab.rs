@@ -1,0 +1,361 @@
+//! A campaign on emulated PI controllers over TCP, and a campaign replayed from frames.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+
+use sunline_campaign::{Status, Store};
+
+use crate::util::{sunline, tmpdir};
+
+/// Starts `sunline -vv stage-emulator … --tcp 127.0.0.1:0` logging to `log`; its address.
+fn start_emulator(log: &Path, extra: &[&str]) -> (Child, String) {
+    let mut c: Command = sunline();
+    c.args([
+        "-vv",
+        "stage-emulator",
+        "--tcp",
+        "127.0.0.1:0",
+        "--speedup",
+        "20",
+    ])
+    .args(extra)
+    .stdout(Stdio::piped())
+    .stderr(std::fs::File::create(log).unwrap());
+    let mut child = c.spawn().unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line.trim().rsplit(' ').next().unwrap().to_string();
+    assert!(addr.starts_with("127.0.0.1:"), "{line}");
+    (child, addr)
+}
+
+/// The emulator's own answers to `POS? <axis>`, in order, from its wire log.
+fn pos_answers(log: &str, axis: &str) -> Vec<f64> {
+    let mut out = Vec::new();
+    let mut asked = false;
+    for l in log.lines() {
+        if l.contains("emulator ← ") {
+            asked = l.contains(&format!("\"POS? {axis}\\n\""));
+        } else if asked && l.contains("emulator → ") {
+            let v = l.split('"').nth(1).unwrap();
+            let v = v
+                .strip_prefix(&format!("{axis}="))
+                .unwrap()
+                .trim_end_matches("\\n");
+            out.push(v.parse().unwrap());
+            asked = false;
+        }
+    }
+    out
+}
+
+const PLAN: &str = r#"
+[campaign]
+name = "lab"
+sensor = "paper-prototype"
+facility = "lab.toml"
+acquisitions = 3
+[motion]
+settle_s = 0.0
+velocity_deg_s = 45.0
+timeout_s = 10.0
+[exposure]
+mode = "auto"
+[zenith]
+alpha_deg = 0.0
+beta_deg = 0.0
+[[set]]
+name = "G"
+grid = { alpha = { from = -4.0, to = 0.0, step = 2.0 }, beta = { from = 0.0, to = 4.0, step = 4.0 } }
+"#;
+
+#[test]
+fn a_campaign_runs_on_emulated_gcs_controllers_over_tcp() {
+    let dir = tmpdir("lab-tcp");
+    let log = dir.join("emulator.log");
+    let (mut emu, addr) = start_emulator(&log, &["--gcs", "--error-1024-on-move", "5"]);
+    std::fs::write(
+        dir.join("lab.toml"),
+        format!(
+            "[stage.axis1]\ndriver = \"gcs2\"\ntcp = \"{addr}\"\naxis = \"1\"\n\
+             [stage.axis2]\ndriver = \"gcs2\"\ntcp = \"{addr}\"\naxis = \"2\"\n\
+             [camera]\ndriver = \"twin\"\n"
+        ),
+    )
+    .unwrap();
+    std::fs::write(dir.join("plan.toml"), PLAN).unwrap();
+    let db = dir.join("lab.sqlite");
+    let out = sunline()
+        .args(["campaign", "run"])
+        .arg(dir.join("plan.toml"))
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap();
+    let _ = emu.kill();
+    let _ = emu.wait();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "{err}\n{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let store = Store::open(&db).unwrap();
+    let rows = store.pointings().unwrap();
+    assert_eq!(rows.len(), 7);
+    assert!(rows.iter().all(|r| r.status == Status::Done), "{rows:?}");
+    // The hardware identified itself, and the store keeps it.
+    let run = store.runs().unwrap().pop().unwrap();
+    assert!(run.ids[0].contains("controller emulator") && run.ids[0].contains("GCS 2.0"));
+    assert!(
+        run.ids[1].contains("axis 2") && run.ids[1].contains(&addr),
+        "{:?}",
+        run.ids
+    );
+    assert!(
+        store
+            .meta("facility_toml")
+            .unwrap()
+            .unwrap()
+            .contains("gcs2")
+    );
+    // Every recorded read-back is one of the emulator's own POS? answers for that axis.
+    let log = std::fs::read_to_string(&log).unwrap();
+    let (pa, pb) = (pos_answers(&log, "1"), pos_answers(&log, "2"));
+    assert!(pa.len() >= 7 && pb.len() >= 7, "{} {}", pa.len(), pb.len());
+    for r in &rows {
+        let (a, b) = r.readback_deg.unwrap();
+        assert!(
+            pa.iter().any(|x| (x - a).abs() < 1e-9),
+            "α {a} not among {pa:?}"
+        );
+        assert!(
+            pb.iter().any(|x| (x - b).abs() < 1e-9),
+            "β {b} not among {pb:?}"
+        );
+        assert!(
+            (a - r.pointing.alpha_deg).abs() < 0.006 && (b - r.pointing.beta_deg).abs() < 0.006
+        );
+    }
+    // The injected error 1024 switched a servo off; the runner referenced and went on.
+    assert!(log.contains("\"1024\\n\""), "the fault was not injected");
+    // The twin's camera saw the sun where the emulated stages pointed: α moves the spot
+    // along y by F·tan α / pitch (≈ 2.1 px per degree near the boresight for 3 mm, 25 µm).
+    let mut y_at = std::collections::BTreeMap::new();
+    store
+        .for_each_acquisition(|p, a| {
+            let s = a.measured.spot.expect("a spot in every window");
+            if p.pointing.set == "G" && p.pointing.beta_deg == 0.0 {
+                y_at.entry((p.pointing.alpha_deg * 10.0) as i64)
+                    .or_insert(s[1]);
+            }
+            Ok(())
+        })
+        .unwrap();
+    let ys: Vec<f64> = y_at.values().copied().collect();
+    assert_eq!(ys.len(), 3, "{y_at:?}");
+    for w in ys.windows(2) {
+        let per_deg = (w[1] - w[0]).abs() / 2.0;
+        assert!((per_deg - 2.1).abs() < 0.3, "{per_deg} px/° ({ys:?})");
+    }
+}
+
+#[test]
+fn a_facility_file_with_a_mistake_names_the_file_and_the_key() {
+    let dir = tmpdir("lab-bad");
+    std::fs::write(dir.join("plan.toml"), PLAN).unwrap();
+    for (text, expect) in [
+        (
+            "[stage.axis1]\ndriver = \"gcs2\"\ntcp = \"127.0.0.1:1\"\naxis = \"1\"\nbaud = 9600\n\
+             [stage.axis2]\ndriver = \"gcs2\"\ntcp = \"127.0.0.1:1\"\naxis = \"2\"\n[camera]\ndriver = \"twin\"\n",
+            "[stage.axis1] baud: only with port",
+        ),
+        (
+            "[stage.axis1]\ndriver = \"gcs3\"\ntcp = \"127.0.0.1:1\"\naxis = \"1\"\n\
+             [stage.axis2]\ndriver = \"gcs2\"\ntcp = \"127.0.0.1:1\"\naxis = \"2\"\n[camera]\ndriver = \"twin\"\n",
+            "[stage.axis1] driver: expected \"gcs2\" or \"mercury\", found \"gcs3\"",
+        ),
+        (
+            "[stage.axis1]\ndriver = \"mercury\"\nport = \"/dev/ttyS9\"\nbaud = 9600\n\
+             [stage.axis2]\ndriver = \"gcs2\"\ntcp = \"127.0.0.1:1\"\naxis = \"2\"\n[camera]\ndriver = \"twin\"\n",
+            "[stage.axis1] counts_per_deg",
+        ),
+        (
+            "[stage.axis1]\ndriver = \"gcs2\"\ntcp = \"127.0.0.1:1\"\naxsi = \"1\"\n\
+             [stage.axis2]\ndriver = \"gcs2\"\ntcp = \"127.0.0.1:1\"\naxis = \"2\"\n[camera]\ndriver = \"twin\"\n",
+            "axsi",
+        ),
+        (
+            // Nothing listens on port 1: the link that cannot be opened is named.
+            "[stage.axis1]\ndriver = \"gcs2\"\ntcp = \"127.0.0.1:1\"\naxis = \"1\"\n\
+             [stage.axis2]\ndriver = \"gcs2\"\ntcp = \"127.0.0.1:1\"\naxis = \"2\"\n[camera]\ndriver = \"twin\"\n",
+            "[stage.axis1]: tcp 127.0.0.1:1: cannot connect",
+        ),
+    ] {
+        std::fs::write(dir.join("lab.toml"), text).unwrap();
+        let out = sunline()
+            .args(["campaign", "run"])
+            .arg(dir.join("plan.toml"))
+            .arg("--db")
+            .arg(dir.join("x.sqlite"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(
+            err.contains("lab.toml") && err.contains(expect),
+            "{expect}: {err}"
+        );
+        let _ = std::fs::remove_file(dir.join("x.sqlite"));
+    }
+}
+
+/// `EXPTIME` of a FITS file's header.
+fn exptime(path: &Path) -> f64 {
+    let bytes = std::fs::read(path).unwrap();
+    let card = bytes
+        .chunks(80)
+        .find(|c| c.starts_with(b"EXPTIME "))
+        .unwrap();
+    let v = String::from_utf8_lossy(&card[10..]);
+    v.split('/').next().unwrap().trim().parse().unwrap()
+}
+
+#[test]
+fn recorded_frames_replay_through_the_same_pipeline() {
+    let dir = tmpdir("lab-replay");
+    let frames = dir.join("frames");
+    let mut manifest =
+        String::from("file,alpha_deg,beta_deg,exposure_s,alpha_readback_deg,beta_readback_deg\n");
+    for (k, (a, b)) in [(0.0, 0.0), (-6.0, 3.0)].iter().enumerate() {
+        let out = frames.join(format!("p{k}"));
+        let o = sunline()
+            .args([
+                "simulate",
+                "--preset",
+                "paper-prototype",
+                "--frames",
+                "3",
+                "--seed",
+                "7",
+            ])
+            .args(["--alpha", &a.to_string(), "--beta", &b.to_string(), "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let mut files: Vec<_> = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "fits"))
+            .collect();
+        files.sort();
+        assert_eq!(files.len(), 3);
+        for f in files {
+            let rel = f.strip_prefix(&dir).unwrap().display().to_string();
+            manifest += &format!(
+                "{rel},{a},{b},{},{},{}\n",
+                exptime(&f),
+                a + 0.0004,
+                b - 0.0002
+            );
+        }
+    }
+    std::fs::write(dir.join("manifest.csv"), manifest).unwrap();
+    std::fs::write(
+        dir.join("replay.toml"),
+        "[camera]\ndriver = \"replay\"\nmanifest = \"manifest.csv\"\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("plan.toml"),
+        r#"
+[campaign]
+name = "replay"
+sensor = "paper-prototype"
+facility = "replay.toml"
+acquisitions = 3
+[exposure]
+mode = "fixed"
+exposure_s = 0.001
+[zenith]
+alpha_deg = 0.0
+beta_deg = 0.0
+[[set]]
+name = "P"
+points = [[-6.0, 3.0], [-6.0, 4.0]]
+"#,
+    )
+    .unwrap();
+    let db = dir.join("replay.sqlite");
+    let out = sunline()
+        .args(["campaign", "run"])
+        .arg(dir.join("plan.toml"))
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    // One pointing is not in the recording: it fails, named; the others are measured.
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let store = Store::open(&db).unwrap();
+    let rows = store.pointings().unwrap();
+    let failed: Vec<_> = rows.iter().filter(|r| r.status == Status::Failed).collect();
+    assert_eq!(failed.len(), 1);
+    assert!(
+        failed[0]
+            .reason
+            .as_deref()
+            .unwrap()
+            .contains("no frames recorded at α -6°, β 4°")
+    );
+    let done: Vec<_> = rows.iter().filter(|r| r.status == Status::Done).collect();
+    assert_eq!(done.len(), 2);
+    let (a, b) = done[1].readback_deg.unwrap();
+    assert!(
+        (a + 5.9996).abs() < 1e-12 && (b - 3.0 + 0.0002).abs() < 1e-12,
+        "{a} {b}"
+    );
+    // The stored windows hold the recorded pixels: their centroids match `sunline centroid`
+    // on the recorded full frames.
+    let mut stored = Vec::new();
+    store
+        .for_each_acquisition(|p, a| {
+            stored.push((p.pointing.alpha_deg, a.exposure_s, a.measured.spot.unwrap()));
+            Ok(())
+        })
+        .unwrap();
+    assert_eq!(stored.len(), 6);
+    let mut files: Vec<_> = std::fs::read_dir(frames.join("p1"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "fits"))
+        .collect();
+    files.sort();
+    let o = sunline()
+        .args(["centroid", "--json"])
+        .args(&files)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    let direct: Vec<(f64, f64)> = text
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            let s = &v["spots"][0];
+            (s["x"].as_f64().unwrap(), s["y"].as_f64().unwrap())
+        })
+        .collect();
+    let replayed: Vec<_> = stored.iter().filter(|s| s.0 == -6.0).collect();
+    for (k, (x, y)) in direct.iter().enumerate() {
+        let s = replayed[k].2;
+        assert!(
+            (s[0] - x).abs() < 0.02 && (s[1] - y).abs() < 0.02,
+            "{k}: {s:?} vs {x} {y}"
+        );
+        assert!((replayed[k].1 - exptime(&files[k])).abs() < 1e-15);
+    }
+}
