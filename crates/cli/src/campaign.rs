@@ -256,7 +256,7 @@ pub(crate) fn execute(
                     drive(Pacing::Simulated).run(&mut rig, &mut store, &mut observer)?
                 }
                 CameraSpec::Twin => {
-                    let (a, b) = f.open_stages().with_context(|| format!("{origin}"))?;
+                    let (a, b) = f.open_stages().with_context(|| origin.clone())?;
                     let (_, _, cam) = Twin::new(cfg).into_devices();
                     let twin = cam.twin();
                     let mut rig = Rig {

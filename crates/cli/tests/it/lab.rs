@@ -349,7 +349,7 @@ points = [[-6.0, 3.0], [-6.0, 4.0]]
             (s["x"].as_f64().unwrap(), s["y"].as_f64().unwrap())
         })
         .collect();
-    let replayed: Vec<_> = stored.iter().filter(|s| s.0 == -6.0).collect();
+    let replayed: Vec<_> = stored.iter().filter(|s| (s.0 + 6.0).abs() < 1e-9).collect();
     for (k, (x, y)) in direct.iter().enumerate() {
         let s = replayed[k].2;
         assert!(
