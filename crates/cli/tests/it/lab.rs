@@ -10,25 +10,26 @@ use crate::util::{sunline, tmpdir};
 
 /// Starts `sunline -vv stage-emulator … --tcp 127.0.0.1:0` logging to `log`; its address.
 fn start_emulator(log: &Path, extra: &[&str]) -> (Child, String) {
+    start(log, &[&["--tcp", "127.0.0.1:0"], extra].concat())
+}
+
+/// Starts `sunline -vv stage-emulator --speedup 20 ARGS` logging to `log`; where it listens.
+fn start(log: &Path, args: &[&str]) -> (Child, String) {
     let mut c: Command = sunline();
-    c.args([
-        "-vv",
-        "stage-emulator",
-        "--tcp",
-        "127.0.0.1:0",
-        "--speedup",
-        "20",
-    ])
-    .args(extra)
-    .stdout(Stdio::piped())
-    .stderr(std::fs::File::create(log).unwrap());
+    c.args(["-vv", "stage-emulator", "--speedup", "20"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(log).unwrap());
     let mut child = c.spawn().unwrap();
     let mut line = String::new();
     BufReader::new(child.stdout.take().unwrap())
         .read_line(&mut line)
         .unwrap();
     let addr = line.trim().rsplit(' ').next().unwrap().to_string();
-    assert!(addr.starts_with("127.0.0.1:"), "{line}");
+    assert!(
+        addr.starts_with("127.0.0.1:") || addr.starts_with("/dev/"),
+        "{line}"
+    );
     (child, addr)
 }
 
@@ -160,6 +161,58 @@ fn a_campaign_runs_on_emulated_gcs_controllers_over_tcp() {
     for w in ys.windows(2) {
         let per_deg = (w[1] - w[0]).abs() / 2.0;
         assert!((per_deg - 2.1).abs() < 0.3, "{per_deg} px/° ({ys:?})");
+    }
+}
+
+#[test]
+fn a_campaign_runs_on_emulated_mercury_boards_over_a_pty() {
+    let dir = tmpdir("lab-pty");
+    let log = dir.join("emulator.log");
+    let (mut emu, path) = start(&log, &["--mercury", "--pty", "--counts-per-deg", "8000"]);
+    let stage = |board| {
+        format!(
+            "driver = \"mercury\"\nport = \"{path}\"\nbaud = 9600\nboard = {board}\n\
+             counts_per_deg = 8000\ntravel_deg = [-90.0, 90.0]\npace_s = 0.005\n"
+        )
+    };
+    std::fs::write(
+        dir.join("lab.toml"),
+        format!(
+            "[stage.axis1]\n{}[stage.axis2]\n{}[camera]\ndriver = \"twin\"\n",
+            stage(0),
+            stage(1)
+        ),
+    )
+    .unwrap();
+    std::fs::write(dir.join("plan.toml"), PLAN).unwrap();
+    let db = dir.join("lab.sqlite");
+    let out = sunline()
+        .args(["campaign", "run"])
+        .arg(dir.join("plan.toml"))
+        .arg("--db")
+        .arg(&db)
+        .output()
+        .unwrap();
+    let _ = emu.kill();
+    let _ = emu.wait();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let store = Store::open(&db).unwrap();
+    let rows = store.pointings().unwrap();
+    assert!(rows.iter().all(|r| r.status == Status::Done), "{rows:?}");
+    let run = store.runs().unwrap().pop().unwrap();
+    assert!(
+        run.ids[1].contains("Mercury native") && run.ids[1].contains("board 1"),
+        "{:?}",
+        run.ids
+    );
+    // Read-backs are whole counts of 1/8000°, near the commanded angles.
+    for r in &rows {
+        let (a, b) = r.readback_deg.unwrap();
+        for (x, cmd) in [(a, r.pointing.alpha_deg), (b, r.pointing.beta_deg)] {
+            assert!((x * 8000.0 - (x * 8000.0).round()).abs() < 1e-6, "{x}");
+            assert!((x - cmd).abs() < 0.006, "{x} for {cmd}");
+        }
     }
 }
 
