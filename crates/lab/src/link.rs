@@ -177,6 +177,8 @@ pub struct Link {
     pending: Vec<u8>,
     timeout: Duration,
     broken: bool,
+    /// A reply timed out: its late tail may still come, and must not pass for the next one.
+    late: bool,
 }
 
 impl std::fmt::Debug for Link {
@@ -194,7 +196,13 @@ impl Link {
             pending: Vec::new(),
             timeout,
             broken: false,
+            late: false,
         }
+    }
+
+    /// Sets the reply timeout.
+    pub fn set_timeout(&mut self, timeout: Duration) {
+        self.timeout = timeout;
     }
 
     /// Where it leads.
@@ -238,12 +246,20 @@ impl Link {
     }
 
     /// Drops whatever the device sent that nobody asked for (the tail of a reply that timed
-    /// out), so that it cannot be taken for the next command's reply.
+    /// out), so that it cannot be taken for the next command's reply. After a timeout it
+    /// listens for one more timeout's length, so that a late reply is dropped rather than read
+    /// as the answer to the next command (a reply later than twice the timeout is the one
+    /// case a protocol without sequence numbers cannot tell apart).
     fn drain(&mut self) -> Result<(), LabError> {
         let mut buf = [0u8; 256];
         let mut dropped = std::mem::take(&mut self.pending);
+        let wait = if std::mem::take(&mut self.late) {
+            self.timeout
+        } else {
+            Duration::from_micros(1)
+        };
         loop {
-            match self.port.read(&mut buf, Duration::from_micros(1)) {
+            match self.port.read(&mut buf, wait) {
                 Ok(0) => {
                     self.broken = true;
                     return Err(self.error(ErrorKind::Disconnected, "the connection closed"));
@@ -310,6 +326,7 @@ impl Link {
             let now = Instant::now();
             if now >= deadline {
                 let got = std::mem::take(&mut self.pending);
+                self.late = true;
                 return Err(self.error(
                     ErrorKind::Timeout,
                     format!(

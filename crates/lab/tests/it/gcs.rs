@@ -236,3 +236,18 @@ fn a_pty_serves_like_a_serial_port() {
     a.wait_on_target(10.0).unwrap();
     assert!((a.position().unwrap().to_degrees() - 1.5).abs() < 0.006);
 }
+
+#[test]
+fn a_late_reply_is_not_taken_for_the_next_one() {
+    let mut cfg = EmulatorConfig::gcs2();
+    cfg.faults.delay_s = 0.08;
+    let e = emulator(cfg, 200.0);
+    let link = memory_link(&e, 50);
+    let mut c = Gcs2::new(Rc::clone(&link), GcsOptions::default());
+    let err = c.query_value("POS?", "1").unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Timeout, "{err}");
+    // Patient now: the next answer is TMX?'s own (170), not POS?'s late one (0).
+    link.borrow_mut().set_timeout(Duration::from_millis(300));
+    let v = c.query_value("TMX?", "1").unwrap();
+    assert!((v - 170.0).abs() < 1e-9, "{v}");
+}
