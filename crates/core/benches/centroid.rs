@@ -27,102 +27,21 @@ use sunline_core::{
     Centroid, CentroidConfig, Centroider, FinderConfig, FrameMeasurer, ImageView, Method,
     SpotFinder,
 };
-use sunline_sim::{DetectorModel, SpotRenderer, cramer_rao_bound};
+use sunline_sim::DetectorModel;
 
-const FLUX_E: f64 = 200_000.0;
+use sunline_sim::bench::{BenchFrame as Frame, grid_positions, single_position};
 
-struct Frame {
-    pixels: Vec<u16>,
-    truth: Vec<(f64, f64)>,
-    crb: Vec<(f64, f64)>,
-    hot_near: bool,
-    hot: Vec<(f64, f64, f64)>,
-}
-
-fn lcg(seed: &mut u64) -> f64 {
-    *seed = seed
-        .wrapping_mul(6_364_136_223_846_793_005)
-        .wrapping_add(1_442_695_040_888_963_407);
-    (*seed >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// One frame with spots at `positions`. `force_hot_near` puts one hot pixel inside the
-/// spot's window (at a random offset within 5 px of the first spot).
+/// One frame with spots at `positions` (`sunline_sim::bench::frame`); the environment can
+/// switch detector effects off for diagnostics.
 fn make_frame(seed: u64, positions: &[(f64, f64)], force_hot_near: bool, crb: bool) -> Frame {
     let mut det = DetectorModel::benchmark();
-    // Diagnostics: switch effects off one by one.
     if let Ok(v) = std::env::var("SUNLINE_BENCH_COLUMN_DN") {
         det.column_offset_dn = v.parse().expect("a number");
     }
     if let Ok(v) = std::env::var("SUNLINE_BENCH_READ_E") {
         det.read_noise_e = v.parse().expect("a number");
     }
-    let r = SpotRenderer::benchmark();
-    let (w, h) = (det.width, det.height);
-    let mut e = vec![0.0; w * h];
-    for &(x, y) in positions {
-        r.add_spot(&mut e, w, h, x, y, FLUX_E);
-    }
-    let mut pattern = det.fixed_pattern(seed ^ 0x9e37_79b9_7f4a_7c15);
-    let mut s = seed.wrapping_add(17);
-    if force_hot_near {
-        let (x, y) = positions[0];
-        let hx = (x + (lcg(&mut s) * 10.0 - 5.0)).round() as usize;
-        let hy = (y + (lcg(&mut s) * 10.0 - 5.0)).round() as usize;
-        pattern.hot[0] = (hy * w + hx, 900.0 + 3100.0 * lcg(&mut s));
-    }
-    let hot_near = pattern.hot.iter().any(|&(i, _)| {
-        let (hx, hy) = ((i % w) as f64, (i / w) as f64);
-        positions
-            .iter()
-            .any(|&(x, y)| (hx - x).abs() <= 7.0 && (hy - y).abs() <= 7.0)
-    });
-    let pixels = det.read_out(&e, &pattern, seed);
-    let hot = pattern
-        .hot
-        .iter()
-        .map(|&(i, v)| ((i % w) as f64, (i / w) as f64, v))
-        .filter(|&(hx, hy, _)| {
-            positions
-                .iter()
-                .any(|&(x, y)| (hx - x).abs() <= 7.0 && (hy - y).abs() <= 7.0)
-        })
-        .collect();
-    let crb = if crb {
-        positions
-            .iter()
-            .map(|&(x, y)| cramer_rao_bound(&r, &det, x, y, FLUX_E))
-            .collect()
-    } else {
-        vec![]
-    };
-    Frame {
-        pixels,
-        truth: positions.to_vec(),
-        crb,
-        hot_near,
-        hot,
-    }
-}
-
-fn single_position(seed: u64) -> (f64, f64) {
-    let mut s = seed;
-    (20.0 + 472.0 * lcg(&mut s), 20.0 + 472.0 * lcg(&mut s))
-}
-
-fn grid_positions(seed: u64) -> Vec<(f64, f64)> {
-    let mut s = seed;
-    let (ox, oy) = (60.0 + 40.0 * lcg(&mut s), 60.0 + 40.0 * lcg(&mut s));
-    let mut v = Vec::new();
-    for j in 0..10 {
-        for i in 0..10 {
-            v.push((
-                ox + 40.0 * f64::from(i) + lcg(&mut s),
-                oy + 40.0 * f64::from(j) + lcg(&mut s),
-            ));
-        }
-    }
-    v
+    sunline_sim::bench::frame(&det, seed, positions, force_hot_near, crb)
 }
 
 struct Buffers(FrameMeasurer);

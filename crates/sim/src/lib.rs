@@ -97,6 +97,8 @@ pub use detector::{Detector, DetectorConfig, Effects, FixedPatterns};
 pub use facility::{Facility, StageConfig, StageState, derive_seed};
 pub use optics::{Optics, PixelGrid, Pointing, Quadrature, Renderer, Sun};
 pub use preset::{PRESETS, PresetError, SensorFile};
+pub mod bench;
+
 pub use twin::{
     HoleLayout, SensorGeometry, SimCamera, SimError, SimStage, Twin, TwinConfig, TwinEffects,
     auto_exposure,
