@@ -29,3 +29,15 @@ pub extern "C" fn sunline_canary_hal(w: u32) -> usize {
     let kind = sunline_hal::ErrorKind::Timeout;
     win.len() + usize::from(kind == sunline_hal::ErrorKind::Other)
 }
+
+/// A calibration compiled in as constants (`sunline codegen`), evaluated without std or alloc.
+mod generated {
+    include!("../../../testdata/cal-nn3.rs");
+}
+
+/// Measures a spot with the generated calibration, so that the flight path is linked.
+#[unsafe(no_mangle)]
+pub extern "C" fn sunline_canary_calibration(x_px: f64, y_px: f64) -> f64 {
+    let m = generated::CALIBRATION.measure(x_px, y_px);
+    m.angles.alpha + m.angles.beta + f64::from(m.flags.bits())
+}

@@ -5,7 +5,11 @@
 //!     peers frames DIR SINGLE GRID           frames.u16 + truth.json
 //!     peers centroid DIR REPEATS             sunline.json: spots and seconds per frame
 //!     peers fit STORE OUT.json REPEATS       the TrS/TTS/TS data, sunline's LSQ and nn1
-#![allow(missing_docs, clippy::cast_precision_loss, clippy::cast_possible_truncation)]
+#![allow(
+    missing_docs,
+    clippy::cast_precision_loss,
+    clippy::cast_possible_truncation
+)]
 
 use std::hint::black_box;
 use std::io::Write;

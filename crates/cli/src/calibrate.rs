@@ -42,6 +42,49 @@ pub struct CalibrateArgs {
     /// The set the networks stop early on.
     #[arg(long, default_value = "TTS")]
     validation: String,
+    /// Also write the calibration as Rust source for the flight core (no parser, bit-exact).
+    #[arg(long, value_name = "FILE.rs")]
+    rust: Option<PathBuf>,
+}
+
+/// Arguments of `sunline codegen`.
+#[derive(clap::Args)]
+pub struct CodegenArgs {
+    /// The calibration file (JSON).
+    #[arg(long)]
+    cal: PathBuf,
+    /// The Rust source to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Writes `cal_path`'s calibration as Rust source to `out`.
+fn write_rust(cal_path: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
+    // From the file as written, so that the constants are what `evaluate` reads back.
+    let file = CalFile::read(cal_path)?;
+    let origin = cal_path.display().to_string();
+    let nets = file.networks(&origin)?;
+    let cal = file.calibration(nets.as_ref());
+    let name = cal_path
+        .file_name()
+        .map_or_else(|| origin.clone(), |n| n.to_string_lossy().into_owned());
+    // The name only: a path would make the source depend on where it was generated.
+    let header = format!(
+        "{name} (method {}, campaign {}, seed {})",
+        file.kind.name(),
+        file.campaign.name,
+        file.campaign.seed
+    );
+    std::fs::write(out, sunline_fit::codegen::rust_source(&cal, &header))
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    Ok(())
+}
+
+/// Runs `sunline codegen`.
+pub fn run_codegen(args: &CodegenArgs) -> anyhow::Result<ExitCode> {
+    write_rust(&args.cal, &args.out)?;
+    println!("{} → {}", args.cal.display(), args.out.display());
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Arguments of `sunline evaluate`.
@@ -110,6 +153,10 @@ pub fn run_calibrate(args: &CalibrateArgs) -> anyhow::Result<ExitCode> {
         );
     }
     println!("{line}; fitted in {dt:.2} s → {}", args.out.display());
+    if let Some(r) = &args.rust {
+        write_rust(&args.out, r)?;
+        println!("Rust source for the flight core → {}", r.display());
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -39,6 +39,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Judge a calibration file on a campaign store: the paper's statistics per set and axis.
     Evaluate(calibrate::EvaluateArgs),
+    /// Write a calibration file as Rust source that the no_std core evaluates bit for bit.
+    Codegen(calibrate::CodegenArgs),
     /// Simulate frames of a sensor on the test facility (the digital twin) as FITS files.
     Simulate(simulate::Args),
     /// Emulate PI rotation-stage controllers (GCS 2.0 or Mercury native) on TCP or a pty.
@@ -57,6 +59,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => calibrate::run_calibrate(&args),
         Command::Evaluate(args) => calibrate::run_evaluate(&args),
         Command::StageEmulator(args) => emulator::run(&args),
+        Command::Codegen(args) => calibrate::run_codegen(&args),
     };
     match result {
         Ok(code) => code,

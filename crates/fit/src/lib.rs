@@ -25,6 +25,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod calfile;
+pub mod codegen;
 pub mod extended;
 pub mod geometric;
 pub mod lm;

@@ -153,3 +153,27 @@ fn bad_method_and_bad_file_are_named() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("broken.json: EOF while parsing"), "{err}");
 }
+
+/// `sunline codegen` makes exactly the checked-in flight source from the checked-in file (the
+/// fit crate's tests check that it evaluates bit for bit as the file; CI links it no_std).
+#[test]
+fn codegen_reproduces_the_checked_in_flight_source() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dir = crate::util::tmpdir("codegen");
+    let out = dir.join("cal.rs");
+    let o = crate::util::sunline()
+        .arg("codegen")
+        .arg("--cal")
+        .arg(root.join("testdata/cal-nn3.json"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let made = std::fs::read_to_string(&out).unwrap();
+    let shipped = std::fs::read_to_string(root.join("testdata/cal-nn3.rs")).unwrap();
+    assert_eq!(
+        made, shipped,
+        "testdata/cal-nn3.rs is stale: regenerate it with sunline codegen"
+    );
+}
