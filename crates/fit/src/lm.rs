@@ -237,7 +237,9 @@ fn norm(g: &[f64]) -> f64 {
 ///
 /// The lower triangle is computed in 4 × 4 tiles (each a pass over the rows, its sixteen sums
 /// in registers): every entry is still summed over the rows in order, so the result is the
-/// same to the bit as the plain triple loop, only faster.
+/// same to the bit as the plain triple loop, only faster. On x86-64 CPUs with AVX2 the same
+/// code runs compiled for AVX2 (four lanes instead of two, no fused multiply-add), which gives
+/// the same bits again: a calibration does not depend on the machine it was trained on.
 pub fn normal_equations(
     jac: &[f64],
     r: &[f64],
@@ -246,7 +248,65 @@ pub fn normal_equations(
     jtj: &mut [f64],
     g: &mut [f64],
 ) {
-    const T: usize = 4;
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, checked just above.
+        #[allow(unsafe_code)]
+        unsafe {
+            normal_equations_avx512(jac, r, m, n, jtj, g);
+        }
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above, which is all that
+        // `normal_equations_avx2` requires of it.
+        #[allow(unsafe_code)]
+        unsafe {
+            normal_equations_avx2(jac, r, m, n, jtj, g);
+        }
+        return;
+    }
+    normal_equations_body::<4>(jac, r, m, n, jtj, g);
+}
+
+/// [`normal_equations`] compiled for AVX2 (no FMA: the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn normal_equations_avx2(
+    jac: &[f64],
+    r: &[f64],
+    m: usize,
+    n: usize,
+    jtj: &mut [f64],
+    g: &mut [f64],
+) {
+    normal_equations_body::<4>(jac, r, m, n, jtj, g);
+}
+
+/// [`normal_equations`] compiled for AVX-512F (no FMA either).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn normal_equations_avx512(
+    jac: &[f64],
+    r: &[f64],
+    m: usize,
+    n: usize,
+    jtj: &mut [f64],
+    g: &mut [f64],
+) {
+    normal_equations_body::<8>(jac, r, m, n, jtj, g);
+}
+
+#[inline(always)]
+fn normal_equations_body<const T: usize>(
+    jac: &[f64],
+    r: &[f64],
+    m: usize,
+    n: usize,
+    jtj: &mut [f64],
+    g: &mut [f64],
+) {
     g.fill(0.0);
     for k in 0..m {
         let row = &jac[k * n..(k + 1) * n];
@@ -275,9 +335,20 @@ pub fn normal_equations(
             }
         }
     }
-    // The rows past the last whole tile.
+    // The rows past the last whole tile: T entries at a time, then one by one.
     for i in full..n {
-        for j in 0..=i {
+        for jb in (0..full).step_by(T) {
+            let mut acc = [0.0f64; T];
+            for k in 0..m {
+                let row = &jac[k * n..(k + 1) * n];
+                let b: [f64; T] = row[jb..jb + T].try_into().expect("tile");
+                for y in 0..T {
+                    acc[y] += row[i] * b[y];
+                }
+            }
+            jtj[i * n + jb..i * n + jb + T].copy_from_slice(&acc);
+        }
+        for j in full..=i {
             let mut d = 0.0;
             for k in 0..m {
                 d += jac[k * n + i] * jac[k * n + j];
@@ -305,12 +376,33 @@ pub fn cholesky(a: &mut [f64], n: usize) -> bool {
         }
         let d = d.sqrt();
         a[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
+        // Four rows at a time: four independent sums, each in the same `k` order as one row
+        // alone (so the same bits), whose adds' latencies overlap.
+        let (head, tail) = a.split_at_mut((j + 1) * n);
+        let lj = &head[j * n..j * n + j];
+        let mut quads = tail.chunks_exact_mut(4 * n);
+        for q in quads.by_ref() {
+            let (r0, r) = q.split_at_mut(n);
+            let (r1, r) = r.split_at_mut(n);
+            let (r2, r3) = r.split_at_mut(n);
+            let mut s = [r0[j], r1[j], r2[j], r3[j]];
+            for (k, &l) in lj.iter().enumerate() {
+                s[0] -= r0[k] * l;
+                s[1] -= r1[k] * l;
+                s[2] -= r2[k] * l;
+                s[3] -= r3[k] * l;
             }
-            a[i * n + j] = s / d;
+            r0[j] = s[0] / d;
+            r1[j] = s[1] / d;
+            r2[j] = s[2] / d;
+            r3[j] = s[3] / d;
+        }
+        for r in quads.into_remainder().chunks_exact_mut(n) {
+            let mut s = r[j];
+            for (k, &l) in lj.iter().enumerate() {
+                s -= r[k] * l;
+            }
+            r[j] = s / d;
         }
     }
     true
@@ -380,22 +472,76 @@ mod tests {
 
     #[test]
     fn tiled_normal_equations_equal_the_plain_sums_bit_for_bit() {
-        let (m, n) = (37, 11);
-        let jac: Vec<f64> = (0..m * n)
-            .map(|i| (f64::from(u32::try_from(i).unwrap()) * 0.7).sin())
-            .collect();
-        let r: Vec<f64> = (0..m)
-            .map(|i| (f64::from(u32::try_from(i).unwrap())).cos())
-            .collect();
-        let (mut a, mut g) = (vec![0.0; n * n], vec![0.0; n]);
-        normal_equations(&jac, &r, m, n, &mut a, &mut g);
+        // Every path (the dispatched one: AVX-512, AVX2 or portable; both tile sizes) sums
+        // each entry over the rows in order: the same bits as the plain triple loop.
+        for (m, n) in [(37, 11), (360, 101), (20, 8), (9, 17)] {
+            let jac: Vec<f64> = (0..m * n)
+                .map(|i| (f64::from(u32::try_from(i).unwrap()) * 0.7).sin())
+                .collect();
+            let r: Vec<f64> = (0..m)
+                .map(|i| (f64::from(u32::try_from(i).unwrap())).cos())
+                .collect();
+            let mut got = Vec::new();
+            let (mut a, mut g) = (vec![0.0; n * n], vec![0.0; n]);
+            normal_equations(&jac, &r, m, n, &mut a, &mut g);
+            got.push(a.clone());
+            normal_equations_body::<4>(&jac, &r, m, n, &mut a, &mut g);
+            got.push(a.clone());
+            normal_equations_body::<8>(&jac, &r, m, n, &mut a, &mut g);
+            got.push(a.clone());
+            for a in &got {
+                for i in 0..n {
+                    for j in 0..n {
+                        let mut d = 0.0;
+                        for k in 0..m {
+                            d += jac[k * n + i] * jac[k * n + j];
+                        }
+                        assert_eq!(a[i * n + j].to_bits(), d.to_bits(), "{m}×{n}: ({i}, {j})");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn four_row_cholesky_equals_the_plain_one_bit_for_bit() {
+        let n = 23;
+        let mut a = vec![0.0; n * n];
         for i in 0..n {
             for j in 0..n {
-                let mut d = 0.0;
-                for k in 0..m {
-                    d += jac[k * n + i] * jac[k * n + j];
+                let x = f64::from(u32::try_from(i * n + j).unwrap());
+                a[i * n + j] = (x * 0.37).sin() * 0.1 + if i == j { 4.0 } else { 0.0 };
+            }
+        }
+        for i in 0..n {
+            for j in 0..i {
+                a[j * n + i] = a[i * n + j];
+            }
+        }
+        let mut plain = a.clone();
+        for j in 0..n {
+            let mut d = plain[j * n + j];
+            for k in 0..j {
+                d -= plain[j * n + k] * plain[j * n + k];
+            }
+            let d = d.sqrt();
+            plain[j * n + j] = d;
+            for i in j + 1..n {
+                let mut s = plain[i * n + j];
+                for k in 0..j {
+                    s -= plain[i * n + k] * plain[j * n + k];
                 }
-                assert_eq!(a[i * n + j].to_bits(), d.to_bits(), "({i}, {j})");
+                plain[i * n + j] = s / d;
+            }
+        }
+        assert!(cholesky(&mut a, n));
+        for i in 0..n {
+            for j in 0..=i {
+                assert_eq!(
+                    a[i * n + j].to_bits(),
+                    plain[i * n + j].to_bits(),
+                    "({i}, {j})"
+                );
             }
         }
     }

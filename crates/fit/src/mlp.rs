@@ -73,7 +73,104 @@ impl Net {
     }
 }
 
+/// `e^x` for |x| ≤ 40, to about 1 ulp, from IEEE arithmetic alone (so the same bits on every
+/// machine): x = k·ln 2 + r with |r| ≤ ln 2 / 2, e^r by its Taylor series to r¹³ (truncation
+/// below 1e-17), times 2^k.
+#[inline]
+fn exp_small(x: f64) -> f64 {
+    const LN2_HI: f64 = 6.931_471_803_691_238_164_9e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    const INV_LN2: f64 = 1.442_695_040_888_963_387;
+    // Round to the nearest integer by the 1.5·2⁵² shifter: the integer lands in the low
+    // mantissa bits, where 2^k is built from (branch-free, so the loop over neurons vectorises).
+    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    let t = x * INV_LN2 + SHIFTER;
+    let k = t - SHIFTER;
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    let mut p = 1.0 / 6_227_020_800.0; // 1/13!
+    for c in [
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + c;
+    }
+    // The low 12 bits of t's pattern are (k + 2⁵¹ + 1023) mod 4096 = k + 1023.
+    let scale = f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
+    p * scale
+}
+
+/// `tanh` for training: `1 − 2/(e^{2z} + 1)`, absolute error ≈ 2e-16 (what a hidden
+/// activation needs; the relative error near 0 does not matter there), 3–4 times faster than
+/// `libm`'s. Calibration files are evaluated with the core's `tanh`; the two differ by ~1e-16.
+#[inline]
+pub(crate) fn tanh_train(z: f64) -> f64 {
+    // |z| ≥ 19.1 rounds to ±1 either way.
+    let e = exp_small((2.0 * z).clamp(-40.0, 40.0));
+    1.0 - 2.0 / (e + 1.0)
+}
+
+/// The scaled output for scaled inputs `u` with the training `tanh`, the hidden activations
+/// left in `act` (`h` of them): the pre-activations first, then `tanh` over all of them (a
+/// loop the compiler can vectorise), then the output sum in `j` order.
+#[inline(always)]
+fn forward_train(p: &[f64], h: usize, u: [f64; 2], act: &mut [f64]) -> f64 {
+    let (w1, b1, w2, b2) = (&p[..2 * h], &p[2 * h..3 * h], &p[3 * h..4 * h], p[4 * h]);
+    let act = &mut act[..h];
+    for (j, a) in act.iter_mut().enumerate() {
+        *a = w1[2 * j] * u[0] + w1[2 * j + 1] * u[1] + b1[j];
+    }
+    for a in act.iter_mut() {
+        *a = tanh_train(*a);
+    }
+    let mut acc = b2;
+    for (w, a) in w2.iter().zip(act.iter()) {
+        acc += w * a;
+    }
+    acc
+}
+
+/// `forward_train` over every sample: outputs to `out`, activations to `act` (`h` per
+/// sample). On x86-64 with AVX2 the same code runs compiled for AVX2 (no FMA): the same bits.
+fn forward_batch(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above, which is all `forward_batch_avx2`
+        // requires of it.
+        #[allow(unsafe_code)]
+        unsafe {
+            forward_batch_avx2(p, h, u, act, out);
+        }
+        return;
+    }
+    forward_batch_body(p, h, u, act, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn forward_batch_avx2(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut [f64]) {
+    forward_batch_body(p, h, u, act, out);
+}
+
+#[inline(always)]
+fn forward_batch_body(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut [f64]) {
+    for (k, (x, o)) in u.iter().zip(out.iter_mut()).enumerate() {
+        *o = forward_train(p, h, *x, &mut act[k * h..(k + 1) * h]);
+    }
+}
+
 /// The scaled output for scaled inputs `u`; with `hidden_out`, the hidden activations too.
+/// This is the core's evaluation order and `tanh` (`sunline_core::Mlp::eval`).
 fn forward(p: &[f64], h: usize, u: [f64; 2], mut hidden_out: Option<&mut [f64]>) -> f64 {
     let (w1, b1, w2, b2) = (&p[..2 * h], &p[2 * h..3 * h], &p[3 * h..4 * h], p[4 * h]);
     let mut acc = b2;
@@ -120,8 +217,9 @@ impl Problem for NetProblem<'_> {
         let h = self.hidden;
         let mut c = self.cache.borrow_mut();
         let (cp, act) = &mut *c;
-        for (k, (u, t)) in self.u.iter().zip(self.t).enumerate() {
-            out[k] = forward(p, h, *u, Some(&mut act[k * h..(k + 1) * h])) - t;
+        forward_batch(p, h, self.u, act, out);
+        for (o, t) in out.iter_mut().zip(self.t) {
+            *o -= t;
         }
         cp.clear();
         cp.extend_from_slice(p);
@@ -279,11 +377,13 @@ pub fn train(
         let seed = crate::derive_seed(cfg.seed, u64::from(i));
         let mut net = initial(cfg.hidden, inputs, output, seed);
         let h = cfg.hidden;
+        let (mut scratch, mut yv) = (vec![0.0; h * uv.len()], vec![0.0; uv.len()]);
         let mut val = |p: &[f64]| -> f64 {
-            uv.iter()
+            forward_batch(p, h, &uv, &mut scratch, &mut yv);
+            yv.iter()
                 .zip(&tv)
-                .map(|(x, t)| {
-                    let e = forward(p, h, *x, None) - t;
+                .map(|(y, t)| {
+                    let e = y - t;
                     e * e
                 })
                 .sum::<f64>()
@@ -328,6 +428,19 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_training_tanh_is_within_three_ulps_of_one_of_libm() {
+        let mut worst = 0.0f64;
+        for i in -400_000..=400_000 {
+            let z = f64::from(i) * 5e-5;
+            worst = worst.max((tanh_train(z) - libm::tanh(z)).abs());
+        }
+        for z in [-1e3, -25.0, -19.5, 19.5, 25.0, 1e3, 1e-300, -1e-300] {
+            worst = worst.max((tanh_train(z) - libm::tanh(z)).abs());
+        }
+        assert!(worst <= 3.0 * f64::EPSILON, "{worst:e}");
+    }
 
     #[test]
     fn the_analytic_jacobian_matches_central_differences() {
