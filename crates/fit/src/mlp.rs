@@ -78,9 +78,10 @@ impl Net {
 /// below 1e-17), times 2^k.
 #[inline]
 fn exp_small(x: f64) -> f64 {
-    const LN2_HI: f64 = 6.931_471_803_691_238_164_9e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
-    const INV_LN2: f64 = 1.442_695_040_888_963_387;
+    // fdlibm's split of ln 2 (the high part has 32 trailing zero bits, so k·LN2_HI is exact).
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    const INV_LN2: f64 = f64::from_bits(0x3ff7_1547_652b_82fe);
     // Round to the nearest integer by the 1.5·2⁵² shifter: the integer lands in the low
     // mantissa bits, where 2^k is built from (branch-free, so the loop over neurons vectorises).
     const SHIFTER: f64 = 6_755_399_441_055_744.0;
