@@ -527,16 +527,22 @@ def report(args, cen, lsq, nn, fitdata):
         "",
         "## Neural calibration: the pair of 2-25-1 case-1 networks (centroid → α, β), TrS, stopped on TTS",
         "",
-        "| trainer | wall time (both networks) | epochs / iterations (α, β) | TS μ α (°) | TS μ β (°) |",
-        "|---|---|---|---|---|",
+        "| trainer | wall time (both networks) | epochs / iterations (α, β) | per epoch | TS μ α (°) | TS μ β (°) |",
+        "|---|---|---|---|---|---|",
     ]
     sn = fitdata["sunline"]["nn1"]
-    md.append(f"| sunline (LM, trainlm's schedule, analytic Jacobian) | {fmt_ms(stats(sn['times_s']))} | "
-              f"{sn['epochs'][0]}, {sn['epochs'][1]} | {sn['ts_mu_deg'][0]:.4f} | {sn['ts_mu_deg'][1]:.4f} |")
+    st = stats(sn["times_s"])
+    md.append(f"| sunline (LM, trainlm's schedule, analytic Jacobian) | {fmt_ms(st)} | "
+              f"{sn['epochs'][0]}, {sn['epochs'][1]} | {st[0] / sum(sn['epochs']):.2f} ms | "
+              f"{sn['ts_mu_deg'][0]:.4f} | {sn['ts_mu_deg'][1]:.4f} |")
     for name, r in nn.items():
         md.append(f"| {name} | {r['time_s'] * 1e3:.0f} ms | {r['iters'][0]}, {r['iters'][1]} | "
+                  f"{r['time_s'] * 1e3 / max(1, sum(r['iters'])):.2f} ms | "
                   f"{r['mu'][0]:.4f} | {r['mu'][1]:.4f} |")
-    md += ["", "One restart each, the same seed where the tool takes one; the inputs and outputs "
+    md += ["", "The epochs differ because each tool draws its own initial weights (the same "
+           "seed is not the same numbers across tools), so the per-epoch time is the like-for-like "
+           "figure for the two Levenberg–Marquardt trainers; an L-BFGS iteration is a different, "
+           "cheaper step. One restart each, the same seed where the tool takes one; the inputs and outputs "
            "scaled to [−1, 1] on TrS (mapminmax). scikit-learn's lbfgs has no validation-based "
            "early stopping, so it runs to its own tolerance on TrS alone."
            + ("" if args.full else " torch is left out of this run (`--full` adds it)."), ""]

@@ -33,6 +33,17 @@ fn start(log: &Path, args: &[&str]) -> (Child, String) {
     (child, addr)
 }
 
+/// `sunline campaign run DIR/plan.toml --db DB`.
+fn run_plan(dir: &Path, db: &Path) -> std::process::Output {
+    sunline()
+        .args(["campaign", "run"])
+        .arg(dir.join("plan.toml"))
+        .arg("--db")
+        .arg(db)
+        .output()
+        .unwrap()
+}
+
 /// The emulator's own answers to `POS? <axis>`, in order, from its wire log.
 fn pos_answers(log: &str, axis: &str) -> Vec<f64> {
     let mut out = Vec::new();
@@ -89,13 +100,7 @@ fn a_campaign_runs_on_emulated_gcs_controllers_over_tcp() {
     .unwrap();
     std::fs::write(dir.join("plan.toml"), PLAN).unwrap();
     let db = dir.join("lab.sqlite");
-    let out = sunline()
-        .args(["campaign", "run"])
-        .arg(dir.join("plan.toml"))
-        .arg("--db")
-        .arg(&db)
-        .output()
-        .unwrap();
+    let out = run_plan(&dir, &db);
     let _ = emu.kill();
     let _ = emu.wait();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -186,13 +191,7 @@ fn a_campaign_runs_on_emulated_mercury_boards_over_a_pty() {
     .unwrap();
     std::fs::write(dir.join("plan.toml"), PLAN).unwrap();
     let db = dir.join("lab.sqlite");
-    let out = sunline()
-        .args(["campaign", "run"])
-        .arg(dir.join("plan.toml"))
-        .arg("--db")
-        .arg(&db)
-        .output()
-        .unwrap();
+    let out = run_plan(&dir, &db);
     let _ = emu.kill();
     let _ = emu.wait();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -249,13 +248,7 @@ fn a_facility_file_with_a_mistake_names_the_file_and_the_key() {
         ),
     ] {
         std::fs::write(dir.join("lab.toml"), text).unwrap();
-        let out = sunline()
-            .args(["campaign", "run"])
-            .arg(dir.join("plan.toml"))
-            .arg("--db")
-            .arg(dir.join("x.sqlite"))
-            .output()
-            .unwrap();
+        let out = run_plan(&dir, &dir.join("x.sqlite"));
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success());
         assert!(
@@ -344,13 +337,7 @@ points = [[-6.0, 3.0], [-6.0, 4.0]]
     )
     .unwrap();
     let db = dir.join("replay.sqlite");
-    let out = sunline()
-        .args(["campaign", "run"])
-        .arg(dir.join("plan.toml"))
-        .arg("--db")
-        .arg(&db)
-        .output()
-        .unwrap();
+    let out = run_plan(&dir, &db);
     let err = String::from_utf8_lossy(&out.stderr);
     // One pointing is not in the recording: it fails, named; the others are measured.
     assert_eq!(out.status.code(), Some(1), "{err}");
