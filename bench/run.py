@@ -352,24 +352,27 @@ def lm_train(ux, t, uxv, tv, hidden, seed, epochs=1000):
     return best[1], it + 1, lambda pp, x: forward(pp, x)[0]
 
 
-def nn_bench(data, full, seed=2004):
+def nn_bench(data, full, repeats, seed=2004):
     ux, uxv, sx, targets = nn_sets(data)
     out = {}
 
     def run(name, trainer):
-        t0 = time.perf_counter()
-        preds, iters = {}, []
-        for ax in ("alpha", "beta"):
-            t, tv, st = targets[ax]
-            f, n = trainer(t, tv)
-            preds[ax] = (f, st)
-            iters.append(n)
-        dt = time.perf_counter() - t0
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            preds, iters = {}, []
+            for ax in ("alpha", "beta"):
+                t, tv, st = targets[ax]
+                f, n = trainer(t, tv)
+                preds[ax] = (f, st)
+                iters.append(n)
+            times.append(time.perf_counter() - t0)
+        dt = float(np.median(times))
 
         def predict(x, y):
             u = np.column_stack([to_unit(x, sx[0]), to_unit(y, sx[1])])
             return tuple(from_unit(preds[ax][0](u), preds[ax][1]) for ax in ("alpha", "beta"))
-        out[name] = {"time_s": dt, "iters": iters, "mu": ts_mu(data, predict)}
+        out[name] = {"time_s": dt, "times_s": times, "iters": iters, "mu": ts_mu(data, predict)}
         print(f"{name}: {dt * 1e3:.0f} ms, TS μ {out[name]['mu'][0]:.4f}°/{out[name]['mu'][1]:.4f}°",
               flush=True)
 
@@ -536,10 +539,11 @@ def report(args, cen, lsq, nn, fitdata):
               f"{sn['epochs'][0]}, {sn['epochs'][1]} | {st[0] / sum(sn['epochs']):.2f} ms | "
               f"{sn['ts_mu_deg'][0]:.4f} | {sn['ts_mu_deg'][1]:.4f} |")
     for name, r in nn.items():
-        md.append(f"| {name} | {r['time_s'] * 1e3:.0f} ms | {r['iters'][0]}, {r['iters'][1]} | "
+        md.append(f"| {name} | {fmt_ms(stats(r['times_s']))} | {r['iters'][0]}, {r['iters'][1]} | "
                   f"{r['time_s'] * 1e3 / max(1, sum(r['iters'])):.2f} ms | "
                   f"{r['mu'][0]:.4f} | {r['mu'][1]:.4f} |")
-    md += ["", "The epochs differ because each tool draws its own initial weights (the same "
+    md += ["", "Wall times: the median (interquartile range) of 5 runs for sunline and 3 for each "
+           "peer (1 in a quick run), every run from the same seed. The epochs differ because each tool draws its own initial weights (the same "
            "seed is not the same numbers across tools), so the per-epoch time is the like-for-like "
            "figure for the two Levenberg–Marquardt trainers; an L-BFGS iteration is a different, "
            "cheaper step. One restart each, the same seed where the tool takes one; the inputs and outputs "
@@ -598,7 +602,7 @@ def main():
     sh(peers_bin, "fit", db, work / "fit.json", 3 if args.quick else 20)
     fitdata = json.loads((work / "fit.json").read_text())
     lsq = lsq_bench(fitdata, 3 if args.quick else 20)
-    nn = nn_bench(fitdata, args.full)
+    nn = nn_bench(fitdata, args.full, 1 if args.quick else 3)
     Path(args.out).write_text(report(args, cen, lsq, nn, fitdata))
     print(f"wrote {args.out}")
 

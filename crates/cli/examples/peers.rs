@@ -88,43 +88,54 @@ fn centroid(dir: &Path, repeats: usize) {
         .iter()
         .map(|f| f["kind"].as_str().unwrap())
         .collect();
-    let mut out = serde_json::Map::new();
     let mut m = FrameMeasurer::new();
-    for (name, method) in [("fit", Method::Fit), ("com", Method::Com)] {
-        let c = Centroider::new(CentroidConfig {
+    let centroider = |method| {
+        Centroider::new(CentroidConfig {
             method,
             gain_e_per_dn: Some(5.0),
             saturation: Some(4095.0),
             ..CentroidConfig::default()
-        });
-        let mut times = vec![Vec::with_capacity(repeats); n];
-        let mut spots = Vec::with_capacity(n);
-        for (k, t) in times.iter_mut().enumerate() {
-            let finder = SpotFinder::new(FinderConfig {
-                saturation: Some(4095.0),
-                expected_spots: if kinds[k] == "grid" { 100 } else { 1 },
-                ..FinderConfig::default()
-            });
-            let img = ImageView::new(&px[k * w * h..(k + 1) * w * h], w, h).unwrap();
-            m.measure(&img, &finder, &c).unwrap(); // warm
-            for _ in 0..repeats {
-                let t0 = Instant::now();
-                black_box(m.measure(black_box(&img), &finder, &c).unwrap());
-                t.push(t0.elapsed().as_secs_f64());
-            }
-            spots.push(m.spots().iter().map(|s| [s.x, s.y]).collect::<Vec<_>>());
-        }
-        out.insert(name.into(), json!({"times_s": times, "spots": spots}));
-    }
-    // The memory floor: one streaming pass over each frame.
-    let mut floor = Vec::new();
+        })
+    };
+    let methods = [
+        ("fit", centroider(Method::Fit)),
+        ("com", centroider(Method::Com)),
+    ];
+    let mut times = vec![vec![Vec::with_capacity(repeats); n]; methods.len()];
+    let mut spots = vec![Vec::with_capacity(n); methods.len()];
+    let mut floor = Vec::with_capacity(n * repeats);
+    // Frame by frame, the memory floor and each method in turn: a machine that changes speed
+    // during the run changes all of them alike, so their ratios hold.
     for k in 0..n {
         let f = &px[k * w * h..(k + 1) * w * h];
+        let finder = SpotFinder::new(FinderConfig {
+            saturation: Some(4095.0),
+            expected_spots: if kinds[k] == "grid" { 100 } else { 1 },
+            ..FinderConfig::default()
+        });
+        let img = ImageView::new(f, w, h).unwrap();
         for _ in 0..repeats {
             let t0 = Instant::now();
             black_box(black_box(f).iter().map(|&v| u32::from(v)).sum::<u32>());
             floor.push(t0.elapsed().as_secs_f64());
+            for (i, (_, c)) in methods.iter().enumerate() {
+                m.measure(&img, &finder, c).unwrap(); // warm
+                let t0 = Instant::now();
+                black_box(m.measure(black_box(&img), &finder, c).unwrap());
+                times[i][k].push(t0.elapsed().as_secs_f64());
+            }
         }
+        for (i, (_, c)) in methods.iter().enumerate() {
+            m.measure(&img, &finder, c).unwrap();
+            spots[i].push(m.spots().iter().map(|s| [s.x, s.y]).collect::<Vec<_>>());
+        }
+    }
+    let mut out = serde_json::Map::new();
+    for (i, (name, _)) in methods.iter().enumerate() {
+        out.insert(
+            (*name).into(),
+            json!({"times_s": times[i], "spots": spots[i]}),
+        );
     }
     out.insert("floor_s".into(), json!(floor));
     std::fs::write(
