@@ -55,6 +55,7 @@ fn main() {
     for (name, q) in [
         ("default", Quadrature::default()),
         ("fast", Quadrature::fast()),
+        ("pointwise", Quadrature::pointwise()),
         ("reference", Quadrature::reference()),
     ] {
         let mut cfg = file.config.clone();
@@ -72,7 +73,7 @@ fn main() {
             height: 32,
         };
         let mut buf = vec![0.0; win.len()];
-        let n = if name == "reference" { 5 } else { 200 };
+        let n = if name == "reference" { 5 } else { 400 };
         let (min, med) = median_us(|| twin.mean_signal(s, win, 0.2, &mut buf), n);
         println!(
             "   noise-free window, {name:9} quadrature: min {min:8.1} µs  median {med:8.1} µs"

@@ -8,8 +8,10 @@
 //! bias, rounds and clips to its range.
 //!
 //! Shot noise is drawn from the normal approximation `N(e, e)` when the mean is 30 e⁻ or
-//! more (skewness below 0.2σ, and the read noise on top) and exactly below, which keeps one
-//! noisy 32 × 32 window to a few µs.
+//! more (skewness below 0.2σ, and the read noise on top) and exactly below; where that holds
+//! and no draw can leave the linear range, shot and read noise are one normal of the summed
+//! variance, drawn by a ziggurat from the frame's own xoshiro256++ (`normal` module), which
+//! keeps one noisy 32 × 32 window to a few µs.
 //!
 //! Every effect but the ADC's rounding can be switched off ([`Effects`]), for the error
 //! budget.
@@ -17,6 +19,8 @@
 use rand::{Rng, RngExt, SeedableRng};
 use rand_distr::{Distribution, Poisson, StandardNormal};
 use rand_pcg::Pcg64;
+
+use crate::normal::Xoshiro;
 
 /// The detector's electrical and noise model.
 #[derive(Debug, Clone, PartialEq)]
@@ -327,48 +331,61 @@ impl Detector {
         } else {
             0.0
         };
+        // The charge below which no draw within 6σ leaves the linear range:
+        // e + 6√e ≤ L  ⇔  e ≤ (√(9 + L) − 3)².
+        let linear_e = if fx.nonlinearity {
+            ((9.0 + c.linear_limit_e).sqrt() - 3.0).powi(2)
+        } else {
+            f64::INFINITY
+        };
+        // The pixels' normals come from the frame's own fast generator, seeded from `rng`.
+        let mut fast = Xoshiro::new(rng.next_u64());
+        // Shot and read noise are one normal of the summed variance (the sum of two
+        // independent normals) where the shot noise is Gaussian and no draw can leave the
+        // linear range: a branch-free pass over the row does that for every pixel, and the
+        // pixels outside that range are done again exactly, in order, after it (the
+        // non-linear response acting on the noisy charge, the read noise added after it).
+        let gauss_from = if fx.shot_noise { 30.0 } else { f64::INFINITY };
+        let (mut z, mut mean) = (vec![0.0; w], vec![0.0; w]);
         for j in 0..h {
+            fast.fill_normal(&mut z);
             let row0 = (y0 as usize + j) * c.width as usize + x0 as usize;
             let resp = &self.patterns.response[row0..row0 + w];
             let dfac = &self.patterns.dark_factor[row0..row0 + w];
             let sig = &signal_e[j * w..(j + 1) * w];
             let o = &mut out[j * w..(j + 1) * w];
             for i in 0..w {
-                let mut e = sig[i];
-                if fx.prnu {
-                    e *= f64::from(resp[i]);
-                }
-                e += if fx.dsnu {
-                    dark * f64::from(dfac[i])
-                } else {
-                    dark
-                };
-                // Shot and read noise in one draw where the shot noise is Gaussian (the sum of
-                // two independent normals is the normal of the summed variance) and no draw
-                // can leave the linear range; otherwise the non-linear response acts on the
-                // noisy charge and the read noise is added after it, at the output.
-                let mut read_done = false;
-                let gaussian = fx.shot_noise && e >= 30.0;
-                if gaussian && (!fx.nonlinearity || e + 6.0 * e.sqrt() <= c.linear_limit_e) {
-                    // Linear whatever the draw: one normal for both noises.
-                    e = (e + (e + read_var_e).sqrt() * normal(rng)).min(c.full_well_e);
-                    read_done = true;
-                } else {
-                    if fx.shot_noise {
-                        e = shot(e, rng);
-                    }
-                    e = if fx.nonlinearity {
-                        c.response(e.max(0.0))
-                    } else {
-                        e.min(c.full_well_e)
-                    };
-                }
-                let mut dn = c.bias_dn + e * inv_gain + cols[i];
-                if !read_done && read_dn > 0.0 {
-                    dn += read_dn * normal(rng);
-                }
+                let r = if fx.prnu { f64::from(resp[i]) } else { 1.0 };
+                let d = if fx.dsnu { f64::from(dfac[i]) } else { 1.0 };
+                mean[i] = sig[i] * r + dark * d;
+            }
+            for i in 0..w {
+                let e = mean[i];
+                let q = (e + (e + read_var_e).sqrt() * z[i]).min(c.full_well_e);
+                let dn = c.bias_dn + q * inv_gain + cols[i];
                 // The ADC always rounds: frames are u16, as a camera's are. (Its cost in an
                 // error budget is measured with a finer gain, not by switching it off.)
+                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                let v = dn.round().clamp(0.0, full) as u16;
+                o[i] = v;
+            }
+            for i in 0..w {
+                let mut e = mean[i];
+                if e >= gauss_from && e <= linear_e {
+                    continue;
+                }
+                if fx.shot_noise {
+                    e = shot(e, rng);
+                }
+                e = if fx.nonlinearity {
+                    c.response(e.max(0.0))
+                } else {
+                    e.min(c.full_well_e)
+                };
+                let mut dn = c.bias_dn + e * inv_gain + cols[i];
+                if read_dn > 0.0 {
+                    dn += read_dn * normal(rng);
+                }
                 #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
                 let v = dn.round().clamp(0.0, full) as u16;
                 o[i] = v;

@@ -87,8 +87,10 @@
 // `!(x > 0.0)` is meant: it is true for NaN as well, which is what a guard wants.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+mod coverage;
 mod detector;
 mod facility;
+mod normal;
 mod optics;
 mod preset;
 mod twin;

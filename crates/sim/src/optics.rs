@@ -41,6 +41,8 @@
 //! smooth function of θ that a calibration absorbs: not modelled); the variation of the
 //! gnomonic Jacobian over the sun (3·10⁻⁵) and of `|d|` along a chord (2·10⁻⁵).
 
+use crate::coverage::Coverage;
+
 /// The sun as the facility's source shows it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sun {
@@ -109,28 +111,42 @@ impl PixelGrid {
 
 /// Quadrature settings of the renderer.
 ///
-/// The sun's disk is cut into `chords` chords, oriented per focal-plane point across the
-/// nearer aperture edge (along it, a chord would be all in or all out); a pixel on the spot's
-/// edge is split in four `depth` times where its parts still straddle the edge, and
-/// integrated by `pixel_points × pixel_points` Gauss–Legendre points at the last level.
+/// Two renderers, independent of each other:
+///
+/// - **coverage** (`sun_nodes = Some((rings, spokes))`, the default): the sun's disk is
+///   sampled at `rings × spokes` directions (Gauss–Legendre in the squared radius, equally
+///   spaced spokes, alternate rings turned by half a spoke), and for each the lens its rays
+///   clear is laid on the pixel grid with its exact area in every pixel (`coverage`
+///   module). The pixel integral is exact; only the sun's disk is sampled.
+/// - **pointwise** (`sun_nodes = None`): the irradiance at a focal-plane point is exact in one
+///   direction of the sun's disk (`chords` Gauss–Chebyshev chords, closed form along each)
+///   and the pixel is integrated by `pixel_points × pixel_points` Gauss–Legendre points, split
+///   in four `depth` times where it straddles the spot's edge.
+///
 /// Measured on the prototype's spot (0.1 mm hole, 0.1 mm foil, 3 mm, 25 µm pixels) against
-/// 96 chords, 6 points, depth 3 (`optics` tests and README), over six pointings from 0° to
-/// 21° off axis: the default (12 chords, 4 × 4 points, one split) is within 1.2·10⁻⁴ px of
-/// it at ~0.5 ms per spot; [`fast`](Self::fast) within 7·10⁻⁴ px at ~0.13 ms. The pixel
-/// integration, not the chords, limits both.
+/// the [`reference`](Self::reference) (pointwise: 96 chords, 6 points, depth 3) at four
+/// pointings from 0° to 21° off axis (`optics` tests): the default (coverage, 4 × 8 sun
+/// nodes) is within 1.2·10⁻⁴ px of it at ~30 µs per spot; [`pointwise`](Self::pointwise)
+/// (12 chords, 4 × 4 points, one split) within 1.2·10⁻⁴ px at ~0.45 ms.
+/// [`Pointing::irradiance`] (one point) always uses the chords.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Quadrature {
+    /// Sun-disk directions of the coverage renderer, `(rings, spokes)`; `None` renders
+    /// pointwise.
+    pub sun_nodes: Option<(usize, usize)>,
     /// Chords across the sun's disk (Gauss–Chebyshev).
     pub chords: usize,
-    /// Gauss–Legendre points per axis in a cell on the spot's edge.
+    /// Gauss–Legendre points per axis in a cell on the spot's edge (pointwise renderer).
     pub pixel_points: usize,
-    /// Times a pixel on the spot's edge is split in four where its parts still straddle it.
+    /// Times a pixel on the spot's edge is split in four where its parts still straddle it
+    /// (pointwise renderer).
     pub depth: u32,
 }
 
 impl Default for Quadrature {
     fn default() -> Self {
         Self {
+            sun_nodes: Some((4, 8)),
             chords: 12,
             pixel_points: 4,
             depth: 1,
@@ -139,22 +155,38 @@ impl Default for Quadrature {
 }
 
 impl Quadrature {
-    /// 12 chords, 4 × 4 points, no splitting: for campaigns where speed matters more.
+    /// Coverage with 3 × 6 sun directions: for campaigns where speed matters more.
     pub fn fast() -> Self {
         Self {
-            chords: 12,
-            pixel_points: 4,
-            depth: 0,
+            sun_nodes: Some((3, 6)),
+            ..Self::default()
         }
     }
-    /// 96 chords, 6 × 6 points, three splits: the reference the others are measured against.
+    /// The pointwise renderer: 12 chords, 4 × 4 points, one split.
+    pub fn pointwise() -> Self {
+        Self {
+            sun_nodes: None,
+            ..Self::default()
+        }
+    }
+    /// Pointwise, 96 chords, 6 × 6 points, three splits: the reference the others are
+    /// measured against.
     pub fn reference() -> Self {
         Self {
+            sun_nodes: None,
             chords: 96,
             pixel_points: 6,
             depth: 3,
         }
     }
+}
+
+/// One direction of the coverage renderer's sun: its `p(d)` and its weight (`L·cos θ'` times
+/// its share of the disk, normalised as [`Pointing`]'s irradiance is).
+#[derive(Debug, Clone, Copy)]
+struct SunNode {
+    p: [f64; 2],
+    w: f64,
 }
 
 /// One chord of the sun's disk mapped into the p-plane: `d(u) = a + u·b` (not normalised),
@@ -173,6 +205,7 @@ pub struct Pointing {
     /// Unit vector towards the sun's centre, optical frame.
     pub sun_hat: [f64; 3],
     chords: Vec<Chord>,
+    nodes: Vec<SunNode>,
     /// The sun's tangent basis and `tan ρ`.
     e1: [f64; 3],
     e2: [f64; 3],
@@ -225,9 +258,15 @@ impl Pointing {
             chords.push(c);
         }
         let reach = 1.02 * tr / (s[2] * s[2]) + 1e-12;
+        let nodes = quadrature
+            .sun_nodes
+            .map_or_else(Vec::new, |(rings, spokes)| {
+                sun_nodes(s, [e1, e2], tr, ld, (rings, spokes))
+            });
         Some(Self {
             sun_hat: s,
             chords,
+            nodes,
             e1,
             e2,
             tan_rho: tr,
@@ -399,6 +438,52 @@ fn chord_integral(c: &Chord, lo: f64, hi: f64, ld: f64) -> f64 {
     (1.0 - ld) * lin + ld * (az * (s(hi) - s(lo)) + bz * (t(hi) - t(lo)))
 }
 
+/// The coverage renderer's sun: `rings × spokes` directions of the disk of radius `tan ρ`
+/// around `s` in its gnomonic plane (spanned by `basis`), Gauss–Legendre in the squared
+/// radius (equal-area), spokes equally spaced, alternate rings turned by half a spoke. Each
+/// weight is its share of the disk times `L(μ)`, the solid angle's gnomonic Jacobian and
+/// `cos θ'`, normalised by the same sum at normal incidence.
+fn sun_nodes(
+    s: [f64; 3],
+    basis: [[f64; 3]; 2],
+    tan_rho: f64,
+    ld: f64,
+    (rings, spokes): (usize, usize),
+) -> Vec<SunNode> {
+    let (rings, spokes) = (rings.max(1), spokes.max(1));
+    let radial = gauss_legendre(rings);
+    let mut nodes = Vec::with_capacity(rings * spokes);
+    let mut norm = 0.0;
+    for (k, &(x, wr)) in radial.iter().enumerate() {
+        let rho = (x + 0.5).sqrt();
+        let mu = (1.0 - rho * rho).max(0.0).sqrt();
+        let g2 = 1.0 + tan_rho * tan_rho * rho * rho;
+        // Share of the disk × limb darkening × dΩ/dA of the gnomonic plane.
+        let w0 = wr / spokes as f64 * (1.0 - ld * (1.0 - mu)) / (g2 * g2.sqrt());
+        norm += spokes as f64 * w0 / g2.sqrt();
+        for m in 0..spokes {
+            let phi = core::f64::consts::TAU * (m as f64 + 0.5 * (k % 2) as f64) / spokes as f64;
+            let (sn, cs) = phi.sin_cos();
+            let d = add(
+                s,
+                add(
+                    scale(basis[0], tan_rho * rho * cs),
+                    scale(basis[1], tan_rho * rho * sn),
+                ),
+            );
+            let len = dot(d, d).sqrt();
+            nodes.push(SunNode {
+                p: [d[0] / d[2], d[1] / d[2]],
+                w: w0 * d[2] / len,
+            });
+        }
+    }
+    for n in &mut nodes {
+        n.w /= norm;
+    }
+    nodes
+}
+
 /// The same at normal incidence (cos θ' = 1) over the whole chord.
 fn chord_integral_flat(half: f64, ld: f64) -> f64 {
     // ∫_{−h}^{h} √(h² − u²) du = π h² / 2
@@ -509,9 +594,14 @@ impl Renderer {
             + f * pointing.reach
             + 0.5 * self.optics.thickness_m * tan_t
             + 2.0 * pitch;
+        let mut cov = Coverage::default();
         for (k, &hole) in self.optics.holes_m.iter().enumerate() {
             let c = self.spot_centre_px(pointing, k);
             let r_px = reach_m / pitch;
+            if self.quadrature.sun_nodes.is_some() {
+                self.render_coverage(pointing, hole, c, r_px, window, scale, &mut cov, out);
+                continue;
+            }
             // Pixels of the window that the spot can reach.
             let lo_x = (c[0] - r_px).floor().max(f64::from(x0));
             let hi_x = (c[0] + r_px).ceil().min(f64::from(x0) + w as f64 - 1.0);
@@ -534,6 +624,61 @@ impl Renderer {
                 }
             }
         }
+    }
+
+    /// The coverage renderer's spot of the hole at `hole` (m), centred near `c` (px) within
+    /// `r_px`: each sun direction's lens (exit and entrance circles projected along it) laid
+    /// on the pixels with its exact area.
+    #[allow(clippy::too_many_arguments)]
+    fn render_coverage(
+        &self,
+        pointing: &Pointing,
+        hole: [f64; 2],
+        c: [f64; 2],
+        r_px: f64,
+        window: [u32; 4],
+        scale: f64,
+        cov: &mut Coverage,
+        out: &mut [f64],
+    ) {
+        let [x0, y0, w, h] = window.map(i64::from);
+        // Cells in edge coordinates (X = x + ½): pixel i is [i, i + 1).
+        #[allow(clippy::cast_possible_truncation)]
+        let (lo_x, hi_x, lo_y, hi_y) = (
+            ((c[0] - r_px + 0.5).floor() as i64).max(x0),
+            ((c[0] + r_px + 0.5).ceil() as i64).min(x0 + w),
+            ((c[1] - r_px + 0.5).floor() as i64).max(y0),
+            ((c[1] + r_px + 0.5).ceil() as i64).min(y0 + h),
+        );
+        if lo_x >= hi_x || lo_y >= hi_y {
+            return;
+        }
+        #[allow(clippy::cast_sign_loss, clippy::cast_possible_truncation)]
+        cov.reset(lo_x, lo_y, (hi_x - lo_x) as usize, (hi_y - lo_y) as usize);
+        let t2 = 0.5 * self.optics.thickness_m;
+        let f = self.optics.focal_length_m;
+        let r = self.optics.hole_radius_m / self.grid.pitch_m;
+        let thin = self.optics.thickness_m == 0.0;
+        // `PixelGrid::to_pixels`, its rotation taken once.
+        let (sn, cs) = self.grid.rotation_rad.sin_cos();
+        let k = 1.0 / self.grid.pitch_m;
+        let (ox, oy) = (
+            0.5 * f64::from(self.grid.width),
+            0.5 * f64::from(self.grid.height),
+        );
+        let px = |z: f64, p: [f64; 2]| {
+            let m = [hole[0] - z * p[0], hole[1] - z * p[1]];
+            [
+                (cs * m[0] + sn * m[1]) * k + ox,
+                (-sn * m[0] + cs * m[1]) * k + oy,
+            ]
+        };
+        for n in &pointing.nodes {
+            let c1 = px(f - t2, n.p);
+            let c2 = if thin { c1 } else { px(f + t2, n.p) };
+            cov.add_lens(c1, c2, r, n.w);
+        }
+        cov.write([x0, y0, w, h], scale, out);
     }
 
     fn pixel_mean(&self, pointing: &Pointing, hole: [f64; 2], x: f64, y: f64) -> f64 {
@@ -721,23 +866,87 @@ mod tests {
         }
     }
 
-    /// The default quadrature against the reference, on the prototype's thick mask.
+    /// The default (coverage) and the pointwise quadratures against the reference, on the
+    /// prototype's thick mask at 24 pointings drawn over ±18° in α and β: the centre of light
+    /// within 1.7·10⁻⁴ px (2.3·10⁻⁴ pointwise) at worst, 6.5·10⁻⁵ (9·10⁻⁵) RMS; the flux
+    /// within 6·10⁻⁷ (2·10⁻⁴: the pointwise pixel integration misses the spot's edge).
     #[test]
-    fn default_quadrature_is_within_1e_4_px_of_the_reference() {
-        for &(a, b) in &[(0.3, 0.0), (0.3, 10.2), (-7.7, 3.1), (-15.2, 14.9)] {
-            let s = dir(a, b);
-            let (f0, c0, _) = moments(&prototype(0.1e-3, Quadrature::reference()), s);
-            let (f1, c1, _) = moments(&prototype(0.1e-3, Quadrature::default()), s);
-            assert!(
-                (f1 - f0).abs() < 1e-4 * f0,
-                "α {a} β {b}: flux {f1} vs {f0}"
-            );
-            for k in 0..2 {
-                assert!(
-                    (c1[k] - c0[k]).abs() < 1e-4,
-                    "α {a} β {b}: {c1:?} vs {c0:?}"
-                );
+    fn quadratures_against_the_reference() {
+        let mut pts = vec![];
+        let mut z = 12345u64;
+        let mut draw = || {
+            z = z
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (z >> 11) as f64 / (1u64 << 53) as f64 * 36.0 - 18.0
+        };
+        for _ in 0..24 {
+            pts.push((draw(), draw()));
+        }
+        let reference: Vec<_> = pts
+            .iter()
+            .map(|&(a, b)| moments(&prototype(0.1e-3, Quadrature::reference()), dir(a, b)))
+            .collect();
+        for (q, max_px, rms_px, flux) in [
+            (Quadrature::default(), 2e-4, 8e-5, 1e-6),
+            (Quadrature::pointwise(), 3e-4, 1.2e-4, 3e-4),
+        ] {
+            let r = prototype(0.1e-3, q);
+            let (mut worst, mut ss, mut worst_flux) = (0.0f64, 0.0, 0.0f64);
+            for (&(a, b), &(f0, c0, _)) in pts.iter().zip(&reference) {
+                let (f, c, _) = moments(&r, dir(a, b));
+                for k in 0..2 {
+                    worst = worst.max((c[k] - c0[k]).abs());
+                    ss += (c[k] - c0[k]).powi(2);
+                }
+                worst_flux = worst_flux.max((f / f0 - 1.0).abs());
             }
+            let rms = (ss / 48.0).sqrt();
+            assert!(
+                worst < max_px && rms < rms_px && worst_flux < flux,
+                "{q:?}: centre max {worst:e} px, RMS {rms:e} px, flux {worst_flux:e}"
+            );
+        }
+    }
+
+    /// A window that cuts the spot holds the same pixels as one that holds it whole, and a
+    /// rotated detector renders (coverage) as the pointwise renderer does.
+    #[test]
+    fn windows_and_rotation_keep_the_pixels() {
+        let r = prototype(0.1e-3, Quadrature::default());
+        let p = r.pointing(dir(-7.7, 3.1)).unwrap();
+        let c = r.spot_centre_px(&p, 0);
+        let (x0, y0) = ((c[0] - 16.0).floor() as u32, (c[1] - 16.0).floor() as u32);
+        let mut whole = vec![0.0; 32 * 32];
+        r.render(&p, [x0, y0, 32, 32], 1.0, &mut whole);
+        let (cx, cy) = (c[0].round() as u32, c[1].round() as u32);
+        for win in [
+            [cx - 1, cy - 1, 5, 5],
+            [x0, y0, cx - x0, cy - y0],
+            [cx, y0, 7, 18],
+            [cx - 2, cy + 1, 2, 1],
+        ] {
+            let mut part = vec![0.0; (win[2] * win[3]) as usize];
+            r.render(&p, win, 1.0, &mut part);
+            for j in 0..win[3] {
+                for i in 0..win[2] {
+                    let a = part[(j * win[2] + i) as usize];
+                    let b = whole[((win[1] + j - y0) * 32 + win[0] + i - x0) as usize];
+                    assert!((a - b).abs() < 1e-12, "{win:?} ({i}, {j}): {a} vs {b}");
+                }
+            }
+        }
+        let rotated = |q| {
+            let mut r = prototype(0.1e-3, q);
+            r.grid.rotation_rad = 0.3;
+            r
+        };
+        let s = dir(10.0, -6.0);
+        let (f0, c0, _) = moments(&rotated(Quadrature::pointwise()), s);
+        let (f1, c1, _) = moments(&rotated(Quadrature::default()), s);
+        assert!((f1 / f0 - 1.0).abs() < 3e-4, "flux {f1} vs {f0}");
+        for k in 0..2 {
+            assert!((c1[k] - c0[k]).abs() < 5e-4, "{c1:?} vs {c0:?}");
         }
     }
 

@@ -356,10 +356,11 @@ impl SensorFile {
         {
             "default" => Quadrature::default(),
             "fast" => Quadrature::fast(),
+            "pointwise" => Quadrature::pointwise(),
             "reference" => Quadrature::reference(),
             other => {
                 return Err(err(format!(
-                    "[render] quadrature: expected \"default\", \"fast\" or \"reference\", found \"{other}\""
+                    "[render] quadrature: expected \"default\", \"fast\", \"pointwise\" or \"reference\", found \"{other}\""
                 )));
             }
         };
