@@ -19,7 +19,7 @@
 //! | head misalignment α0, β0 | the optical head sees α + α0, β + β0 (model (2) exactly) | paper §4: 1.864°, 0.415° | 3.9 px, 0.9 px |
 //! | boresight rotation, hole position, hole diameter | detector rotated about ẑ; hole at (x_cf, y_cf); diameter error | paper §3 (EDM: ±0.01 mm) | 0 in the preset |
 //! | thick mask | two circles (exit and entrance faces) per sun direction | paper §3: 0.1 mm foil, "deformation beyond 20–22°" | flux −45 % and a lens-shaped spot at 23° |
-//! | sun disk | exact cone of directions, gnomonic chords, obliquity `cos θ'` | paper §2.1: 0.53° | blur 0.56 px; light centre off the central ray by ≤ 1.3·10⁻³ px (thin mask, to 60°) |
+//! | sun disk | exact cone of directions (32 of them, Gauss–Legendre rings × spokes in the gnomonic plane, each lens's exact pixel areas; or gnomonic chords, exact along each), obliquity `cos θ'` | paper §2.1: 0.53° | blur 0.56 px; light centre off the central ray by ≤ 1.3·10⁻³ px (thin mask, to 60°) |
 //! | limb darkening | linear law `1 − u(1 − μ)` | solar physics (u ≈ 0.6); the lab's source is uniform | off in the presets |
 //! | off-axis fall-off | `cos θ` of the hole's projected area, obliquity per ray | geometry | −9 % at 24° |
 //! | shot noise | Poisson (normal above 30 e⁻) | physics | 0.25 % of the spot-centre pixel |
@@ -71,10 +71,11 @@
 //!
 //! # Speed (`cargo bench -p sunline-sim --bench twin`, this project's 2-core machine)
 //!
-//! A noise-free 32 × 32 window of the thick-mask spot: 0.5 ms with the default quadrature
-//! (1.2·10⁻⁴ px from the reference), 0.13 ms with [`Quadrature::fast`]; one noisy realisation
-//! 21 µs; the paper's whole campaign (1154 pointings × 30 windows) 2.1 s on 2 threads, since
-//! a pointing is rendered three times (once, and once per jittering axis) and its 30
+//! A noise-free 32 × 32 window of the thick-mask spot: 26 µs with the default (coverage)
+//! quadrature, within 1.7·10⁻⁴ px of the reference over 24 pointings; 15 µs with
+//! [`Quadrature::fast`]; 0.4 ms with [`Quadrature::pointwise`]. One noisy realisation 12–16 µs.
+//! The paper's whole campaign (1154 pointings × 30 windows) 0.5 s on 2 threads, since a
+//! pointing is rendered three times (once, and once per jittering axis) and its 30
 //! acquisitions blend those to first order in the jitter.
 //!
 //! # The benchmark spot ([`SpotRenderer`]) and detector ([`DetectorModel`])

@@ -124,10 +124,12 @@ impl PixelGrid {
 ///   in four `depth` times where it straddles the spot's edge.
 ///
 /// Measured on the prototype's spot (0.1 mm hole, 0.1 mm foil, 3 mm, 25 µm pixels) against
-/// the [`reference`](Self::reference) (pointwise: 96 chords, 6 points, depth 3) at four
-/// pointings from 0° to 21° off axis (`optics` tests): the default (coverage, 4 × 8 sun
-/// nodes) is within 1.2·10⁻⁴ px of it at ~30 µs per spot; [`pointwise`](Self::pointwise)
-/// (12 chords, 4 × 4 points, one split) within 1.2·10⁻⁴ px at ~0.45 ms.
+/// the [`reference`](Self::reference) (pointwise: 96 chords, 6 points, depth 3) at 24
+/// pointings over ±18° (`optics` tests): the default (coverage, 4 rings × 8 spokes) has its
+/// centre of light within 1.7·10⁻⁴ px (RMS 6.5·10⁻⁵) and its flux within 6·10⁻⁷ at ~26 µs
+/// per 32 × 32 window; [`pointwise`](Self::pointwise) (12 chords, 4 × 4 points, one split)
+/// 2.3·10⁻⁴ px (RMS 9·10⁻⁵), flux 2·10⁻⁴, at ~0.4 ms; [`fast`](Self::fast) (3 × 6) up to
+/// 8·10⁻⁴ px at ~15 µs. The coverage error falls as the sun's nodes grow (8 × 16: 1.6·10⁻⁵ px).
 /// [`Pointing::irradiance`] (one point) always uses the chords.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Quadrature {
