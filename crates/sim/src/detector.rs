@@ -346,9 +346,11 @@ impl Detector {
         // pixels outside that range are done again exactly, in order, after it (the
         // non-linear response acting on the noisy charge, the read noise added after it).
         let gauss_from = if fx.shot_noise { 30.0 } else { f64::INFINITY };
-        let (mut z, mut mean) = (vec![0.0; w], vec![0.0; w]);
+        let mut z = vec![0.0; w * h];
+        fast.fill_normal(&mut z);
+        let mut mean = vec![0.0; w];
         for j in 0..h {
-            fast.fill_normal(&mut z);
+            let z = &z[j * w..(j + 1) * w];
             let row0 = (y0 as usize + j) * c.width as usize + x0 as usize;
             let resp = &self.patterns.response[row0..row0 + w];
             let dfac = &self.patterns.dark_factor[row0..row0 + w];

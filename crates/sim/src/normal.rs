@@ -54,45 +54,39 @@ impl Xoshiro {
         v
     }
 
-    /// Fills `out` with standard normal variates, 256 at a time in two passes: the
+    /// Fills `out` with standard normal variates, 64 at a time in two passes: the
     /// rectangles' fast path (98.8 % of draws) runs branch-free with the generator's state
-    /// in registers and keeps the bits of each draw that missed; the second pass finishes
-    /// those (wedge test, tail or a new draw) from their own bits, as the one-pass ziggurat
+    /// in registers and keeps the bits and place of each draw that missed; the second pass
+    /// finishes those (wedge test, tail or a new draw) from their own bits, as the ziggurat
     /// would, with further draws from where the stream has got to. Each 64-bit draw makes
     /// two variates from its halves (`split32`).
     pub(crate) fn fill_normal(&mut self, out: &mut [f64]) {
         let z = ziggurat();
-        let mut missed = [0u32; 256];
-        for chunk in out.chunks_mut(256) {
+        // The misses' bits and places in the chunk.
+        let mut missed = [(0u32, 0u8); 64];
+        for chunk in out.chunks_mut(64) {
             let mut g = self.clone();
             let mut n = 0;
-            let mut pairs = chunk.chunks_exact_mut(2);
-            for pair in &mut pairs {
-                let bits = g.next_u64();
-                #[allow(clippy::cast_possible_truncation)]
-                for (o, half) in pair.iter_mut().zip([bits as u32, (bits >> 32) as u32]) {
-                    let (u, i) = split32(half);
-                    let hit = u.abs() < z.ratio[i];
-                    missed[n] = half;
-                    n += usize::from(!hit);
-                    *o = if hit { u * z.x[i] } else { f64::NAN };
+            let mut bits = 0;
+            for (k, o) in chunk.iter_mut().enumerate() {
+                if k % 2 == 0 {
+                    bits = g.next_u64();
                 }
-            }
-            for o in pairs.into_remainder() {
                 #[allow(clippy::cast_possible_truncation)]
-                let half = g.next_u64() as u32;
+                let half = (bits >> (32 * (k % 2))) as u32;
                 let (u, i) = split32(half);
                 let hit = u.abs() < z.ratio[i];
-                missed[n] = half;
+                #[allow(clippy::cast_possible_truncation)]
+                {
+                    missed[n] = (half, k as u8);
+                }
                 n += usize::from(!hit);
-                *o = if hit { u * z.x[i] } else { f64::NAN };
+                *o = if hit { u * z.x[i] } else { 0.0 };
             }
             *self = g;
-            if n > 0 {
-                for (o, &bits) in chunk.iter_mut().filter(|o| o.is_nan()).zip(&missed[..n]) {
-                    let (u, i) = split32(bits);
-                    *o = self.slow_normal(z, u, i);
-                }
+            for &(half, k) in &missed[..n] {
+                let (u, i) = split32(half);
+                chunk[usize::from(k)] = self.slow_normal(z, u, i);
             }
         }
     }
@@ -109,11 +103,10 @@ impl Xoshiro {
             if i == 0 {
                 return self.tail(u < 0.0);
             }
-            // The wedge between the layer's rectangle and the curve.
+            // The wedge between the layer's rectangle and the curve: under the curve with
+            // probability (f(x) − f(x[i])) / (f(x[i + 1]) − f(x[i])), f(x) = e^(−x²/2).
             let x = u * z.x[i];
-            let f0 = (-0.5 * (z.x[i] * z.x[i] - x * x)).exp();
-            let f1 = (-0.5 * (z.x[i + 1] * z.x[i + 1] - x * x)).exp();
-            if f1 + self.open01() * (f0 - f1) < 1.0 {
+            if z.f[i] + self.open01() * (z.f[i + 1] - z.f[i]) < (-0.5 * x * x).exp() {
                 return x;
             }
             (u, i) = split(self.next_u64());
@@ -162,6 +155,8 @@ struct Ziggurat {
     x: [f64; LAYERS + 1],
     /// x[i + 1] / x[i]: the part of layer i under the curve for every abscissa.
     ratio: [f64; LAYERS],
+    /// f(x[i]) = e^(−x[i]²/2).
+    f: [f64; LAYERS + 1],
 }
 
 fn ziggurat() -> &'static Ziggurat {
@@ -180,7 +175,8 @@ fn ziggurat() -> &'static Ziggurat {
         for i in 0..LAYERS {
             ratio[i] = x[i + 1] / x[i];
         }
-        Ziggurat { x, ratio }
+        let f = x.map(|x| (-0.5 * x * x).exp());
+        Ziggurat { x, ratio, f }
     })
 }
 
