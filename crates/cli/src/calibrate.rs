@@ -206,13 +206,13 @@ pub fn run_evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
         args.db.display()
     );
     println!(
-        "{:<6} {:<5} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9}",
-        "set", "axis", "μ", "σ", "M", "σ_M", "RMS", "sys RMS", "sys max", "sys−noise"
+        "{:<6} {:<5} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>17}",
+        "set", "axis", "μ", "σ", "M", "σ_M", "RMS", "sys RMS", "sys max", "sys−noise ± 1σ"
     );
     for (name, s) in &sets {
         for (axis, a) in [("α", &s.alpha), ("β", &s.beta)] {
             println!(
-                "{name:<6} {axis:<5} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>9.5} {:>9.5} {:>9.5}",
+                "{name:<6} {axis:<5} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>9.5} {:>9.5} {:>9.5} ± {:.5}",
                 a.mu,
                 a.sigma,
                 a.m,
@@ -220,7 +220,8 @@ pub fn run_evaluate(args: &EvaluateArgs) -> anyhow::Result<ExitCode> {
                 a.rms,
                 a.systematic_rms,
                 a.systematic_max,
-                a.systematic_rms_denoised
+                a.systematic_rms_denoised,
+                a.systematic_rms_denoised_sigma
             );
         }
         println!(

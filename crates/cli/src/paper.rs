@@ -293,6 +293,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut timing = serde_json::Map::new();
     let mut noise_floor = Value::Null;
     let mut text_out = String::new();
+    let mut systematic = String::new();
     for (m, key, cal, dt) in &cals {
         let nets = cal.networks(m.name())?;
         let c = cal.calibration(nets.as_ref());
@@ -341,6 +342,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
                 }
             }
             let s = set_stats(&pts, ood);
+            if set == "TS" {
+                let _ = writeln!(
+                    systematic,
+                    "  {:<12} {:>8.5} {:>8.5} ± {:.5}   {:>8.5} {:>8.5} ± {:.5}",
+                    m.name(),
+                    s.alpha.systematic_rms,
+                    s.alpha.systematic_rms_denoised,
+                    s.alpha.systematic_rms_denoised_sigma,
+                    s.beta.systematic_rms,
+                    s.beta.systematic_rms_denoised,
+                    s.beta.systematic_rms_denoised_sigma,
+                );
+            }
             t.insert(set.into(), t_set(&s));
             a.insert(
                 set.into(),
@@ -413,6 +427,14 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         None,
         &SETS,
     );
+    text_out += "\nSystematic error on TS: RMS of the 30-averaged errors, and the same with the \
+                 averages' own noise taken out (± 1σ of that estimate)\n";
+    let _ = writeln!(
+        text_out,
+        "  {:<12} {:>8} {:>19}   {:>8} {:>19}",
+        "method", "α avg", "α denoised", "β avg", "β denoised"
+    );
+    text_out += &systematic;
     let m = &lsq.model;
     let sig = m.sigma.as_ref();
     let lsq_json = json!({

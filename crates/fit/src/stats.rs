@@ -33,6 +33,12 @@ pub struct AxisStats {
     /// `sqrt(max(0, mean_k ē_k² − mean_k s_k²/N_k))`, `s_k` the pointing's sample standard
     /// deviation (an unbiased estimate of the calibration's systematic error alone).
     pub systematic_rms_denoised: f64,
+    /// 1σ of [`systematic_rms_denoised`](Self::systematic_rms_denoised) as an estimate, from
+    /// the spread of the pointings' terms `ē_k² − s_k²/N_k`: half the width of the interval
+    /// their mean ± its standard error maps to, or, where that interval reaches zero, its
+    /// upper part (what the data could still hide). With 0.01° of noise per acquisition and
+    /// 30 acquisitions, ~2.5·10⁻⁴ ° on 168 pointings.
+    pub systematic_rms_denoised_sigma: f64,
 }
 
 /// Angle between true and measured sun vectors, degrees.
@@ -117,21 +123,40 @@ fn angular(mut v: Vec<f64>) -> AngularStats {
     }
 }
 
-fn denoised(errors: &[Vec<f64>], systematic: &[f64]) -> f64 {
-    let mut acc = 0.0;
-    for (e, m) in errors.iter().zip(systematic) {
-        #[allow(clippy::cast_precision_loss)]
-        let n = e.len() as f64;
-        let var = if e.len() > 1 {
-            sample_std(e).powi(2) / n
-        } else {
-            0.0
-        };
-        acc += m * m - var;
+/// [`AxisStats::systematic_rms_denoised`] and its 1σ.
+fn denoised(errors: &[Vec<f64>], systematic: &[f64]) -> (f64, f64) {
+    let terms: Vec<f64> = errors
+        .iter()
+        .zip(systematic)
+        .map(|(e, m)| {
+            #[allow(clippy::cast_precision_loss)]
+            let n = e.len() as f64;
+            let var = if e.len() > 1 {
+                sample_std(e).powi(2) / n
+            } else {
+                0.0
+            };
+            m * m - var
+        })
+        .collect();
+    if terms.is_empty() {
+        return (0.0, 0.0);
     }
+    let s = mean(&terms);
     #[allow(clippy::cast_precision_loss)]
-    let k = systematic.len().max(1) as f64;
-    (acc / k).max(0.0).sqrt()
+    let se = if terms.len() > 1 {
+        sample_std(&terms) / (terms.len() as f64).sqrt()
+    } else {
+        0.0
+    };
+    let root = |v: f64| v.max(0.0).sqrt();
+    let sigma = if s - se > 0.0 {
+        0.5 * (root(s + se) - root(s - se))
+    } else {
+        // Consistent with none: the one-sided width, what the data could still hide.
+        root(s.max(0.0) + se) - root(s)
+    };
+    (root(s), sigma)
 }
 
 fn axis(errors: &[Vec<f64>], systematic: &[f64]) -> AxisStats {
@@ -144,6 +169,7 @@ fn axis(errors: &[Vec<f64>], systematic: &[f64]) -> AxisStats {
         .map(|e| e.iter().fold(0.0f64, |m, x| m.max(x.abs())))
         .collect();
     let all: Vec<f64> = errors.iter().flatten().copied().collect();
+    let denoised = denoised(errors, systematic);
     AxisStats {
         mu: mean(&local_mean),
         sigma: sample_std(&local_mean),
@@ -152,7 +178,8 @@ fn axis(errors: &[Vec<f64>], systematic: &[f64]) -> AxisStats {
         rms: rms(&all),
         systematic_rms: rms(systematic),
         systematic_max: systematic.iter().fold(0.0f64, |m, x| m.max(x.abs())),
-        systematic_rms_denoised: denoised(errors, systematic),
+        systematic_rms_denoised: denoised.0,
+        systematic_rms_denoised_sigma: denoised.1,
     }
 }
 
@@ -227,5 +254,57 @@ mod tests {
         assert!((s.alpha.systematic_max - 2.0).abs() < 1e-12);
         assert!(s.beta.mu.abs() < 1e-15);
         assert_eq!((s.pointings, s.acquisitions), (2, 4));
+    }
+
+    /// The denoised systematic error and its 1σ: 168 pointings × 30 acquisitions with 0.01°
+    /// of noise each, with no systematic error and with 0.001° of it (a fixed offset per
+    /// pointing, random in sign). The estimate lands within 3σ of the truth, and its 1σ is
+    /// what the spread of such estimates is (over 40 repetitions, within 30 %).
+    #[test]
+    fn denoised_systematic_and_its_uncertainty() {
+        use rand::{RngExt, SeedableRng};
+        let normal = |rng: &mut rand_pcg::Pcg64| -> f64 {
+            // Box–Muller: enough for a test.
+            let (u1, u2): (f64, f64) = (rng.random(), rng.random());
+            (-2.0 * (1.0 - u1).ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
+        };
+        for (seed, truth) in [(1u64, 0.0), (2, 0.001)] {
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+            let mut estimates = vec![];
+            let mut sigmas = vec![];
+            for _ in 0..40 {
+                let t = SunAngles::from_degrees(0.0, 0.0);
+                let pts: Vec<Measured> = (0..168)
+                    .map(|_| {
+                        let offset = if rng.random::<bool>() { truth } else { -truth };
+                        Measured {
+                            truth: t,
+                            measured: (0..30)
+                                .map(|_| {
+                                    SunAngles::from_degrees(offset + 0.01 * normal(&mut rng), 0.0)
+                                })
+                                .collect(),
+                        }
+                    })
+                    .collect();
+                let a = set_stats(&pts, 0).alpha;
+                estimates.push(a.systematic_rms_denoised);
+                sigmas.push(a.systematic_rms_denoised_sigma);
+            }
+            let e0 = estimates[0];
+            assert!(
+                (e0 - truth).abs() < 3.0 * sigmas[0] && sigmas[0] > 0.0,
+                "truth {truth}: {e0} ± {}",
+                sigmas[0]
+            );
+            if truth > 0.0 {
+                let spread = sample_std(&estimates);
+                let said = mean(&sigmas);
+                assert!(
+                    (said / spread - 1.0).abs() < 0.3,
+                    "1σ said {said}, spread {spread}"
+                );
+            }
+        }
     }
 }
