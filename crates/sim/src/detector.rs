@@ -307,25 +307,6 @@ impl Detector {
         } else {
             0.0
         };
-        // This frame's column offsets (only the window's columns are drawn, in order, so a
-        // window and the full frame do not share draws: each acquisition has its own stream).
-        let temporal = fx.column_temporal && c.column_temporal_dn > 0.0;
-        // This frame's column offsets, DN (fixed and temporal): one draw per column.
-        let cols: Vec<f64> = (0..w)
-            .map(|i| {
-                let fixed = if fx.column_fpn {
-                    f64::from(self.patterns.columns[x0 as usize + i])
-                } else {
-                    0.0
-                };
-                fixed
-                    + if temporal {
-                        c.column_temporal_dn * normal(rng)
-                    } else {
-                        0.0
-                    }
-            })
-            .collect();
         let read_var_e = if fx.read_noise {
             c.read_noise_e * c.read_noise_e
         } else {
@@ -338,61 +319,96 @@ impl Detector {
         } else {
             f64::INFINITY
         };
-        // The pixels' normals come from the frame's own fast generator, seeded from `rng`.
-        let mut fast = Xoshiro::new(rng.next_u64());
         // Shot and read noise are one normal of the summed variance (the sum of two
         // independent normals) where the shot noise is Gaussian and no draw can leave the
         // linear range: a branch-free pass over the row does that for every pixel, and the
         // pixels outside that range are done again exactly, in order, after it (the
         // non-linear response acting on the noisy charge, the read noise added after it).
         let gauss_from = if fx.shot_noise { 30.0 } else { f64::INFINITY };
-        let mut z = vec![0.0; w * h];
-        fast.fill_normal(&mut z);
-        let mut mean = vec![0.0; w];
-        for j in 0..h {
-            let z = &z[j * w..(j + 1) * w];
-            let row0 = (y0 as usize + j) * c.width as usize + x0 as usize;
-            let resp = &self.patterns.response[row0..row0 + w];
-            let dfac = &self.patterns.dark_factor[row0..row0 + w];
-            let sig = &signal_e[j * w..(j + 1) * w];
-            let o = &mut out[j * w..(j + 1) * w];
-            for i in 0..w {
-                let r = if fx.prnu { f64::from(resp[i]) } else { 1.0 };
-                let d = if fx.dsnu { f64::from(dfac[i]) } else { 1.0 };
-                mean[i] = sig[i] * r + dark * d;
-            }
-            for i in 0..w {
-                let e = mean[i];
-                let q = (e + (e + read_var_e).sqrt() * z[i]).min(c.full_well_e);
-                let dn = c.bias_dn + q * inv_gain + cols[i];
-                // The ADC always rounds: frames are u16, as a camera's are. (Its cost in an
-                // error budget is measured with a finer gain, not by switching it off.)
-                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-                let v = dn.round().clamp(0.0, full) as u16;
-                o[i] = v;
-            }
-            for i in 0..w {
-                let mut e = mean[i];
-                if e >= gauss_from && e <= linear_e {
+        // The frame's normals come from its own fast generator, seeded from `rng`: one per
+        // column of the window (the frame-to-frame column offsets; only the window's columns
+        // are drawn, so a window and the full frame do not share draws), then one per pixel.
+        let mut fast = Xoshiro::new(rng.next_u64());
+        SCRATCH.with(|scratch| {
+            let scratch = &mut *scratch.borrow_mut();
+            let Scratch {
+                z,
+                bits,
+                mean,
+                cols,
+            } = scratch;
+            z.resize(w + w * h, 0.0);
+            fast.fill_normal(z, bits);
+            let (z_cols, z) = z.split_at(w);
+            cols.clear();
+            cols.extend((0..w).map(|i| {
+                let fixed = if fx.column_fpn {
+                    f64::from(self.patterns.columns[x0 as usize + i])
+                } else {
+                    0.0
+                };
+                fixed
+                    + if fx.column_temporal {
+                        c.column_temporal_dn * z_cols[i]
+                    } else {
+                        0.0
+                    }
+            }));
+            mean.resize(w, 0.0);
+            for j in 0..h {
+                let z = &z[j * w..(j + 1) * w];
+                let row0 = (y0 as usize + j) * c.width as usize + x0 as usize;
+                let resp = &self.patterns.response[row0..row0 + w];
+                let dfac = &self.patterns.dark_factor[row0..row0 + w];
+                let sig = &signal_e[j * w..(j + 1) * w];
+                let o = &mut out[j * w..(j + 1) * w];
+                gaussian_row(
+                    &RowParams {
+                        dark,
+                        read_var_e,
+                        full_well_e: c.full_well_e,
+                        bias_dn: c.bias_dn,
+                        inv_gain,
+                        full,
+                        prnu: fx.prnu,
+                        dsnu: fx.dsnu,
+                    },
+                    [sig, z, cols],
+                    [resp, dfac],
+                    mean,
+                    o,
+                );
+                // Most rows have no such pixel: look for one by a branch-free test first.
+                let mut any = false;
+                for &e in mean.iter() {
+                    any |= !(e >= gauss_from && e <= linear_e);
+                }
+                if !any {
                     continue;
                 }
-                if fx.shot_noise {
-                    e = shot(e, rng);
+                for i in 0..w {
+                    let mut e = mean[i];
+                    if e >= gauss_from && e <= linear_e {
+                        continue;
+                    }
+                    if fx.shot_noise {
+                        e = shot(e, rng);
+                    }
+                    e = if fx.nonlinearity {
+                        c.response(e.max(0.0))
+                    } else {
+                        e.min(c.full_well_e)
+                    };
+                    let mut dn = c.bias_dn + e * inv_gain + cols[i];
+                    if read_dn > 0.0 {
+                        dn += read_dn * normal(rng);
+                    }
+                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                    let v = dn.round().clamp(0.0, full) as u16;
+                    o[i] = v;
                 }
-                e = if fx.nonlinearity {
-                    c.response(e.max(0.0))
-                } else {
-                    e.min(c.full_well_e)
-                };
-                let mut dn = c.bias_dn + e * inv_gain + cols[i];
-                if read_dn > 0.0 {
-                    dn += read_dn * normal(rng);
-                }
-                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-                let v = dn.round().clamp(0.0, full) as u16;
-                o[i] = v;
             }
-        }
+        });
         if fx.hot_pixels {
             for &(k, rate) in &self.patterns.hot {
                 let (x, y) = (k % c.width as usize, k / c.width as usize);
@@ -413,6 +429,118 @@ impl Detector {
                 }
             }
         }
+    }
+}
+
+/// A thread's buffers for [`Detector::read_out`], kept from frame to frame: the normals and
+/// their bits, a row's mean charges, the window's column offsets.
+#[derive(Default)]
+struct Scratch {
+    z: Vec<f64>,
+    bits: Vec<u32>,
+    mean: Vec<f64>,
+    cols: Vec<f64>,
+}
+
+thread_local! {
+    static SCRATCH: core::cell::RefCell<Scratch> = core::cell::RefCell::new(Scratch::default());
+}
+
+/// What [`gaussian_row`] needs of the detector and the frame.
+struct RowParams {
+    dark: f64,
+    read_var_e: f64,
+    full_well_e: f64,
+    bias_dn: f64,
+    inv_gain: f64,
+    full: f64,
+    prnu: bool,
+    dsnu: bool,
+}
+
+/// One row of a frame with shot and read noise as one normal each (`z`): the pixels' mean
+/// charges into `mean`, their DN into `o`. Branch-free, so that it vectorises; on x86-64
+/// with AVX-512F or AVX2 it runs compiled for it (no FMA: the same bits).
+fn gaussian_row(
+    p: &RowParams,
+    sig_z_cols: [&[f64]; 3],
+    resp_dfac: [&[f32]; 2],
+    mean: &mut [f64],
+    o: &mut [u16],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, checked just above.
+        #[allow(unsafe_code)]
+        unsafe {
+            gaussian_row_avx512(p, sig_z_cols, resp_dfac, mean, o);
+        }
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        #[allow(unsafe_code)]
+        unsafe {
+            gaussian_row_avx2(p, sig_z_cols, resp_dfac, mean, o);
+        }
+        return;
+    }
+    gaussian_row_body(p, sig_z_cols, resp_dfac, mean, o);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gaussian_row_avx2(
+    p: &RowParams,
+    sig_z_cols: [&[f64]; 3],
+    resp_dfac: [&[f32]; 2],
+    mean: &mut [f64],
+    o: &mut [u16],
+) {
+    gaussian_row_body(p, sig_z_cols, resp_dfac, mean, o);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn gaussian_row_avx512(
+    p: &RowParams,
+    sig_z_cols: [&[f64]; 3],
+    resp_dfac: [&[f32]; 2],
+    mean: &mut [f64],
+    o: &mut [u16],
+) {
+    gaussian_row_body(p, sig_z_cols, resp_dfac, mean, o);
+}
+
+#[inline(always)]
+fn gaussian_row_body(
+    p: &RowParams,
+    [sig, z, cols]: [&[f64]; 3],
+    [resp, dfac]: [&[f32]; 2],
+    mean: &mut [f64],
+    o: &mut [u16],
+) {
+    let w = o.len();
+    let (sig, z, cols, resp, dfac) = (&sig[..w], &z[..w], &cols[..w], &resp[..w], &dfac[..w]);
+    let mean = &mut mean[..w];
+    for i in 0..w {
+        let r = if p.prnu { f64::from(resp[i]) } else { 1.0 };
+        let d = if p.dsnu { f64::from(dfac[i]) } else { 1.0 };
+        mean[i] = sig[i] * r + p.dark * d;
+    }
+    for i in 0..w {
+        let e = mean[i];
+        let q = (e + (e + p.read_var_e).sqrt() * z[i]).min(p.full_well_e);
+        let dn = p.bias_dn + q * p.inv_gain + cols[i];
+        // The ADC always rounds: frames are u16, as a camera's are. (Its cost in an error
+        // budget is measured with a finer gain, not by switching it off.)
+        // Rounded and clamped to [0, full ≤ 65535], the value plus 2⁵² holds it in its low
+        // mantissa bits: the same u16 as `as u16`, by vector instructions (the cast itself
+        // saturates and checks for NaN lane by lane).
+        #[allow(clippy::cast_possible_truncation)]
+        let v = (dn.round().clamp(0.0, p.full) + 4_503_599_627_370_496.0).to_bits() as u16;
+        o[i] = v;
     }
 }
 
@@ -579,6 +707,43 @@ mod tests {
         let det = Detector::new(small(DetectorConfig::ibis4_binned()), Effects::default(), 9);
         assert_eq!(flat(&det, 5000.0, 0.05, 1), flat(&det, 5000.0, 0.05, 1));
         assert_ne!(flat(&det, 5000.0, 0.05, 1), flat(&det, 5000.0, 0.05, 2));
+    }
+
+    /// The row pass compiled for this CPU and the portable one give the same DN.
+    #[test]
+    fn every_build_reads_out_the_same_bits() {
+        let p = RowParams {
+            dark: 600.0,
+            read_var_e: 3600.0,
+            full_well_e: 250_000.0,
+            bias_dn: 30.0,
+            inv_gain: 1023.0 / 250_000.0,
+            full: 1023.0,
+            prnu: true,
+            dsnu: true,
+        };
+        let w = 77;
+        let sig: Vec<f64> = (0..w).map(|i| 4000.0 * f64::from(i)).collect();
+        let z: Vec<f64> = (0..w).map(|i| (f64::from(i) * 0.37).sin() * 3.0).collect();
+        let cols: Vec<f64> = (0..w).map(|i| (f64::from(i) * 1.3).cos()).collect();
+        let resp: Vec<f32> = (0..w).map(|i| 1.0 + 0.01 * (i as f32).sin()).collect();
+        let dfac: Vec<f32> = (0..w).map(|i| 1.0 + 0.1 * (i as f32).cos()).collect();
+        let (mut m1, mut m2) = (vec![0.0; w as usize], vec![0.0; w as usize]);
+        let (mut o1, mut o2) = (vec![0u16; w as usize], vec![0u16; w as usize]);
+        gaussian_row(&p, [&sig, &z, &cols], [&resp, &dfac], &mut m1, &mut o1);
+        gaussian_row_body(&p, [&sig, &z, &cols], [&resp, &dfac], &mut m2, &mut o2);
+        assert_eq!(o1, o2);
+        // And the DN are the plain computation's, cast as `as u16` does.
+        for i in 0..w as usize {
+            let e = m1[i];
+            let q = (e + (e + p.read_var_e).sqrt() * z[i]).min(p.full_well_e);
+            let dn = p.bias_dn + q * p.inv_gain + cols[i];
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let want = dn.round().clamp(0.0, p.full) as u16;
+            assert_eq!(o1[i], want, "pixel {i}");
+        }
+        assert!(m1.iter().zip(&m2).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(o1.contains(&1023) && o1.iter().any(|&v| v < 1023));
     }
 
     #[test]

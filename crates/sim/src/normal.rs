@@ -2,22 +2,23 @@
 //!
 //! A frame draws one normal per pixel; at ~20 ns each (`rand_distr`'s ziggurat on PCG-64,
 //! plus the 128-bit multiply's latency chain) a 32 × 32 window cost 18 µs. Here a frame
-//! seeds its own xoshiro256++ (Blackman & Vigna, 2018) from the acquisition's stream, and the
-//! normals come from the ziggurat of Marsaglia & Tsang (2000) in Doornik's form (2005: 128
-//! layers, the layer index from bits independent of the abscissa, Marsaglia's exact tail
+//! seeds four xoshiro256++ (Blackman & Vigna, 2018) from the acquisition's stream, and the
+//! normals come from the ziggurat of Marsaglia & Tsang (2000: 256 layers) in Doornik's form
+//! (2005: the layer index from bits independent of the abscissa, Marsaglia's exact tail
 //! beyond r): normal variates exact but for the 24-bit abscissa, two from each 64-bit draw
-//! 98.8 % of the time.
+//! 98.5 % of the time, in passes that vectorise.
 
 use std::sync::OnceLock;
 
-/// xoshiro256++: 256 bits of state, period 2²⁵⁶ − 1, seeded by SplitMix64.
+/// Four xoshiro256++ generators side by side, as lane-wise arrays (`s[word][lane]`) that the
+/// compiler keeps in vector registers; seeded by SplitMix64 from one seed.
 #[derive(Debug, Clone)]
 pub(crate) struct Xoshiro {
-    s: [u64; 4],
+    s: [[u64; 4]; 4],
 }
 
 impl Xoshiro {
-    /// A generator seeded from `seed` (SplitMix64 expands it; never the all-zero state).
+    /// Generators seeded from `seed` (SplitMix64 expands it; never an all-zero state).
     pub(crate) fn new(seed: u64) -> Self {
         let mut z = seed;
         let mut next = || {
@@ -27,23 +28,39 @@ impl Xoshiro {
             x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
             x ^ (x >> 31)
         };
-        Self {
-            s: [next(), next(), next(), next()],
+        let mut s = [[0; 4]; 4];
+        for lane in 0..4 {
+            for word in &mut s {
+                word[lane] = next();
+            }
         }
+        Self { s }
     }
 
-    #[inline]
-    pub(crate) fn next_u64(&mut self) -> u64 {
-        let s = &mut self.s;
-        let out = s[0].wrapping_add(s[3]).rotate_left(23).wrapping_add(s[0]);
-        let t = s[1] << 17;
-        s[2] ^= s[0];
-        s[3] ^= s[1];
-        s[1] ^= s[2];
-        s[0] ^= s[3];
-        s[2] ^= t;
-        s[3] = s[3].rotate_left(45);
+    /// One step of the four generators: an output of each.
+    #[inline(always)]
+    pub(crate) fn step(&mut self) -> [u64; 4] {
+        let [s0, s1, s2, s3] = &mut self.s;
+        let mut out = [0; 4];
+        for l in 0..4 {
+            out[l] = s0[l]
+                .wrapping_add(s3[l])
+                .rotate_left(23)
+                .wrapping_add(s0[l]);
+            let t = s1[l] << 17;
+            s2[l] ^= s0[l];
+            s3[l] ^= s1[l];
+            s1[l] ^= s2[l];
+            s0[l] ^= s3[l];
+            s2[l] ^= t;
+            s3[l] = s3[l].rotate_left(45);
+        }
         out
+    }
+
+    /// One 64-bit draw (the slow paths' few: lane 0 of a step).
+    fn next_u64(&mut self) -> u64 {
+        self.step()[0]
     }
 
     /// Uniform in (0, 1), 53 bits, never 0 or 1.
@@ -54,41 +71,36 @@ impl Xoshiro {
         v
     }
 
-    /// Fills `out` with standard normal variates, 64 at a time in two passes: the
-    /// rectangles' fast path (98.8 % of draws) runs branch-free with the generator's state
-    /// in registers and keeps the bits and place of each draw that missed; the second pass
-    /// finishes those (wedge test, tail or a new draw) from their own bits, as the ziggurat
-    /// would, with further draws from where the stream has got to. Each 64-bit draw makes
-    /// two variates from its halves (`split32`).
-    pub(crate) fn fill_normal(&mut self, out: &mut [f64]) {
-        let z = ziggurat();
-        // The misses' bits and places in the chunk.
-        let mut missed = [(0u32, 0u8); 64];
-        for chunk in out.chunks_mut(64) {
-            let mut g = self.clone();
-            let mut n = 0;
-            let mut bits = 0;
-            for (k, o) in chunk.iter_mut().enumerate() {
-                if k % 2 == 0 {
-                    bits = g.next_u64();
-                }
-                #[allow(clippy::cast_possible_truncation)]
-                let half = (bits >> (32 * (k % 2))) as u32;
-                let (u, i) = split32(half);
-                let hit = u.abs() < z.ratio[i];
-                #[allow(clippy::cast_possible_truncation)]
-                {
-                    missed[n] = (half, k as u8);
-                }
-                n += usize::from(!hit);
-                *o = if hit { u * z.x[i] } else { 0.0 };
+    /// Fills `out` with standard normal variates in three passes, each a loop the compiler
+    /// vectorises: 32-bit draws into `bits` (eight per step of the generators); the
+    /// rectangles' fast path on every draw (98.5 % of them land there; the others are marked
+    /// NaN), the table reads as gathers; the misses finished (wedge test, tail or a new draw)
+    /// from their own bits, as the one-pass ziggurat would, with further draws from where
+    /// the streams have got to. On x86-64 with AVX-512F or AVX2 the same code runs compiled
+    /// for it (no FMA: the same operations, so the same bits as the portable build).
+    pub(crate) fn fill_normal(&mut self, out: &mut [f64], bits: &mut Vec<u32>) {
+        // Every element is written before it is read: only a growing buffer is filled.
+        bits.resize(out.len(), 0);
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F, checked just above, which is all that
+            // `fill_normal_avx512` requires of it.
+            #[allow(unsafe_code)]
+            unsafe {
+                fill_normal_avx512(self, out, &mut bits[..out.len()]);
             }
-            *self = g;
-            for &(half, k) in &missed[..n] {
-                let (u, i) = split32(half);
-                chunk[usize::from(k)] = self.slow_normal(z, u, i);
-            }
+            return;
         }
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            #[allow(unsafe_code)]
+            unsafe {
+                fill_normal_avx2(self, out, &mut bits[..out.len()]);
+            }
+            return;
+        }
+        fill_normal_body(self, out, &mut bits[..out.len()]);
     }
 
     /// The ziggurat's draw that missed layer `i`'s rectangle with abscissa `u`: the wedge
@@ -126,32 +138,97 @@ impl Xoshiro {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn fill_normal_avx2(g: &mut Xoshiro, out: &mut [f64], bits: &mut [u32]) {
+    fill_normal_body(g, out, bits);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn fill_normal_avx512(g: &mut Xoshiro, out: &mut [f64], bits: &mut [u32]) {
+    fill_normal_body(g, out, bits);
+}
+
+#[inline(always)]
+fn fill_normal_body(g: &mut Xoshiro, out: &mut [f64], bits: &mut [u32]) {
+    // Eight draws per step: the four lanes' low halves, then their high halves (lane-wise,
+    // so the step and the split stay in vector registers).
+    let mut chunks = bits.chunks_exact_mut(8);
+    for chunk in &mut chunks {
+        let w = g.step();
+        for l in 0..4 {
+            #[allow(clippy::cast_possible_truncation)]
+            {
+                chunk[l] = w[l] as u32;
+                chunk[4 + l] = (w[l] >> 32) as u32;
+            }
+        }
+    }
+    let rest = chunks.into_remainder();
+    if !rest.is_empty() {
+        let w = g.step();
+        for (k, b) in rest.iter_mut().enumerate() {
+            #[allow(clippy::cast_possible_truncation)]
+            {
+                *b = (w[k % 4] >> (32 * (k / 4))) as u32;
+            }
+        }
+    }
+    let z = ziggurat();
+    for (o, &b) in out.iter_mut().zip(bits.iter()) {
+        let (u, i) = split32(b);
+        *o = if u.abs() < z.ratio[i] {
+            u * z.x[i]
+        } else {
+            f64::NAN
+        };
+    }
+    // The misses, found 16 at a time by a branch-free test (a vector compare).
+    for (os, bs) in out.chunks_mut(16).zip(bits.chunks(16)) {
+        let mut any = false;
+        for o in os.iter() {
+            any |= o.is_nan();
+        }
+        if any {
+            for (o, &b) in os.iter_mut().zip(bs) {
+                if o.is_nan() {
+                    let (u, i) = split32(b);
+                    *o = g.slow_normal(z, u, i);
+                }
+            }
+        }
+    }
+}
+
 /// A draw's abscissa `u` in (−1, 1), symmetric, from its top 53 bits, and its layer from
-/// the low 7 (bits the abscissa does not use: Doornik's fix for the original's correlation).
+/// the low 8 (bits the abscissa does not use: Doornik's fix for the original's correlation).
 #[inline]
 fn split(bits: u64) -> (f64, usize) {
     #[allow(clippy::cast_possible_wrap, clippy::cast_precision_loss)]
     let u = (((bits >> 11) as i64) as f64 + 0.5) * (2.0 / (1u64 << 53) as f64) - 1.0;
     #[allow(clippy::cast_possible_truncation)]
-    let i = (bits & 0x7f) as usize;
+    let i = (bits & 0xff) as usize;
     (u, i)
 }
 
 /// The same from 32 bits: the abscissa from the top 24 (a step of 1.2·10⁻⁷ of the layer's
-/// width: far below anything a detector's 1-DN quantisation keeps), the layer from the low 7.
+/// width: far below anything a detector's 1-DN quantisation keeps), the layer from the low 8.
 #[inline]
 fn split32(bits: u32) -> (f64, usize) {
     let u = (f64::from(bits >> 8) + 0.5) * (2.0 / f64::from(1u32 << 24)) - 1.0;
-    (u, (bits & 0x7f) as usize)
+    (u, (bits & 0xff) as usize)
 }
 
-/// Layers (Doornik's 128), the rightmost layer's edge r and the common area v.
-const LAYERS: usize = 128;
-const R: f64 = 3.442_619_855_899;
-const V: f64 = 9.912_563_035_262_17e-3;
+/// Layers (Marsaglia & Tsang's 256: the rectangles take 98.5 % of draws), the rightmost
+/// layer's edge r and the common area v (checked: the recursion from them closes the top
+/// layer's area on v to 10⁻¹²).
+const LAYERS: usize = 256;
+const R: f64 = 3.654_152_885_361_009;
+const V: f64 = 4.928_673_233_99e-3;
 
 struct Ziggurat {
-    /// Layer edges: x[0] = v / f(r) (the base layer with the tail), x[1] = r, …, x[128] = 0.
+    /// Layer edges: x[0] = v / f(r) (the base layer with the tail), x[1] = r, …, x[256] = 0.
     x: [f64; LAYERS + 1],
     /// x[i + 1] / x[i]: the part of layer i under the curve for every abscissa.
     ratio: [f64; LAYERS],
@@ -205,8 +282,9 @@ mod tests {
         let n = 1_000_000;
         let mut v = vec![0.0; n as usize];
         // Odd lengths too: the last variate of a chunk from half a draw.
+        let mut bits = Vec::new();
         for part in v.chunks_mut(1001) {
-            g.fill_normal(part);
+            g.fill_normal(part, &mut bits);
         }
         let nf = f64::from(n);
         let m = v.iter().sum::<f64>() / nf;
@@ -248,12 +326,30 @@ mod tests {
         );
     }
 
+    /// The build for this CPU (AVX-512F or AVX2 where present) and the portable one agree
+    /// to the bit.
+    #[test]
+    fn every_build_draws_the_same_bits() {
+        for n in [1, 7, 8, 1000, 1024] {
+            let (mut a, mut b) = (Xoshiro::new(3), Xoshiro::new(3));
+            let (mut va, mut vb) = (vec![0.0; n], vec![0.0; n]);
+            let (mut ba, mut bb) = (Vec::new(), vec![0; n]);
+            a.fill_normal(&mut va, &mut ba);
+            fill_normal_body(&mut b, &mut vb, &mut bb);
+            assert!(
+                va.iter().zip(&vb).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "n {n}"
+            );
+            assert_eq!(a.step(), b.step());
+        }
+    }
+
     #[test]
     fn seeded_streams_repeat_and_differ() {
         let (mut a, mut b, mut c) = (Xoshiro::new(1), Xoshiro::new(1), Xoshiro::new(2));
-        let va: Vec<u64> = (0..8).map(|_| a.next_u64()).collect();
-        let vb: Vec<u64> = (0..8).map(|_| b.next_u64()).collect();
-        let vc: Vec<u64> = (0..8).map(|_| c.next_u64()).collect();
+        let va: Vec<[u64; 4]> = (0..8).map(|_| a.step()).collect();
+        let vb: Vec<[u64; 4]> = (0..8).map(|_| b.step()).collect();
+        let vc: Vec<[u64; 4]> = (0..8).map(|_| c.step()).collect();
         assert_eq!(va, vb);
         assert_ne!(va, vc);
     }
