@@ -92,6 +92,25 @@ fn main() {
         2000,
     );
     println!("   noisy realisation of a window:          min {min:8.1} µs  median {med:8.1} µs");
+    // This machine runs in two speed phases: one streaming pass over a 512 × 512 u16 frame
+    // (the core benchmark's reference, ~20 µs quiet, ~40 µs slow) says which this run was in.
+    let frame: Vec<u16> = (0..512 * 512).map(|i| (i % 4096) as u16).collect();
+    let (rmin, rmed) = median_us(
+        || {
+            std::hint::black_box(
+                std::hint::black_box(&frame)
+                    .iter()
+                    .map(|&p| u32::from(p))
+                    .sum::<u32>(),
+            );
+        },
+        2000,
+    );
+    println!(
+        "   reference, one pass over 512 × 512 u16: min {rmin:8.1} µs  median {rmed:8.1} µs \
+         (noisy window = {:.2} passes)",
+        med / rmed
+    );
 
     let pts = campaign();
     let acq = 30;
