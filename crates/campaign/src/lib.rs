@@ -25,6 +25,15 @@
 //! centroid each with `sunline-core` (the flags are stored: a flagged frame is kept, never
 //! silently dropped); commit.
 //!
+//! ## Detector correction
+//! A plan with `[detector] correction = "measure"` has the detector calibrated first, as a
+//! laboratory does before it calibrates a sensor: dark frames at two exposures and flat
+//! fields ([`correction`]), kept in the store; every acquisition is then centroided on its
+//! dark- and flat-corrected frame (the exposure rule still reads raw frames, and the raw
+//! pixels are what is stored). A resumed campaign reads the correction back from the store.
+//! On the twin the frames come from its detector with the sun shuttered and under a uniform
+//! source; a replay camera has neither, and such a plan is refused for it.
+//!
 //! ## Faults
 //! A device error is handled by its kind's [`sunline_hal::Action`]: a timeout, a protocol
 //! error or a dropped link is retried (`motion.retries` extra attempts, from the move on); an
@@ -42,16 +51,19 @@
 //! the same pixels as an uninterrupted one (the test kills the process 20 times to check).
 #![warn(missing_docs)]
 
+pub mod correction;
 pub mod export;
 pub mod measurements;
 pub mod plan;
 pub mod runner;
 pub mod store;
 
+pub use correction::{CorrectionError, CorrectionSummary, FrameCorrection, Light, MeanFrame};
 pub use export::{CSV_COLUMNS, write_csv, write_fits_dir};
 pub use measurements::{measurements, usable};
 pub use plan::{
-    ExposurePolicy, OnFailure, Order, PLAN_PRESETS, Plan, PlanError, PointSet, Pointing, Readout,
+    CorrectionPlan, ExposurePolicy, OnFailure, Order, PLAN_PRESETS, Plan, PlanError, PointSet,
+    Pointing, Readout,
 };
 pub use runner::{Observer, Outcome, Pacing, Quiet, Rig, RunError, Runner, Setup, Summary};
 pub use store::{

@@ -151,6 +151,23 @@ pub struct Plan {
     pub zenith: Option<(f64, f64, u32)>,
     /// The point sets, in the order they are run.
     pub sets: Vec<PointSet>,
+    /// The detector's dark and flat correction, made before the first pointing (`None`: raw
+    /// frames are measured, as in the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub correction: Option<CorrectionPlan>,
+}
+
+/// How the detector's dark and flat correction is made ([`crate::correction`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CorrectionPlan {
+    /// Dark frames at each of the two exposures.
+    pub darks: u32,
+    /// The two dark exposures, s (the campaign's exposures should lie between them).
+    pub dark_exposures_s: [f64; 2],
+    /// Flat fields.
+    pub flats: u32,
+    /// The flats' level, a fraction of the linear limit.
+    pub flat_fraction: f64,
 }
 
 impl Plan {
@@ -224,6 +241,17 @@ struct RawPlan {
     zenith: Option<RawZenith>,
     #[serde(default)]
     set: Vec<RawSet>,
+    detector: Option<RawDetector>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDetector {
+    correction: String,
+    darks: Option<i64>,
+    dark_exposures_s: Option<Vec<f64>>,
+    flats: Option<i64>,
+    flat_fraction: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -515,6 +543,11 @@ impl Validator<'_> {
         if raw.set.is_empty() && zenith.is_none() {
             return Err(self.err("set", "expected at least one [[set]] of pointings"));
         }
+        let correction = raw
+            .detector
+            .map(|d| self.correction(d))
+            .transpose()?
+            .flatten();
         let mut sets: Vec<PointSet> = Vec::new();
         for (i, s) in raw.set.into_iter().enumerate() {
             let key = format!("set[{i}]");
@@ -548,7 +581,55 @@ impl Validator<'_> {
             readout,
             zenith,
             sets,
+            correction,
         })
+    }
+
+    fn correction(&self, d: RawDetector) -> Result<Option<CorrectionPlan>, PlanError> {
+        match d.correction.as_str() {
+            "none" => {
+                for (set, key) in [
+                    (d.darks.is_some(), "darks"),
+                    (d.dark_exposures_s.is_some(), "dark_exposures_s"),
+                    (d.flats.is_some(), "flats"),
+                    (d.flat_fraction.is_some(), "flat_fraction"),
+                ] {
+                    if set {
+                        return Err(self.err(
+                            format!("detector.{key}"),
+                            "only with correction = \"measure\"",
+                        ));
+                    }
+                }
+                Ok(None)
+            }
+            "measure" => {
+                let t = d.dark_exposures_s.unwrap_or_else(|| vec![0.1, 1.0]);
+                if t.len() != 2 || !(t[0] >= 0.0 && t[1] > t[0] && t[1].is_finite()) {
+                    return Err(self.err(
+                        "detector.dark_exposures_s",
+                        format!("expected two increasing exposures, s, the first ≥ 0, found {t:?}"),
+                    ));
+                }
+                let f = d.flat_fraction.unwrap_or(0.5);
+                if !(f > 0.0 && f < 1.0) {
+                    return Err(self.err(
+                        "detector.flat_fraction",
+                        format!("expected a fraction of the linear limit in (0, 1), found {f}"),
+                    ));
+                }
+                Ok(Some(CorrectionPlan {
+                    darks: self.count("detector.darks", d.darks.unwrap_or(64), 1)?,
+                    dark_exposures_s: [t[0], t[1]],
+                    flats: self.count("detector.flats", d.flats.unwrap_or(64), 1)?,
+                    flat_fraction: f,
+                }))
+            }
+            o => Err(self.err(
+                "detector.correction",
+                format!("expected \"none\" or \"measure\", found \"{o}\""),
+            )),
+        }
     }
 
     fn range(&self, key: &str, r: &RawRange) -> Result<Vec<f64>, PlanError> {

@@ -13,6 +13,7 @@ use sunline_core::{
 };
 use sunline_hal::{Action, Camera, ErrorKind, RotationStage, Window};
 
+use crate::correction::FrameCorrection;
 use crate::plan::{ExposurePolicy, OnFailure, Plan, Pointing, Readout};
 use crate::store::{
     Acquisition, Measured, PointingResult, PointingRow, Status, Store, StoreError, unix_now,
@@ -195,6 +196,16 @@ pub struct Runner<'a> {
     stop: Option<&'a AtomicBool>,
     measurer: FrameMeasurer,
     full: Vec<u16>,
+    correction: Option<Corrected>,
+}
+
+/// The dark and flat correction with the finder and centroider for its frames.
+#[derive(Debug)]
+struct Corrected {
+    correction: FrameCorrection,
+    finder: SpotFinder,
+    centroider: Centroider,
+    buf: Vec<f32>,
 }
 
 impl<'a> Runner<'a> {
@@ -207,7 +218,29 @@ impl<'a> Runner<'a> {
             stop: None,
             measurer: FrameMeasurer::new(),
             full: Vec::new(),
+            correction: None,
         }
+    }
+
+    /// Measures every acquisition on frames corrected by `correction` (dark and flat); the
+    /// exposure rule still reads raw frames, and the store keeps the raw pixels. Pixels
+    /// saturated in the raw frame stay flagged: the corrected frames' saturation level is the
+    /// correction's [`FrameCorrection::saturated_dn`].
+    #[must_use]
+    pub fn with_correction(mut self, correction: FrameCorrection) -> Self {
+        let mut finder = self.setup.finder;
+        finder.config.saturation = Some(f64::from(correction.saturated_dn));
+        // Float pixels made from whole DN: still quantised, in steps of about one DN.
+        finder.config.quantum = Some(1.0);
+        let mut centroider = self.setup.centroider;
+        centroider.config.saturation = Some(f64::from(correction.saturated_dn));
+        self.correction = Some(Corrected {
+            correction,
+            finder,
+            centroider,
+            buf: Vec::new(),
+        });
+        self
     }
 
     /// Stops after the current acquisition once `flag` is set (by a Ctrl-C handler).
@@ -502,7 +535,7 @@ impl<'a> Runner<'a> {
                 .acquire(&mut pixels)
                 .map_err(|e| Fault::of("camera", "acquiring", &e))?;
             let time = unix_now();
-            let measured = self.measure(&pixels, info.window, (fw, fh))?;
+            let measured = self.measure(&pixels, info.window, (fw, fh), info.exposure_s)?;
             acqs.push(Acquisition {
                 n,
                 time_unix_s: time,
@@ -532,35 +565,43 @@ impl<'a> Runner<'a> {
         ))
     }
 
-    /// Measures a frame: its report and its first spot.
+    /// Measures a raw frame: its report and its first spot.
     fn measure_view(
         &mut self,
         pixels: &[u16],
         w: Window,
         frame: (u32, u32),
     ) -> Result<(FrameReport, Option<Centroid>), Fault> {
-        let bad = |e: &dyn std::fmt::Display| {
-            Fault::measurement(format!("the camera's {}×{} frame: {e}", w.width, w.height))
-        };
-        let view = ImageView::new(pixels, w.width as usize, w.height as usize)
-            .map_err(|e| bad(&e))?
-            .placed(Placement {
-                origin_x: w.x0,
-                origin_y: w.y0,
-                frame_width: frame.0,
-                frame_height: frame.1,
-                binning: sunline_core::Binning::X1,
-            })
-            .map_err(|e| bad(&e))?;
+        let view = placed_view(pixels, w, frame)?;
         let r = self
             .measurer
             .measure(&view, &self.setup.finder, &self.setup.centroider)
-            .map_err(|e| bad(&e))?;
+            .map_err(|e| frame_fault(w, &e))?;
         Ok((r, self.measurer.spots().first().copied()))
     }
 
-    fn measure(&mut self, pixels: &[u16], w: Window, frame: (u32, u32)) -> Result<Measured, Fault> {
-        let (r, c) = self.measure_view(pixels, w, frame)?;
+    /// Measures an acquisition: on the corrected frame if there is a correction.
+    fn measure(
+        &mut self,
+        pixels: &[u16],
+        w: Window,
+        frame: (u32, u32),
+        exposure_s: f64,
+    ) -> Result<Measured, Fault> {
+        let (r, c) = match &mut self.correction {
+            None => self.measure_view(pixels, w, frame)?,
+            Some(k) => {
+                k.correction
+                    .apply(pixels, w, exposure_s, &mut k.buf)
+                    .map_err(|e| frame_fault(w, &e))?;
+                let view = placed_view(&k.buf, w, frame)?;
+                let r = self
+                    .measurer
+                    .measure(&view, &k.finder, &k.centroider)
+                    .map_err(|e| frame_fault(w, &e))?;
+                (r, self.measurer.spots().first().copied())
+            }
+        };
         Ok(Measured {
             spots: u32::try_from(r.spots).unwrap_or(u32::MAX),
             frame_flags: r.flags.bits(),
@@ -765,6 +806,28 @@ impl<'a> Runner<'a> {
 }
 
 /// The devices' identifications: stage α, stage β, camera.
+fn frame_fault(w: Window, e: &dyn std::fmt::Display) -> Fault {
+    Fault::measurement(format!("the camera's {}×{} frame: {e}", w.width, w.height))
+}
+
+/// The view of a window's pixels placed in the full frame.
+fn placed_view<P: sunline_core::Pixel>(
+    pixels: &[P],
+    w: Window,
+    frame: (u32, u32),
+) -> Result<ImageView<'_, P>, Fault> {
+    ImageView::new(pixels, w.width as usize, w.height as usize)
+        .map_err(|e| frame_fault(w, &e))?
+        .placed(Placement {
+            origin_x: w.x0,
+            origin_y: w.y0,
+            frame_width: frame.0,
+            frame_height: frame.1,
+            binning: sunline_core::Binning::X1,
+        })
+        .map_err(|e| frame_fault(w, &e))
+}
+
 fn identify<A: RotationStage, B: RotationStage, C: Camera>(rig: &mut Rig<A, B, C>) -> [String; 3] {
     let mut out = [String::new(), String::new(), String::new()];
     if rig.alpha.identify(&mut out[0]).is_err() {

@@ -22,11 +22,15 @@
 //!   window, row-major, `u16` little-endian (`numpy.frombuffer(b, '<u2')`); `(x0, y0)` its
 //!   corner in the full frame; the centroid in full-frame pixels (DESIGN.md: pixel centres at
 //!   integers), `NULL` where no spot was measured.
+//! - `detector_correction(id, width, height, scalars, summary, maps)`, if the campaign made
+//!   a dark and flat correction ([`Store::set_correction`]): the centroids were measured on
+//!   corrected frames; `pixels` stay raw.
 
 use std::path::{Path, PathBuf};
 
 use rusqlite::{Connection, OptionalExtension, params};
 
+use crate::correction::FrameCorrection;
 use crate::plan::Pointing;
 
 /// The schema's version; a store of another version is refused, not guessed at.
@@ -437,6 +441,77 @@ impl Store {
             )
             .map_err(|e| self.err(e))?;
         Ok(())
+    }
+
+    /// Stores the detector's dark and flat correction (replacing any), in
+    /// `detector_correction(id = 1, width, height, scalars, summary, maps)`: `maps` are three
+    /// little-endian f32 maps of the frame (offset DN, dark rate DN/s, 1/response), `scalars`
+    /// and `summary` JSON. The table is made when first needed, so stores written before it
+    /// existed still open.
+    ///
+    /// # Errors
+    /// SQLite errors.
+    pub fn set_correction(&mut self, c: &FrameCorrection) -> Result<(), StoreError> {
+        let scalars = serde_json::to_string(&c.scalars()).map_err(|e| self.err(e))?;
+        let summary = serde_json::to_string(&c.summary).map_err(|e| self.err(e))?;
+        self.conn
+            .execute_batch(
+                "CREATE TABLE IF NOT EXISTS detector_correction (
+                    id INTEGER PRIMARY KEY CHECK (id = 1),
+                    width INTEGER NOT NULL,
+                    height INTEGER NOT NULL,
+                    scalars TEXT NOT NULL,
+                    summary TEXT NOT NULL,
+                    maps BLOB NOT NULL)",
+            )
+            .map_err(|e| self.err(e))?;
+        self.conn
+            .execute(
+                "INSERT OR REPLACE INTO detector_correction \
+                 (id, width, height, scalars, summary, maps) VALUES (1, ?1, ?2, ?3, ?4, ?5)",
+                params![c.width, c.height, scalars, summary, c.maps_to_bytes()],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(())
+    }
+
+    /// The detector's dark and flat correction, if the store has one.
+    ///
+    /// # Errors
+    /// SQLite errors, or a stored correction that does not parse.
+    pub fn correction(&self) -> Result<Option<FrameCorrection>, StoreError> {
+        let exists: Option<i64> = self
+            .conn
+            .query_row(
+                "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'detector_correction'",
+                [],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(|e| self.err(e))?;
+        if exists.is_none() {
+            return Ok(None);
+        }
+        let row: Option<(u32, u32, String, String, Vec<u8>)> = self
+            .conn
+            .query_row(
+                "SELECT width, height, scalars, summary, maps FROM detector_correction WHERE id = 1",
+                [],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?)),
+            )
+            .optional()
+            .map_err(|e| self.err(e))?;
+        let Some((w, h, scalars, summary, maps)) = row else {
+            return Ok(None);
+        };
+        let bad = |what: &str, e: &dyn std::fmt::Display| {
+            self.err(format!("detector_correction.{what}: {e}"))
+        };
+        let scalars = serde_json::from_str(&scalars).map_err(|e| bad("scalars", &e))?;
+        let summary = serde_json::from_str(&summary).map_err(|e| bad("summary", &e))?;
+        FrameCorrection::from_parts(w, h, &maps, scalars, summary)
+            .map(Some)
+            .map_err(|e| bad("maps", &e))
     }
 
     /// Records the start of a run; returns its id.

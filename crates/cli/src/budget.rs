@@ -37,6 +37,9 @@ pub struct Args {
     /// Write the numbers as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Measure raw frames, as the paper did: no dark and flat correction of the detector.
+    #[arg(long)]
+    raw_frames: bool,
 }
 
 const TWIN: [&str; 8] = [
@@ -109,9 +112,13 @@ fn one(
     base: &TwinConfig,
     on: &dyn Fn(&str) -> bool,
     acquisitions: u32,
+    raw_frames: bool,
 ) -> anyhow::Result<Row> {
     let (mut plan, text, plan_file, _) = load_plan("paper-campaign")?;
     plan.acquisitions = acquisitions;
+    if raw_frames {
+        plan.correction = None;
+    }
     if let Some(z) = &mut plan.zenith {
         z.2 = acquisitions;
     }
@@ -193,15 +200,28 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     );
     let rows: Vec<Row> = variants
         .par_iter()
-        .map(|(name, on)| one(name, &base, &|e| on.contains(&e), args.acquisitions))
+        .map(|(name, on)| {
+            one(
+                name,
+                &base,
+                &|e| on.contains(&e),
+                args.acquisitions,
+                args.raw_frames,
+            )
+        })
         .collect::<anyhow::Result<_>>()?;
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "Error budget on TS ({} acquisitions per pointing), each effect alone; degrees.\n\
+        "Error budget on TS ({} acquisitions per pointing), each effect alone; degrees; {}.\n\
          RMS: single acquisitions; sys: 30-averaged error with the averages' noise taken out.\n\
          LSQ bias: fitted minus true ΔF (mm), α0, β0 (°).",
-        args.acquisitions
+        args.acquisitions,
+        if args.raw_frames {
+            "raw frames (as the paper)"
+        } else {
+            "dark- and flat-corrected frames"
+        }
     );
     let _ = writeln!(
         out,
@@ -250,7 +270,9 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     if let Some(p) = &args.json {
         std::fs::write(
             p,
-            serde_json::to_string_pretty(&json!({"rows": json_rows}))? + "\n",
+            serde_json::to_string_pretty(
+                &json!({"rows": json_rows, "raw_frames": args.raw_frames}),
+            )? + "\n",
         )
         .with_context(|| format!("cannot write {}", p.display()))?;
     }

@@ -8,13 +8,13 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use sunline_campaign::{
-    Observer, Outcome, PLAN_PRESETS, Pacing, Plan, PointingRow, Provenance, Rig, Runner, Setup,
-    Status, Store, write_csv, write_fits_dir,
+    CorrectionPlan, FrameCorrection, Light, Observer, Outcome, PLAN_PRESETS, Pacing, Plan,
+    PointingRow, Provenance, Rig, Runner, Setup, Status, Store, write_csv, write_fits_dir,
 };
 use sunline_hal::{ErrorType, RotationStage};
 use sunline_lab::facility::{CameraSpec, Facility};
 use sunline_lab::replay::Recording;
-use sunline_sim::{SensorFile, Twin, TwinConfig};
+use sunline_sim::{Illumination, SensorFile, Twin, TwinConfig};
 
 /// Arguments of `sunline campaign`.
 #[derive(clap::Args)]
@@ -138,6 +138,77 @@ pub fn setup_for(cfg: &TwinConfig) -> Setup {
     )
 }
 
+/// The dark and flat correction measured on the twin's detector as `plan` asks: darks at
+/// the two exposures with the sun shuttered, flats of the bare detector under a uniform
+/// source at the plan's fraction of the linear limit.
+pub fn measure_correction(
+    twin: &mut Twin,
+    plan: &CorrectionPlan,
+) -> anyhow::Result<FrameCorrection> {
+    let cfg = twin.config();
+    let (w, h) = (cfg.detector.width, cfg.detector.height);
+    let sat = cfg.detector.full_scale_dn();
+    let rate = cfg.irradiance_e_per_s;
+    let flat_s = plan.flat_fraction * cfg.detector.linear_limit_e / rate;
+    Ok(sunline_campaign::correction::measure(
+        plan,
+        w,
+        h,
+        sat,
+        flat_s,
+        "twin",
+        |light, t, k, frame| {
+            twin.set_exposure(t);
+            let light = match light {
+                Light::Dark => Illumination::Dark,
+                Light::Flat => Illumination::Flat {
+                    electrons_per_s: rate,
+                },
+            };
+            twin.acquire_calibration(light, u64::from(k), frame)
+                .map(|_| ())
+        },
+    )?)
+}
+
+/// The store's correction, or one measured on `twin` and stored, if the plan asks for one.
+fn correction_for(
+    plan: &Plan,
+    store: &mut Store,
+    twin: Option<&mut Twin>,
+    quiet: bool,
+) -> anyhow::Result<Option<FrameCorrection>> {
+    let Some(cp) = &plan.correction else {
+        return Ok(None);
+    };
+    if let Some(c) = store.correction()? {
+        return Ok(Some(c));
+    }
+    let Some(twin) = twin else {
+        bail!(
+            "the plan's [detector] correction = \"measure\" needs a shutter and a flat source; \
+             this facility's camera (a replay) has neither"
+        );
+    };
+    let c = measure_correction(twin, cp)?;
+    store.set_correction(&c)?;
+    if !quiet {
+        let s = &c.summary;
+        eprintln!(
+            "campaign: detector correction from {} darks at {} s and {} s and {} flats at {:.0} DN: \
+             PRNU {:.2} %, mean dark rate {:.1} DN/s",
+            s.darks,
+            s.dark_exposures_s[0],
+            s.dark_exposures_s[1],
+            s.flats,
+            s.flat_level_dn,
+            100.0 * s.response_rms,
+            s.dark_rate_dn_per_s
+        );
+    }
+    Ok(Some(c))
+}
+
 static STOP: AtomicBool = AtomicBool::new(false);
 
 fn install_ctrl_c() -> anyhow::Result<()> {
@@ -228,16 +299,23 @@ pub(crate) fn execute(
     installed?;
     let t0 = Instant::now();
     let mut observer = Progress::new(quiet);
-    let drive = |pacing| Runner::new(plan, &setup, pacing).stop_on(&STOP);
+    let drive = |pacing, correction: Option<FrameCorrection>| {
+        let r = Runner::new(plan, &setup, pacing).stop_on(&STOP);
+        match correction {
+            Some(c) => r.with_correction(c),
+            None => r,
+        }
+    };
     let summary = match facility {
         None => {
             let (s1, s2, cam) = Twin::new(cfg).into_devices();
+            let corr = correction_for(plan, &mut store, Some(&mut cam.twin().borrow_mut()), quiet)?;
             let mut rig = Rig {
                 alpha: s1,
                 beta: s2,
                 camera: cam,
             };
-            drive(Pacing::Simulated).run(&mut rig, &mut store, &mut observer)?
+            drive(Pacing::Simulated, corr).run(&mut rig, &mut store, &mut observer)?
         }
         Some((f, text, path)) => {
             store.set_meta("facility_file", &path.display().to_string())?;
@@ -248,23 +326,26 @@ pub(crate) fn execute(
                     let (s1, s2, cam) = Recording::open(manifest)
                         .with_context(|| format!("{origin}: [camera]"))?
                         .into_devices();
+                    let corr = correction_for(plan, &mut store, None, quiet)?;
                     let mut rig = Rig {
                         alpha: s1,
                         beta: s2,
                         camera: cam,
                     };
-                    drive(Pacing::Simulated).run(&mut rig, &mut store, &mut observer)?
+                    drive(Pacing::Simulated, corr).run(&mut rig, &mut store, &mut observer)?
                 }
                 CameraSpec::Twin => {
                     let (a, b) = f.open_stages().with_context(|| origin.clone())?;
                     let (_, _, cam) = Twin::new(cfg).into_devices();
                     let twin = cam.twin();
+                    let corr =
+                        correction_for(plan, &mut store, Some(&mut twin.borrow_mut()), quiet)?;
                     let mut rig = Rig {
                         alpha: Pointed::new(a, &twin, 0),
                         beta: Pointed::new(b, &twin, 1),
                         camera: cam,
                     };
-                    drive(Pacing::RealTime).run(&mut rig, &mut store, &mut observer)?
+                    drive(Pacing::RealTime, corr).run(&mut rig, &mut store, &mut observer)?
                 }
             }
         }

@@ -45,6 +45,9 @@ pub struct Args {
     /// No progress output.
     #[arg(long, short)]
     quiet: bool,
+    /// Measure raw frames, as the paper did: no dark and flat correction of the detector.
+    #[arg(long)]
+    raw_frames: bool,
 }
 
 /// The methods, with the key of their table: the paper's numbers, then ours.
@@ -194,7 +197,10 @@ fn subregion_text(title: &str, ours: &[Value], paper: Option<&Value>) -> String 
 pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let t_all = Instant::now();
     let paper: Value = serde_json::from_str(PAPER).context("the transcribed paper tables")?;
-    let (plan, text, plan_file, _) = load_plan("paper-campaign")?;
+    let (mut plan, text, plan_file, _) = load_plan("paper-campaign")?;
+    if args.raw_frames {
+        plan.correction = None;
+    }
     let (cfg, origin) = match &args.sensor {
         Some(p) => (SensorFile::read(p)?.config, p.display().to_string()),
         None => (

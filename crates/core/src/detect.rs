@@ -6,7 +6,8 @@
 //! 1. **First guess** of the background level and noise from a grid of at most 16 × 16
 //!    samples (staggered row to row, so that periodic column patterns are sampled): median and
 //!    1.4826 × MAD. Robust while fewer than about half the samples are lit, so neither one spot
-//!    nor a hundred move it. It sets the threshold only.
+//!    nor a hundred move it. It sets the threshold only. (Quantised pixels whose noise is
+//!    below a step or two: the clipped RMS instead, since their MAD is 0 or one step.)
 //! 2. **One streaming pass** over the image, two rows at a time. Each pixel at or below the threshold
 //!    `level + k·σ` is added to its column's sum (the per-column background); pixels above
 //!    it form runs, and runs that touch (8-connected) across consecutive rows are joined
@@ -52,6 +53,12 @@ pub struct FinderConfig {
     /// A spot whose region comes within this many pixels of a border is flagged as touching
     /// it ([`Flags::WINDOW_EDGE`] / [`Flags::FRAME_EDGE`]).
     pub edge_px: u32,
+    /// The pixels' quantisation step, DN: `None` is 1 for integer pixels and none for float
+    /// ones; float pixels made from integer ones (a dark- and flat-corrected frame) should say
+    /// `Some(1.0)`. Below a step or two of noise the MAD cannot resolve the noise, which is
+    /// then taken from the clipped RMS of the samples (which counts the rounding, as it acts),
+    /// and never below `step/√12`.
+    pub quantum: Option<f64>,
 }
 
 impl Default for FinderConfig {
@@ -62,6 +69,7 @@ impl Default for FinderConfig {
             saturation: None,
             expected_spots: 1,
             edge_px: 1,
+            quantum: None,
         }
     }
 }
@@ -292,8 +300,12 @@ impl SpotFinder {
         // 1. First guess from a sample grid.
         let n_samples = sample_grid(image, scratch.samples, SAMPLE_GRID, None);
         let samples = &mut scratch.samples[..n_samples];
+        let quantum = cfg
+            .quantum
+            .unwrap_or(if P::INTEGER { 1.0 } else { 0.0 })
+            .max(0.0);
         let (level0, mad0) = median_mad(samples);
-        let sigma0 = robust_sigma(mad0, P::INTEGER);
+        let sigma0 = noise_sigma(samples, mad0, quantum);
         let threshold = level0 + cfg.detect_sigma * sigma0;
         let thr = P::threshold_below(threshold);
 
@@ -370,8 +382,14 @@ impl SpotFinder {
         }
 
         // 3. Column background and noise.
-        let (background_ok, noise_sigma) =
-            column_levels(image, counts, scratch.column_level, scratch.samples, level0);
+        let (background_ok, noise_sigma) = column_levels(
+            image,
+            counts,
+            scratch.column_level,
+            scratch.samples,
+            level0,
+            quantum,
+        );
         if !background_ok {
             flags.insert(Flags::BACKGROUND_UNRELIABLE);
         }
@@ -387,7 +405,7 @@ impl SpotFinder {
             }
             select_median(&mut buf[..n])
         };
-        let sigma = noise_sigma.map_or(sigma0, |s| robust_sigma(s, P::INTEGER));
+        let sigma = noise_sigma.unwrap_or(sigma0);
 
         // 3b. Strong column structure (column offsets several times the pixel noise, as in a
         // CMOS window): one threshold for the whole view segments such a view wrongly, a
@@ -548,15 +566,33 @@ fn check_len(which: &'static str, len: usize, needed: usize) -> Result<(), FindE
     }
 }
 
-/// Noise from a MAD, with a floor: integer data is quantised, so a perfectly flat integer
-/// background has σ ≥ 1/√12 DN; float data gets a tiny positive floor.
-fn robust_sigma(mad: f64, integer: bool) -> f64 {
-    let s = 1.482_602_218_505_602 * mad;
-    let floor = if integer {
-        0.288_675_134_594_812_9
-    } else {
-        1e-12
-    };
+/// Noise from the signed deviations `dev` from the median (in any order) and their median
+/// absolute value `mad`, for data quantised in steps of `quantum` (0: not quantised).
+///
+/// 1.4826 × MAD where it resolves the noise. Quantised data whose noise is below a step or
+/// two has a MAD of 0 or one step whatever its true σ (most samples share the median's
+/// value): its σ is then the standard deviation of the deviations within max(3 × that,
+/// 2.5 steps) of the median, which is √(σ² + step²/12), the noise the pixels really have
+/// (rounding included). Never below `quantum/√12` (a perfectly flat quantised background),
+/// nor 1e-12.
+fn noise_sigma(dev: &[f64], mad: f64, quantum: f64) -> f64 {
+    let mut s = 1.482_602_218_505_602 * mad;
+    if quantum > 0.0 && !(s >= 2.0 * quantum) {
+        let clip = (3.0 * s).max(2.5 * quantum);
+        let (mut sum, mut sum2, mut n) = (0.0, 0.0, 0u32);
+        for &d in dev {
+            if crate::math::abs(d) <= clip {
+                sum += d;
+                sum2 += d * d;
+                n += 1;
+            }
+        }
+        if n >= 8 {
+            let m = sum / f64::from(n);
+            s = crate::math::sqrt((sum2 / f64::from(n) - m * m).max(0.0));
+        }
+    }
+    let floor = (quantum * 0.288_675_134_594_812_9).max(1e-12);
     if s.is_finite() && s > floor { s } else { floor }
 }
 
@@ -591,16 +627,30 @@ fn sample_grid<P: Pixel>(
     n
 }
 
-/// Median and median absolute deviation; reorders `v`. NaNs sort last.
+/// Median and median absolute deviation; leaves `v` holding the signed deviations from the
+/// median, reordered. NaNs sort last.
 fn median_mad(v: &mut [f64]) -> (f64, f64) {
     if v.is_empty() {
         return (0.0, 0.0);
     }
     let med = select_median(v);
     for x in v.iter_mut() {
-        *x = crate::math::abs(*x - med);
+        *x -= med;
     }
-    (med, select_median(v))
+    let n = v.len();
+    let by_abs = |a: &f64, b: &f64| crate::math::abs(*a).total_cmp(&crate::math::abs(*b));
+    let (_, hi, _) = v.select_nth_unstable_by(n / 2, by_abs);
+    let hi = crate::math::abs(*hi);
+    let mad = if n % 2 == 1 {
+        hi
+    } else {
+        let lo = v[..n / 2]
+            .iter()
+            .map(|x| crate::math::abs(*x))
+            .fold(f64::NEG_INFINITY, f64::max);
+        0.5 * (lo + hi)
+    };
+    (med, mad)
 }
 
 fn select_median(v: &mut [f64]) -> f64 {
@@ -775,14 +825,15 @@ fn union(runs: &mut [Run], a: usize, b: usize) {
 
 /// Per-column background levels with empirical-Bayes shrinkage towards the global level.
 /// `out` holds the column totals on entry and the levels on return. Returns whether every
-/// column had background pixels, and the MAD of the pixels about their column's mean (the
-/// noise, before scaling), if any sample was usable.
+/// column had background pixels, and the noise of the pixels about their column's level
+/// ([`noise_sigma`]), if any sample was usable.
 fn column_levels<P: Pixel>(
     image: &ImageView<'_, P>,
     counts: &[u32],
     out: &mut [f64],
     samples: &mut [f64],
     level0: f64,
+    quantum: f64,
 ) -> (bool, Option<f64>) {
     let w = image.width();
     let mut ok = true;
@@ -828,16 +879,16 @@ fn column_levels<P: Pixel>(
     // σ of a pixel about its column's level, from a grid of samples (robust: MAD). Lit
     // pixels among the samples are few, and the MAD ignores them.
     let n_s = sample_grid(image, samples, NOISE_GRID, Some(&out[..w]));
-    let mad = if n_s > 0 {
+    let sigma = if n_s > 0 {
         let (_, mad) = median_mad(&mut samples[..n_s]);
-        Some(mad)
+        Some(noise_sigma(&samples[..n_s], mad, quantum))
     } else {
         None
     };
     if m == 0.0 {
-        return (false, mad);
+        return (false, sigma);
     }
-    let s = robust_sigma(mad.unwrap_or(0.0), P::INTEGER);
+    let s = sigma.unwrap_or_else(|| noise_sigma(&[], 0.0, quantum));
     let pixel_var = s * s;
     // τ²: the spread of true column levels, the observed spread of the means minus what
     // their noise σ²/n alone would give.
@@ -854,7 +905,7 @@ fn column_levels<P: Pixel>(
         };
         out[x] = level0 + shrink * (out[x] - level0);
     }
-    (ok, mad)
+    (ok, sigma)
 }
 
 #[cfg(test)]
@@ -892,6 +943,79 @@ mod tests {
             *v = 97 + ((s >> 16) % 7) as u16;
         }
         d
+    }
+
+    /// Gaussian noise of σ `sigma` DN about 100.3, rounded: a quiet sensor (read noise
+    /// below a DN), as the paper's 10-bit prototype is about its column levels.
+    fn quiet_flat(sigma: f64) -> [f64; 64 * 64] {
+        let mut d = [0f64; 64 * 64];
+        let mut s = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        for v in &mut d {
+            // Irwin–Hall: twelve uniforms less 6 are close enough to a unit normal here.
+            let z = (0..12).map(|_| uniform()).sum::<f64>() - 6.0;
+            *v = 100.3 + sigma * z;
+        }
+        d
+    }
+
+    #[test]
+    fn sub_dn_noise_is_measured_not_floored() {
+        // σ 0.45 DN rounded to whole DN: the pixels' noise is √(0.45² + 1/12) = 0.534 DN,
+        // while their MAD is 0 (most pixels share the median's value). A warm 2 × 2 cluster
+        // 1.7 DN up (a dark-signal non-uniformity tail) is no spot at 5σ of that noise; it
+        // was one at 5 × the 1/√12 floor (1.44 DN).
+        let want = crate::math::sqrt(0.45 * 0.45 + 1.0 / 12.0);
+        let q = quiet_flat(0.45);
+        let mut d = [0u16; 64 * 64];
+        for (o, &v) in d.iter_mut().zip(&q) {
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let r = crate::math::floor(v + 0.5) as u16;
+            *o = r;
+        }
+        for (y, x) in [(20, 20), (20, 21), (21, 20), (21, 21)] {
+            d[y * 64 + x] = 102;
+        }
+        finder_run(&d, 64, 64, FinderConfig::default(), |s| {
+            let got = s.background.sigma;
+            assert!((got / want - 1.0).abs() < 0.1, "σ {got} vs {want}");
+            assert!(s.spots.is_empty(), "{:?}", s.spots);
+        });
+        // The same pixels as floats made from them (a corrected frame: a fraction of a DN
+        // off per pixel), said to be quantised: the same noise.
+        let mut f = [0f64; 64 * 64];
+        for (i, (o, &v)) in f.iter_mut().zip(&d).enumerate() {
+            *o = f64::from(v) - 0.37 * ((i * 7919) % 13) as f64 / 13.0;
+        }
+        let img = ImageView::new(&f, 64, 64).unwrap();
+        let cfg = FinderConfig {
+            quantum: Some(1.0),
+            ..FinderConfig::default()
+        };
+        let mut sum = [0u32; 64];
+        let mut count = [0u32; 64];
+        let mut level = [0f64; 64];
+        let mut samples = [0f64; 1024];
+        let mut runs = [Run::default(); 256];
+        let mut regions = [Detection::default(); 32];
+        let mut scratch = Scratch {
+            column_sum: &mut sum,
+            column_count: &mut count,
+            column_level: &mut level,
+            samples: &mut samples,
+            runs: &mut runs,
+            regions: &mut regions,
+        };
+        let spots = SpotFinder::new(cfg).find(&img, &mut scratch).unwrap();
+        let got = spots.background.sigma;
+        // The per-pixel offsets add their own spread (0.1 DN) to the rounding's.
+        assert!((got / want - 1.0).abs() < 0.15, "σ {got} vs {want}");
+        assert!(spots.spots.is_empty(), "{:?}", spots.spots);
     }
 
     #[test]

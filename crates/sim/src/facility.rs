@@ -89,6 +89,7 @@ pub(crate) const STREAM_DEVICE: u64 = 1;
 pub(crate) const STREAM_DETECTOR: u64 = 2;
 pub(crate) const STREAM_STAGE: u64 = 3;
 pub(crate) const STREAM_FRAME: u64 = 4;
+pub(crate) const STREAM_CALIBRATION: u64 = 5;
 
 /// Derives an independent seed from a base seed and a key (SplitMix64 finaliser over each
 /// word): the streams of different keys do not overlap in any way that matters here.

@@ -103,8 +103,8 @@ pub use preset::{PRESETS, PresetError, SensorFile};
 pub mod bench;
 
 pub use twin::{
-    HoleLayout, SensorGeometry, SimCamera, SimError, SimStage, Twin, TwinConfig, TwinEffects,
-    auto_exposure,
+    HoleLayout, Illumination, SensorGeometry, SimCamera, SimError, SimStage, Twin, TwinConfig,
+    TwinEffects, auto_exposure,
 };
 
 use rand::{Rng, RngExt, SeedableRng};

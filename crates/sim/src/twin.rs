@@ -9,7 +9,8 @@ use sunline_hal::{Camera, ErrorKind, ErrorType, FrameInfo, RotationStage, Window
 
 use crate::detector::{Detector, DetectorConfig, Effects};
 use crate::facility::{
-    Facility, STREAM_DETECTOR, STREAM_FRAME, STREAM_STAGE, StageState, derive_seed, draw_device,
+    Facility, STREAM_CALIBRATION, STREAM_DETECTOR, STREAM_FRAME, STREAM_STAGE, StageState,
+    derive_seed, draw_device,
 };
 use crate::optics::{Optics, PixelGrid, Quadrature, Renderer, Sun};
 
@@ -112,6 +113,18 @@ pub struct TwinConfig {
     pub quadrature: Quadrature,
     /// Seed of the device (fixed patterns, wobble phases, mount) and of every frame.
     pub seed: u64,
+}
+
+/// What lights the detector in a detector-calibration frame ([`Twin::acquire_calibration`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Illumination {
+    /// None: a dark frame.
+    Dark,
+    /// A uniform source giving every pixel of mean response `electrons_per_s`.
+    Flat {
+        /// Photo-electrons per second in a pixel of response 1.
+        electrons_per_s: f64,
+    },
 }
 
 /// The twin's state.
@@ -416,6 +429,63 @@ impl Twin {
         };
         self.sequence += 1;
         self.at_pointing += 1;
+        Ok(info)
+    }
+
+    /// Acquires detector-calibration frame number `index` of the full frame at the current
+    /// exposure: the sun simulator shuttered (`Illumination::Dark`), or the bare detector
+    /// under a uniform source (`Illumination::Flat`, as a lab takes flat fields before the mask
+    /// is fitted, or through an integrating sphere). The frame's stream is its own (the light,
+    /// the exposure, the index), so the same request makes the same frame, and none shares
+    /// draws with the campaign's.
+    ///
+    /// # Errors
+    /// If `out` is shorter than the frame.
+    pub fn acquire_calibration(
+        &mut self,
+        light: Illumination,
+        index: u64,
+        out: &mut [u16],
+    ) -> Result<FrameInfo, SimError> {
+        let (fw, fh) = (self.config.detector.width, self.config.detector.height);
+        let w = Window {
+            x0: 0,
+            y0: 0,
+            width: fw,
+            height: fh,
+        };
+        if out.len() < w.len() {
+            return Err(SimError::new(
+                ErrorKind::InvalidArgument,
+                "output buffer shorter than the frame",
+            ));
+        }
+        let (kind, level) = match light {
+            Illumination::Dark => (0, 0.0),
+            Illumination::Flat { electrons_per_s } => (1, electrons_per_s),
+        };
+        let key = [
+            STREAM_CALIBRATION,
+            kind,
+            level.to_bits(),
+            self.exposure_s.to_bits(),
+            index,
+        ];
+        let mut rng = Pcg64::seed_from_u64(derive_seed(self.config.seed, &key));
+        let mut signal = std::mem::take(&mut self.signal);
+        signal.clear();
+        signal.resize(w.len(), level * self.exposure_s);
+        self.detector
+            .read_out([0, 0, fw, fh], &signal, self.exposure_s, &mut rng, out);
+        self.signal = signal;
+        let info = FrameInfo {
+            window: w,
+            exposure_s: self.exposure_s,
+            sequence: self.sequence,
+            saturation_dn: self.config.detector.full_scale_dn(),
+        };
+        // Not counted in the camera's sequence: a resumed campaign, which reads its
+        // correction from the store, numbers its frames as an uninterrupted one does.
         Ok(info)
     }
 

@@ -449,3 +449,165 @@ fn a_plan_past_the_stage_travel_moves_nothing() {
     );
     assert_eq!(store.progress().unwrap().done, 0);
 }
+
+/// The correction of the twin's detector as the CLI measures it.
+fn twin_correction(
+    twin: &std::rc::Rc<std::cell::RefCell<Twin>>,
+    plan: &sunline_campaign::CorrectionPlan,
+) -> sunline_campaign::FrameCorrection {
+    let mut t = twin.borrow_mut();
+    let c = t.config().clone();
+    let rate = c.irradiance_e_per_s;
+    let flat_s = plan.flat_fraction * c.detector.linear_limit_e / rate;
+    sunline_campaign::correction::measure(
+        plan,
+        c.detector.width,
+        c.detector.height,
+        c.detector.full_scale_dn(),
+        flat_s,
+        "twin",
+        |light, e, k, frame| {
+            t.set_exposure(e);
+            let light = match light {
+                sunline_campaign::Light::Dark => sunline_sim::Illumination::Dark,
+                sunline_campaign::Light::Flat => sunline_sim::Illumination::Flat {
+                    electrons_per_s: rate,
+                },
+            };
+            t.acquire_calibration(light, u64::from(k), frame)
+                .map(|_| ())
+        },
+    )
+    .unwrap()
+}
+
+/// Runs `plan` on the twin of `cfg`, corrected or not; the stored centroids by pointing.
+fn centroids(plan: &Plan, cfg: &TwinConfig, corrected: bool, name: &str) -> Vec<[f64; 2]> {
+    let path = tmp(name);
+    let (mut store, _) =
+        Store::create_or_open(&path, &provenance(plan, PLAN, cfg), &plan.pointings()).unwrap();
+    let s = setup(cfg);
+    let mut rig = twin_rig(cfg.clone());
+    let mut runner = Runner::new(plan, &s, Pacing::Simulated);
+    if corrected {
+        let c = twin_correction(&rig.camera.twin(), plan.correction.as_ref().unwrap());
+        store.set_correction(&c).unwrap();
+        // What is stored is what was made.
+        assert_eq!(store.correction().unwrap().as_ref(), Some(&c));
+        runner = runner.with_correction(c);
+    }
+    let sum = runner
+        .run(&mut rig, &mut store, &mut sunline_campaign::Quiet)
+        .unwrap();
+    assert_eq!(sum.outcome, Outcome::Finished);
+    let mut out = Vec::new();
+    store
+        .for_each_acquisition(|_, a| {
+            let s = a.measured.spot.unwrap();
+            out.push([s[0], s[1]]);
+            Ok(())
+        })
+        .unwrap();
+    out
+}
+
+#[test]
+fn dark_and_flat_correction_takes_out_the_fixed_patterns() {
+    // A detector with 5 % PRNU and large column offsets, still stages, and its shot and read
+    // noise (they dither the ADC's rounding, which would otherwise leave patterns of its own
+    // in the maps; their draws are the same in every twin of one seed): the raw centroids
+    // carry the fixed patterns' bias; corrected, they must come close to those of the same
+    // detector without fixed patterns.
+    let fixed_exposure = PLAN
+        .replace(
+            "[exposure]\nmode = \"auto\"",
+            "[exposure]\nmode = \"fixed\"\nexposure_s = 0.2",
+        )
+        .replace("acquisitions = 4", "acquisitions = 16");
+    let text = format!(
+        "{fixed_exposure}\n[detector]\ncorrection = \"measure\"\ndarks = 64\nflats = 64\n\
+         dark_exposures_s = [0.001, 0.5]\n"
+    );
+    let plan = Plan::parse(&text, "test.toml").unwrap();
+    let mut cfg = config();
+    cfg.detector.prnu = 0.05;
+    cfg.detector.column_fpn_dn = 6.0;
+    let fx = &mut cfg.detector_effects;
+    fx.column_temporal = false;
+    fx.hot_pixels = false;
+    cfg.effects.jitter = false;
+    cfg.effects.stage_errors = false;
+    // The clean detector keeps its dark-signal non-uniformity (corrected in both), so that
+    // both backgrounds have the same noise (a uniform offset would round every pixel alike).
+    let mut clean = cfg.clone();
+    clean.detector_effects.prnu = false;
+    clean.detector_effects.column_fpn = false;
+    // The clean detector's frames go through the same correction (of its own), so that both
+    // are measured by the same float-pixel path.
+    let want = centroids(&plan, &clean, true, "fpn-clean");
+    let raw = centroids(&plan, &cfg, false, "fpn-raw");
+    let fixed = centroids(&plan, &cfg, true, "fpn-fixed");
+    // Per pointing, the mean of its 16 acquisitions' differences: the two twins share their
+    // noise draws, but not quite its effect (the PRNU scales the shot noise, and the ADC
+    // rounds different values).
+    let rms = |v: &[[f64; 2]]| {
+        let d: Vec<[f64; 2]> = v
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| [a[0] - b[0], a[1] - b[1]])
+            .collect();
+        let s: f64 = d
+            .chunks(16)
+            .map(|c| {
+                let m = c
+                    .iter()
+                    .fold([0.0, 0.0], |m, e| [m[0] + e[0] / 16.0, m[1] + e[1] / 16.0]);
+                m[0] * m[0] + m[1] * m[1]
+            })
+            .sum();
+        (s / (v.len() / 16) as f64).sqrt()
+    };
+    let (e_raw, e_fixed) = (rms(&raw), rms(&fixed));
+    eprintln!("fixed patterns: raw {e_raw:.5} px, corrected {e_fixed:.5} px");
+    assert!(
+        e_raw > 2e-3,
+        "the fixed patterns move the raw centroids by {e_raw} px only"
+    );
+    assert!(
+        e_fixed < e_raw / 20.0,
+        "corrected {e_fixed} px vs raw {e_raw} px from the clean detector's centroids"
+    );
+}
+
+#[test]
+fn a_saturated_spot_stays_flagged_on_corrected_frames() {
+    let text = PLAN.replace(
+        "[exposure]\nmode = \"auto\"",
+        "[exposure]\nmode = \"fixed\"\nexposure_s = 2.0",
+    ) + "\n[detector]\ncorrection = \"measure\"\ndarks = 2\nflats = 2\n";
+    let plan = Plan::parse(&text, "test.toml").unwrap();
+    let cfg = config();
+    let path = tmp("saturated-corrected");
+    let (mut store, _) =
+        Store::create_or_open(&path, &provenance(&plan, &text, &cfg), &plan.pointings()).unwrap();
+    let s = setup(&cfg);
+    let mut rig = twin_rig(cfg);
+    let c = twin_correction(&rig.camera.twin(), plan.correction.as_ref().unwrap());
+    Runner::new(&plan, &s, Pacing::Simulated)
+        .with_correction(c)
+        .run(&mut rig, &mut store, &mut sunline_campaign::Quiet)
+        .unwrap();
+    let mut n = 0;
+    store
+        .for_each_acquisition(|row, a| {
+            assert!(
+                a.measured.spot_flags & Flags::SATURATED.bits() != 0,
+                "{row:?}: {}",
+                Flags::from_bits(a.measured.spot_flags)
+            );
+            n += 1;
+            Ok(())
+        })
+        .unwrap();
+    assert!(n > 0);
+}
