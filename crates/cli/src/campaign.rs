@@ -579,6 +579,24 @@ fn status(args: &StatusArgs) -> anyhow::Result<ExitCode> {
     if let Some(f) = store.meta("facility_file")? {
         println!("facility  {f}");
     }
+    match store.correction()? {
+        Some(c) => {
+            let s = &c.summary;
+            println!(
+                "detector  dark and flat corrected ({}: {} darks at {} s and {} s, {} flats at \
+                 {:.0} DN; PRNU {:.2} %, {} pixel(s) left unmeasured)",
+                s.source,
+                s.darks,
+                s.dark_exposures_s[0],
+                s.dark_exposures_s[1],
+                s.flats,
+                s.flat_level_dn,
+                100.0 * s.response_rms,
+                s.unmeasured
+            );
+        }
+        None => println!("detector  raw frames (no dark and flat correction)"),
+    }
     if let Some(r) = store.runs()?.last() {
         println!("stage α   {}", r.ids[0]);
         println!("stage β   {}", r.ids[1]);

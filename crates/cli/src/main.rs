@@ -47,7 +47,21 @@ enum Command {
     StageEmulator(emulator::Args),
 }
 
+/// A closed pipe (`sunline … | head`) ends the process quietly, as it does any Unix filter,
+/// instead of a panic in `println!`: Rust ignores SIGPIPE by default, this restores it.
+#[cfg(unix)]
+#[allow(unsafe_code)]
+fn quiet_on_closed_pipe() {
+    // SAFETY: called first in `main`, before any other thread exists; setting SIGPIPE back
+    // to its default disposition touches nothing else of the process.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    #[cfg(unix)]
+    quiet_on_closed_pipe();
     let cli = Cli::parse();
     logger::init(cli.verbose);
     let result = match cli.command {

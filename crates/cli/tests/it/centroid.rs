@@ -367,3 +367,42 @@ fn methods_and_bad_arguments() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn a_closed_pipe_ends_the_output_quietly() {
+    // `sunline centroid … | head -1`: far more output than a pipe buffers, the reader gone
+    // after one line. The process must end by the closed pipe, not by a panic.
+    use std::io::{BufRead, BufReader};
+    let frame = testdata("spot-frame.fits");
+    let mut child = sunline()
+        .args(["centroid", "--json"])
+        .args(std::iter::repeat_n(&frame, 3000))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.contains("\"spots\""), "{first}");
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(
+            out.status.signal(),
+            Some(libc_sigpipe()),
+            "{:?}",
+            out.status
+        );
+    }
+}
+
+/// SIGPIPE's number on the platforms sunline is tested on.
+#[cfg(unix)]
+fn libc_sigpipe() -> i32 {
+    13
+}
