@@ -17,7 +17,9 @@ fn main() {
         return;
     }
     let text = PLAN_PRESETS[0].1;
-    let plan = Plan::parse(text, "paper-campaign").unwrap();
+    let mut plan = Plan::parse(text, "paper-campaign").unwrap();
+    // Raw frames: what is timed here is the calibration, whatever frames it is fitted on.
+    plan.correction = None;
     let cfg = SensorFile::preset("paper-prototype").unwrap().config;
     let det = &cfg.detector;
     let setup = Setup::for_sensor(

@@ -72,7 +72,10 @@ fn main() {
         return;
     }
     let text = PLAN_PRESETS[0].1;
-    let plan = Plan::parse(text, "paper-campaign").unwrap();
+    let mut plan = Plan::parse(text, "paper-campaign").unwrap();
+    // The pointings' cost on raw frames (the detector correction, made once before them, is
+    // `sunline campaign run`'s: 0.3–0.7 s of full frames).
+    plan.correction = None;
     let cfg = SensorFile::preset("paper-prototype").unwrap().config;
     println!("== the paper's campaign on the twin (paper-prototype, 32 × 32 windows)");
     let (dt, bytes, n, acq) = run(&plan, text, &cfg, "windows");

@@ -263,8 +263,9 @@ impl<'a> Runner<'a> {
     ///
     /// # Errors
     /// [`RunError::Setup`] before anything moves if the plan leaves the stages' travel or the
-    /// devices refuse its settings; [`RunError::Store`] if the store fails (what was committed
-    /// stays).
+    /// devices refuse its settings, or asks for a detector correction the runner was not
+    /// given ([`with_correction`](Self::with_correction)); [`RunError::Store`] if the store
+    /// fails (what was committed stays).
     pub fn run<A, B, C>(
         &mut self,
         rig: &mut Rig<A, B, C>,
@@ -276,6 +277,13 @@ impl<'a> Runner<'a> {
         B: RotationStage,
         C: Camera,
     {
+        if self.plan.correction.is_some() && self.correction.is_none() {
+            return Err(RunError::Setup(
+                "the plan asks for a dark and flat correction ([detector] correction = \
+                 \"measure\") and none was given: measure it first (Runner::with_correction)"
+                    .into(),
+            ));
+        }
         let ids = identify(rig);
         let pointings = store.pointings()?;
         self.check_limits(rig, &pointings)?;

@@ -139,6 +139,41 @@ fn mistakes_name_the_file_the_key_and_what_was_expected() {
     // A search window smaller than the window.
     let e = err(&format!("{SMALL}[window]\nsize = 32\nsearch = 16\n"));
     assert!(e.starts_with("plan.toml: window.search: expected 0"), "{e}");
+    // The detector correction: its kind, its exposures, its fraction, its counts.
+    let det = |body: &str| err(&format!("{SMALL}[detector]\n{body}\n"));
+    assert_eq!(
+        det("correction = \"flat\""),
+        "plan.toml: detector.correction: expected \"none\" or \"measure\", found \"flat\""
+    );
+    assert!(
+        det("correction = \"measure\"\ndark_exposures_s = [0.5, 0.1]")
+            .starts_with("plan.toml: detector.dark_exposures_s: expected two increasing"),
+    );
+    assert!(
+        det("correction = \"measure\"\nflat_fraction = 1.2")
+            .starts_with("plan.toml: detector.flat_fraction: expected a fraction"),
+    );
+    assert_eq!(
+        det("correction = \"measure\"\ndarks = 0"),
+        "plan.toml: detector.darks: expected a whole number ≥ 1, found 0"
+    );
+    assert_eq!(
+        det("correction = \"none\"\nflats = 8"),
+        "plan.toml: detector.flats: only with correction = \"measure\""
+    );
+    let p = Plan::parse(
+        &format!("{SMALL}[detector]\ncorrection = \"measure\"\n"),
+        "plan.toml",
+    )
+    .unwrap();
+    let c = p.correction.unwrap();
+    assert_eq!((c.darks, c.flats, c.dark_exposures_s), (64, 64, [0.1, 1.0]));
+    assert!(
+        Plan::parse(SMALL, "plan.toml")
+            .unwrap()
+            .correction
+            .is_none()
+    );
 }
 
 #[test]

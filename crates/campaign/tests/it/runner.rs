@@ -483,6 +483,11 @@ fn twin_correction(
 
 /// Runs `plan` on the twin of `cfg`, corrected or not; the stored centroids by pointing.
 fn centroids(plan: &Plan, cfg: &TwinConfig, corrected: bool, name: &str) -> Vec<[f64; 2]> {
+    let mut plan = plan.clone();
+    if !corrected {
+        plan.correction = None;
+    }
+    let plan = &plan;
     let path = tmp(name);
     let (mut store, _) =
         Store::create_or_open(&path, &provenance(plan, PLAN, cfg), &plan.pointings()).unwrap();
@@ -610,4 +615,24 @@ fn a_saturated_spot_stays_flagged_on_corrected_frames() {
         })
         .unwrap();
     assert!(n > 0);
+}
+
+#[test]
+fn a_plan_that_asks_for_a_correction_is_not_run_without_one() {
+    let text = format!("{PLAN}\n[detector]\ncorrection = \"measure\"\n");
+    let plan = Plan::parse(&text, "test.toml").unwrap();
+    let cfg = config();
+    let path = tmp("no-correction");
+    let (mut store, _) =
+        Store::create_or_open(&path, &provenance(&plan, &text, &cfg), &plan.pointings()).unwrap();
+    let s = setup(&cfg);
+    let e = Runner::new(&plan, &s, Pacing::Simulated)
+        .run(&mut twin_rig(cfg), &mut store, &mut sunline_campaign::Quiet)
+        .unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("asks for a dark and flat correction"),
+        "{e}"
+    );
+    assert_eq!(store.progress().unwrap().acquisitions, 0);
 }
