@@ -365,44 +365,62 @@ fn normal_equations_body<const T: usize>(
 
 /// In-place Cholesky factor `L` (lower triangle) of a symmetric positive-definite `n × n`
 /// matrix; `false` if it is not positive definite.
+///
+/// Right-looking: column `k` is finished, then the trailing triangle takes its rank-1
+/// update, row by row as contiguous `x −= l·c` passes that vectorise. Every entry still
+/// receives its updates in `k` order and is divided last, exactly as the textbook
+/// dot-product form does it, so the factor is the same to the bit (tested), on every
+/// machine: on x86-64 the same code runs compiled for AVX-512F or AVX2 (no fused
+/// multiply-add, so the same operations).
 pub fn cholesky(a: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
-        }
+    let mut col = vec![0.0; n];
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, checked just above.
+        #[allow(unsafe_code)]
+        return unsafe { cholesky_avx512(a, n, &mut col) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        #[allow(unsafe_code)]
+        return unsafe { cholesky_avx2(a, n, &mut col) };
+    }
+    cholesky_body(a, n, &mut col)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn cholesky_avx512(a: &mut [f64], n: usize, col: &mut [f64]) -> bool {
+    cholesky_body(a, n, col)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn cholesky_avx2(a: &mut [f64], n: usize, col: &mut [f64]) -> bool {
+    cholesky_body(a, n, col)
+}
+
+#[inline(always)]
+fn cholesky_body(a: &mut [f64], n: usize, col: &mut [f64]) -> bool {
+    for k in 0..n {
+        let d = a[k * n + k];
         if !(d > 0.0) || !d.is_finite() {
             return false;
         }
         let d = d.sqrt();
-        a[j * n + j] = d;
-        // Four rows at a time: four independent sums, each in the same `k` order as one row
-        // alone (so the same bits), whose adds' latencies overlap.
-        let (head, tail) = a.split_at_mut((j + 1) * n);
-        let lj = &head[j * n..j * n + j];
-        let mut quads = tail.chunks_exact_mut(4 * n);
-        for q in quads.by_ref() {
-            let (r0, r) = q.split_at_mut(n);
-            let (r1, r) = r.split_at_mut(n);
-            let (r2, r3) = r.split_at_mut(n);
-            let mut s = [r0[j], r1[j], r2[j], r3[j]];
-            for (k, &l) in lj.iter().enumerate() {
-                s[0] -= r0[k] * l;
-                s[1] -= r1[k] * l;
-                s[2] -= r2[k] * l;
-                s[3] -= r3[k] * l;
-            }
-            r0[j] = s[0] / d;
-            r1[j] = s[1] / d;
-            r2[j] = s[2] / d;
-            r3[j] = s[3] / d;
+        a[k * n + k] = d;
+        for i in k + 1..n {
+            let l = a[i * n + k] / d;
+            a[i * n + k] = l;
+            col[i] = l;
         }
-        for r in quads.into_remainder().chunks_exact_mut(n) {
-            let mut s = r[j];
-            for (k, &l) in lj.iter().enumerate() {
-                s -= r[k] * l;
+        for i in k + 1..n {
+            let l = col[i];
+            let row = &mut a[i * n + k + 1..=i * n + i];
+            for (x, &c) in row.iter_mut().zip(&col[k + 1..=i]) {
+                *x -= l * c;
             }
-            r[j] = s / d;
         }
     }
     true
@@ -504,44 +522,45 @@ mod tests {
     }
 
     #[test]
-    fn four_row_cholesky_equals_the_plain_one_bit_for_bit() {
-        let n = 23;
-        let mut a = vec![0.0; n * n];
-        for i in 0..n {
-            for j in 0..n {
-                let x = f64::from(u32::try_from(i * n + j).unwrap());
-                a[i * n + j] = (x * 0.37).sin() * 0.1 + if i == j { 4.0 } else { 0.0 };
-            }
-        }
-        for i in 0..n {
-            for j in 0..i {
-                a[j * n + i] = a[i * n + j];
-            }
-        }
-        let mut plain = a.clone();
-        for j in 0..n {
-            let mut d = plain[j * n + j];
-            for k in 0..j {
-                d -= plain[j * n + k] * plain[j * n + k];
-            }
-            let d = d.sqrt();
-            plain[j * n + j] = d;
-            for i in j + 1..n {
-                let mut s = plain[i * n + j];
-                for k in 0..j {
-                    s -= plain[i * n + k] * plain[j * n + k];
+    fn right_looking_cholesky_equals_the_plain_one_bit_for_bit() {
+        for n in [1usize, 2, 7, 23, 101] {
+            let mut a = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..n {
+                    let x = f64::from(u32::try_from(i * n + j).unwrap());
+                    a[i * n + j] = (x * 0.37).sin() * 0.1 + if i == j { 4.0 } else { 0.0 };
                 }
-                plain[i * n + j] = s / d;
             }
-        }
-        assert!(cholesky(&mut a, n));
-        for i in 0..n {
-            for j in 0..=i {
-                assert_eq!(
-                    a[i * n + j].to_bits(),
-                    plain[i * n + j].to_bits(),
-                    "({i}, {j})"
-                );
+            for i in 0..n {
+                for j in 0..i {
+                    a[j * n + i] = a[i * n + j];
+                }
+            }
+            let mut plain = a.clone();
+            for j in 0..n {
+                let mut d = plain[j * n + j];
+                for k in 0..j {
+                    d -= plain[j * n + k] * plain[j * n + k];
+                }
+                let d = d.sqrt();
+                plain[j * n + j] = d;
+                for i in j + 1..n {
+                    let mut s = plain[i * n + j];
+                    for k in 0..j {
+                        s -= plain[i * n + k] * plain[j * n + k];
+                    }
+                    plain[i * n + j] = s / d;
+                }
+            }
+            assert!(cholesky(&mut a, n));
+            for i in 0..n {
+                for j in 0..=i {
+                    assert_eq!(
+                        a[i * n + j].to_bits(),
+                        plain[i * n + j].to_bits(),
+                        "{n}: ({i}, {j})"
+                    );
+                }
             }
         }
     }

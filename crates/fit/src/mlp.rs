@@ -142,8 +142,18 @@ fn forward_train(p: &[f64], h: usize, u: [f64; 2], act: &mut [f64]) -> f64 {
 }
 
 /// `forward_train` over every sample: outputs to `out`, activations to `act` (`h` per
-/// sample). On x86-64 with AVX2 the same code runs compiled for AVX2 (no FMA): the same bits.
+/// sample). On x86-64 with AVX-512F or AVX2 the same code runs compiled for it (no FMA): the
+/// same bits.
 fn forward_batch(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, checked just above.
+        #[allow(unsafe_code)]
+        unsafe {
+            forward_batch_avx512(p, h, u, act, out);
+        }
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above, which is all `forward_batch_avx2`
@@ -158,15 +168,43 @@ fn forward_batch(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut
 }
 
 #[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn forward_batch_avx512(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut [f64]) {
+    forward_batch_body(p, h, u, act, out);
+}
+
+#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn forward_batch_avx2(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut [f64]) {
     forward_batch_body(p, h, u, act, out);
 }
 
+/// Eight samples at a time, one per lane: each lane does exactly `forward_train`'s
+/// operations in its order (so the same bits), and the `tanh` of eight neurons' worth of
+/// samples vectorises where one sample's 25 neurons and its ordered output sum do not.
 #[inline(always)]
 fn forward_batch_body(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut [f64]) {
-    for (k, (x, o)) in u.iter().zip(out.iter_mut()).enumerate() {
-        *o = forward_train(p, h, *x, &mut act[k * h..(k + 1) * h]);
+    const L: usize = 8;
+    let (w1, b1, w2, b2) = (&p[..2 * h], &p[2 * h..3 * h], &p[3 * h..4 * h], p[4 * h]);
+    let blocks = u.len() / L;
+    for b in 0..blocks {
+        let k0 = b * L;
+        let x: [[f64; 2]; L] = core::array::from_fn(|s| u[k0 + s]);
+        let mut acc = [b2; L];
+        for j in 0..h {
+            let mut t = [0.0; L];
+            for s in 0..L {
+                t[s] = tanh_train(w1[2 * j] * x[s][0] + w1[2 * j + 1] * x[s][1] + b1[j]);
+            }
+            for s in 0..L {
+                act[(k0 + s) * h + j] = t[s];
+                acc[s] += w2[j] * t[s];
+            }
+        }
+        out[k0..k0 + L].copy_from_slice(&acc);
+    }
+    for k in blocks * L..u.len() {
+        out[k] = forward_train(p, h, u[k], &mut act[k * h..(k + 1) * h]);
     }
 }
 
@@ -441,6 +479,45 @@ mod tests {
             worst = worst.max((tanh_train(z) - libm::tanh(z)).abs());
         }
         assert!(worst <= 3.0 * f64::EPSILON, "{worst:e}");
+    }
+
+    #[test]
+    fn the_batch_forward_is_the_one_sample_forward_bit_for_bit() {
+        let h = 25;
+        let unit = Scale {
+            min: -1.0,
+            max: 1.0,
+        };
+        let net = initial(h, [unit, unit], unit, 11);
+        let mut p = net.params();
+        p[4 * h] = -0.3;
+        // 37 samples: four blocks of eight and a remainder.
+        let u: Vec<[f64; 2]> = (0..37)
+            .map(|k| {
+                let a = f64::from(k) * 0.71;
+                [a.sin(), (0.9 * a).cos() * 1.1]
+            })
+            .collect();
+        let mut want_act = vec![0.0; u.len() * h];
+        let want: Vec<f64> = u
+            .iter()
+            .enumerate()
+            .map(|(k, x)| forward_train(&p, h, *x, &mut want_act[k * h..(k + 1) * h]))
+            .collect();
+        for dispatched in [true, false] {
+            let (mut act, mut out) = (vec![0.0; u.len() * h], vec![0.0; u.len()]);
+            if dispatched {
+                forward_batch(&p, h, &u, &mut act, &mut out);
+            } else {
+                forward_batch_body(&p, h, &u, &mut act, &mut out);
+            }
+            for k in 0..u.len() {
+                assert_eq!(out[k].to_bits(), want[k].to_bits(), "sample {k}");
+            }
+            for (a, b) in act.iter().zip(&want_act) {
+                assert_eq!(a.to_bits(), b.to_bits());
+            }
+        }
     }
 
     #[test]
