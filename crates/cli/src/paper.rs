@@ -251,6 +251,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let store = Store::open(&db)?;
     let meas = measurements(&store)?;
+    let correction = store.correction()?.map(|c| c.summary);
     // The zenith reference's first window, for the report.
     let mut spot: Option<(Vec<u16>, [u32; 4])> = None;
     if args.out.is_some() {
@@ -298,7 +299,19 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut angular = serde_json::Map::new();
     let mut timing = serde_json::Map::new();
     let mut noise_floor = Value::Null;
-    let mut text_out = String::new();
+    let mut text_out = match &correction {
+        Some(c) => format!(
+            "Frames: dark- and flat-corrected ({} darks at {} s and {} s, {} flats at {:.0} DN; \
+             measured PRNU {:.2} %); --raw-frames measures raw frames, as the paper did.\n\n",
+            c.darks,
+            c.dark_exposures_s[0],
+            c.dark_exposures_s[1],
+            c.flats,
+            c.flat_level_dn,
+            100.0 * c.response_rms
+        ),
+        None => "Frames: raw, as the paper measured them (no dark and flat correction).\n\n".into(),
+    };
     let mut systematic = String::new();
     for (m, key, cal, dt) in &cals {
         let nets = cal.networks(m.name())?;
@@ -491,6 +504,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         "timing_s": Value::Object(timing_all),
         "details": Value::Object(details),
         "sensor": origin,
+        "detector_correction": correction,
         "twin_geometry": {"delta_f_mm": truth.focal_length_error_m * 1e3,
                           "alpha0_deg": truth.alpha0_rad.to_degrees(),
                           "beta0_deg": truth.beta0_rad.to_degrees()},

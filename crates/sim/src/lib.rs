@@ -69,6 +69,14 @@
 //! each frame from (both targets, the acquisition's index at that pointing). A campaign resumed
 //! at pointing k, or split across threads, makes exactly the frames an uninterrupted one makes.
 //!
+//! # Detector-calibration frames
+//!
+//! [`Twin::acquire_calibration`] takes what a lab takes to calibrate the detector itself: dark
+//! frames (the sun simulator shuttered) and flat fields (the bare detector under a uniform
+//! source, as before the mask is fitted, or through an integrating sphere), full frames at the
+//! current exposure, each from its own stream (light, level, exposure, index), never the
+//! campaign's. `sunline-campaign` makes its dark and flat correction from them.
+//!
 //! # Speed (`cargo bench -p sunline-sim --bench twin`, this project's 2-core machine)
 //!
 //! A noise-free 32 × 32 window of the thick-mask spot: 26 µs with the default (coverage)

@@ -306,3 +306,58 @@ fn table_vibration_scatters_both_axes() {
     }
     assert_eq!(s1.position().unwrap().to_bits(), 0f64.to_bits());
 }
+
+#[test]
+fn calibration_frames_show_the_fixed_patterns() {
+    // The prototype's detector: flats show its PRNU, darks its column offsets and dark
+    // current; the same request makes the same frame, another index another one.
+    let cfg = SensorFile::preset("paper-prototype").unwrap().config;
+    let mut twin = Twin::new(cfg.clone());
+    let (w, h) = (cfg.detector.width as usize, cfg.detector.height as usize);
+    let rate = cfg.irradiance_e_per_s;
+    let t_flat = 0.5 * cfg.detector.linear_limit_e / rate;
+    let flat = sunline_sim::Illumination::Flat {
+        electrons_per_s: rate,
+    };
+    let mut frame = vec![0u16; w * h];
+    let mut sum = vec![0.0f64; w * h];
+    twin.set_exposure(t_flat);
+    for k in 0..16 {
+        twin.acquire_calibration(flat, k, &mut frame).unwrap();
+        for (s, &v) in sum.iter_mut().zip(&frame) {
+            *s += f64::from(v) / 16.0;
+        }
+    }
+    let mut again = vec![0u16; w * h];
+    twin.acquire_calibration(flat, 15, &mut again).unwrap();
+    assert_eq!(again, frame);
+    twin.acquire_calibration(flat, 16, &mut again).unwrap();
+    assert_ne!(again, frame);
+    // The flat's pixel-to-pixel pattern is the device's response (1 % PRNU): correlation.
+    let resp = &twin.detector().patterns.response;
+    let n = (w * h) as f64;
+    let (ms, mr) = (
+        sum.iter().sum::<f64>() / n,
+        resp.iter().map(|&r| f64::from(r)).sum::<f64>() / n,
+    );
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (s, &r) in sum.iter().zip(resp) {
+        let (a, b) = (s - ms, f64::from(r) - mr);
+        sxy += a * b;
+        sxx += a * a;
+        syy += b * b;
+    }
+    let corr = sxy / (sxx * syy).sqrt();
+    assert!(corr > 0.9, "flat vs response: correlation {corr}");
+    // A dark frame: the bias, the dark current, the column offsets; no light.
+    twin.set_exposure(0.5);
+    twin.acquire_calibration(sunline_sim::Illumination::Dark, 0, &mut frame)
+        .unwrap();
+    let mean = frame.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+    let det = &cfg.detector;
+    let want = det.bias_dn + det.dark_rate_e_per_s() * 0.5 / det.gain_e_per_dn;
+    assert!(
+        (mean - want).abs() < 1.0,
+        "dark mean {mean} DN, expected ≈ {want}"
+    );
+}
