@@ -102,6 +102,27 @@ pub struct CorrectionSummary {
     pub source: String,
 }
 
+impl core::fmt::Display for CorrectionSummary {
+    /// `64 darks at 0.1 s and 0.5 s, 64 flats at 409 DN (twin): PRNU 1.00 %, mean dark rate
+    /// 12.4 DN/s, 0 pixels unmeasured`.
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "{} darks at {} s and {} s, {} flats at {:.0} DN ({}): PRNU {:.2} %, mean dark rate \
+             {:.1} DN/s, {} pixels unmeasured",
+            self.darks,
+            self.dark_exposures_s[0],
+            self.dark_exposures_s[1],
+            self.flats,
+            self.flat_level_dn,
+            self.source,
+            100.0 * self.response_rms,
+            self.dark_rate_dn_per_s,
+            self.unmeasured
+        )
+    }
+}
+
 /// The dark and flat correction of one detector (module docs).
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameCorrection {

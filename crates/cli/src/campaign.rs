@@ -193,18 +193,7 @@ fn correction_for(
     let c = measure_correction(twin, cp)?;
     store.set_correction(&c)?;
     if !quiet {
-        let s = &c.summary;
-        eprintln!(
-            "campaign: detector correction from {} darks at {} s and {} s and {} flats at {:.0} DN: \
-             PRNU {:.2} %, mean dark rate {:.1} DN/s",
-            s.darks,
-            s.dark_exposures_s[0],
-            s.dark_exposures_s[1],
-            s.flats,
-            s.flat_level_dn,
-            100.0 * s.response_rms,
-            s.dark_rate_dn_per_s
-        );
+        eprintln!("campaign: detector correction from {}", c.summary);
     }
     Ok(Some(c))
 }
@@ -580,21 +569,7 @@ fn status(args: &StatusArgs) -> anyhow::Result<ExitCode> {
         println!("facility  {f}");
     }
     match store.correction()? {
-        Some(c) => {
-            let s = &c.summary;
-            println!(
-                "detector  dark and flat corrected ({}: {} darks at {} s and {} s, {} flats at \
-                 {:.0} DN; PRNU {:.2} %, {} pixel(s) left unmeasured)",
-                s.source,
-                s.darks,
-                s.dark_exposures_s[0],
-                s.dark_exposures_s[1],
-                s.flats,
-                s.flat_level_dn,
-                100.0 * s.response_rms,
-                s.unmeasured
-            );
-        }
+        Some(c) => println!("detector  dark and flat corrected: {}", c.summary),
         None => println!("detector  raw frames (no dark and flat correction)"),
     }
     if let Some(r) = store.runs()?.last() {

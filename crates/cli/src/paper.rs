@@ -301,14 +301,8 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let mut noise_floor = Value::Null;
     let mut text_out = match &correction {
         Some(c) => format!(
-            "Frames: dark- and flat-corrected ({} darks at {} s and {} s, {} flats at {:.0} DN; \
-             measured PRNU {:.2} %); --raw-frames measures raw frames, as the paper did.\n\n",
-            c.darks,
-            c.dark_exposures_s[0],
-            c.dark_exposures_s[1],
-            c.flats,
-            c.flat_level_dn,
-            100.0 * c.response_rms
+            "Frames: dark- and flat-corrected ({c}); --raw-frames measures raw frames, as the \
+             paper did.\n\n"
         ),
         None => "Frames: raw, as the paper measured them (no dark and flat correction).\n\n".into(),
     };

@@ -912,7 +912,13 @@ fn column_levels<P: Pixel>(
 mod tests {
     use super::*;
 
-    fn finder_run(data: &[u16], w: usize, h: usize, cfg: FinderConfig, f: impl FnOnce(&Spots<'_>)) {
+    fn finder_run<P: Pixel>(
+        data: &[P],
+        w: usize,
+        h: usize,
+        cfg: FinderConfig,
+        f: impl FnOnce(&Spots<'_>),
+    ) {
         let sizes = ScratchSizes::for_width(w);
         let mut sum = [0u32; 64];
         let mut count = [0u32; 64];
@@ -992,30 +998,17 @@ mod tests {
         for (i, (o, &v)) in f.iter_mut().zip(&d).enumerate() {
             *o = f64::from(v) - 0.37 * ((i * 7919) % 13) as f64 / 13.0;
         }
-        let img = ImageView::new(&f, 64, 64).unwrap();
         let cfg = FinderConfig {
             quantum: Some(1.0),
             ..FinderConfig::default()
         };
-        let mut sum = [0u32; 64];
-        let mut count = [0u32; 64];
-        let mut level = [0f64; 64];
-        let mut samples = [0f64; 1024];
-        let mut runs = [Run::default(); 256];
-        let mut regions = [Detection::default(); 32];
-        let mut scratch = Scratch {
-            column_sum: &mut sum,
-            column_count: &mut count,
-            column_level: &mut level,
-            samples: &mut samples,
-            runs: &mut runs,
-            regions: &mut regions,
-        };
-        let spots = SpotFinder::new(cfg).find(&img, &mut scratch).unwrap();
-        let got = spots.background.sigma;
+        let mut got = 0.0;
+        finder_run(&f, 64, 64, cfg, |s| {
+            got = s.background.sigma;
+            assert!(s.spots.is_empty(), "{:?}", s.spots);
+        });
         // The per-pixel offsets add their own spread (0.1 DN) to the rounding's.
         assert!((got / want - 1.0).abs() < 0.15, "σ {got} vs {want}");
-        assert!(spots.spots.is_empty(), "{:?}", spots.spots);
     }
 
     #[test]

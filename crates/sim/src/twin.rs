@@ -115,6 +115,16 @@ pub struct TwinConfig {
     pub seed: u64,
 }
 
+fn check_buffer(out: &[u16], w: Window) -> Result<(), SimError> {
+    if out.len() < w.len() {
+        return Err(SimError::new(
+            ErrorKind::InvalidArgument,
+            "output buffer shorter than the window",
+        ));
+    }
+    Ok(())
+}
+
 /// What lights the detector in a detector-calibration frame ([`Twin::acquire_calibration`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Illumination {
@@ -376,21 +386,20 @@ impl Twin {
         (rate > 0.0).then(|| fraction * self.config.detector.linear_limit_e / rate)
     }
 
-    /// Acquires one frame of the current window (or the full frame) into `out`.
-    pub fn acquire(&mut self, out: &mut [u16]) -> Result<FrameInfo, SimError> {
-        let (fw, fh) = (self.config.detector.width, self.config.detector.height);
-        let w = self.window.unwrap_or(Window {
+    /// The whole detector as a window.
+    fn full_frame(&self) -> Window {
+        Window {
             x0: 0,
             y0: 0,
-            width: fw,
-            height: fh,
-        });
-        if out.len() < w.len() {
-            return Err(SimError::new(
-                ErrorKind::InvalidArgument,
-                "output buffer shorter than the window",
-            ));
+            width: self.config.detector.width,
+            height: self.config.detector.height,
         }
+    }
+
+    /// Acquires one frame of the current window (or the full frame) into `out`.
+    pub fn acquire(&mut self, out: &mut [u16]) -> Result<FrameInfo, SimError> {
+        let w = self.window.unwrap_or_else(|| self.full_frame());
+        check_buffer(out, w)?;
         // This acquisition's stream: the run seed, the two commanded targets and the count of
         // acquisitions since the last move. A resumed campaign that re-commands a pointing
         // makes the same frames as an uninterrupted one.
@@ -447,19 +456,8 @@ impl Twin {
         index: u64,
         out: &mut [u16],
     ) -> Result<FrameInfo, SimError> {
-        let (fw, fh) = (self.config.detector.width, self.config.detector.height);
-        let w = Window {
-            x0: 0,
-            y0: 0,
-            width: fw,
-            height: fh,
-        };
-        if out.len() < w.len() {
-            return Err(SimError::new(
-                ErrorKind::InvalidArgument,
-                "output buffer shorter than the frame",
-            ));
-        }
+        let w = self.full_frame();
+        check_buffer(out, w)?;
         let (kind, level) = match light {
             Illumination::Dark => (0, 0.0),
             Illumination::Flat { electrons_per_s } => (1, electrons_per_s),
@@ -475,8 +473,13 @@ impl Twin {
         let mut signal = std::mem::take(&mut self.signal);
         signal.clear();
         signal.resize(w.len(), level * self.exposure_s);
-        self.detector
-            .read_out([0, 0, fw, fh], &signal, self.exposure_s, &mut rng, out);
+        self.detector.read_out(
+            [0, 0, w.width, w.height],
+            &signal,
+            self.exposure_s,
+            &mut rng,
+            out,
+        );
         self.signal = signal;
         let info = FrameInfo {
             window: w,
