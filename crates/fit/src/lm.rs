@@ -235,11 +235,13 @@ fn norm(g: &[f64]) -> f64 {
 
 /// `JᵀJ` (full, symmetric) and `Jᵀr` of a row-major `m × n` Jacobian.
 ///
-/// The lower triangle is computed in 4 × 4 tiles (each a pass over the rows, its sixteen sums
-/// in registers): every entry is still summed over the rows in order, so the result is the
-/// same to the bit as the plain triple loop, only faster. On x86-64 CPUs with AVX2 the same
-/// code runs compiled for AVX2 (four lanes instead of two, no fused multiply-add), which gives
-/// the same bits again: a calibration does not depend on the machine it was trained on.
+/// The lower triangle is computed in 4 × 4 (8 × 8) tiles, each a pass over the rows with its
+/// sums in registers: every entry is still summed over the rows in order, one fused
+/// multiply-add per row, so the result is the same to the bit as the plain loop of
+/// `d = j_ki·j_kj + d`, only faster. A fused multiply-add rounds once, exactly, wherever it
+/// runs: on x86-64 the same code runs compiled for AVX-512F or AVX2 + FMA, and elsewhere
+/// `mul_add` is the C library's exact `fma`, so a calibration does not depend on the
+/// machine it was trained on.
 pub fn normal_equations(
     jac: &[f64],
     r: &[f64],
@@ -258,8 +260,8 @@ pub fn normal_equations(
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, checked just above, which is all that
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA, checked just above, which is all that
         // `normal_equations_avx2` requires of it.
         #[allow(unsafe_code)]
         unsafe {
@@ -270,9 +272,9 @@ pub fn normal_equations(
     normal_equations_body::<4>(jac, r, m, n, jtj, g);
 }
 
-/// [`normal_equations`] compiled for AVX2 (no FMA: the same operations, so the same bits).
+/// [`normal_equations`] compiled for AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn normal_equations_avx2(
     jac: &[f64],
     r: &[f64],
@@ -284,7 +286,7 @@ fn normal_equations_avx2(
     normal_equations_body::<4>(jac, r, m, n, jtj, g);
 }
 
-/// [`normal_equations`] compiled for AVX-512F (no FMA either).
+/// [`normal_equations`] compiled for AVX-512F (which has FMA).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn normal_equations_avx512(
@@ -311,7 +313,7 @@ fn normal_equations_body<const T: usize>(
     for k in 0..m {
         let row = &jac[k * n..(k + 1) * n];
         for (gi, &ji) in g.iter_mut().zip(row) {
-            *gi += ji * r[k];
+            *gi = ji.mul_add(r[k], *gi);
         }
     }
     let full = n / T * T;
@@ -324,7 +326,7 @@ fn normal_equations_body<const T: usize>(
                 let b: [f64; T] = row[jb..jb + T].try_into().expect("tile");
                 for x in 0..T {
                     for y in 0..T {
-                        acc[x][y] += a[x] * b[y];
+                        acc[x][y] = a[x].mul_add(b[y], acc[x][y]);
                     }
                 }
             }
@@ -343,7 +345,7 @@ fn normal_equations_body<const T: usize>(
                 let row = &jac[k * n..(k + 1) * n];
                 let b: [f64; T] = row[jb..jb + T].try_into().expect("tile");
                 for y in 0..T {
-                    acc[y] += row[i] * b[y];
+                    acc[y] = row[i].mul_add(b[y], acc[y]);
                 }
             }
             jtj[i * n + jb..i * n + jb + T].copy_from_slice(&acc);
@@ -351,7 +353,7 @@ fn normal_equations_body<const T: usize>(
         for j in full..=i {
             let mut d = 0.0;
             for k in 0..m {
-                d += jac[k * n + i] * jac[k * n + j];
+                d = jac[k * n + i].mul_add(jac[k * n + j], d);
             }
             jtj[i * n + j] = d;
         }
@@ -510,9 +512,9 @@ mod tests {
             for a in &got {
                 for i in 0..n {
                     for j in 0..n {
-                        let mut d = 0.0;
+                        let mut d = 0.0f64;
                         for k in 0..m {
-                            d += jac[k * n + i] * jac[k * n + j];
+                            d = jac[k * n + i].mul_add(jac[k * n + j], d);
                         }
                         assert_eq!(a[i * n + j].to_bits(), d.to_bits(), "{m}×{n}: ({i}, {j})");
                     }
