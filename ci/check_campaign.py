@@ -40,9 +40,22 @@ for set_name, idx, n, x0, y0, w, h, blob, x, y, bg in rows:
         assert hd["XORGSUBF"] == x0 and hd["YORGSUBF"] == y0, f
         assert abs(hd["CENTX"] - x) < 1e-9 and abs(hd["CENTY"] - y) < 1e-9, f
 assert worst < 0.3, f"numpy centre of mass {worst:.3f} px from sunline's centroid"
+# The detector correction: three little-endian f32 maps in the store, the same maps as FITS.
+cw, ch, maps = con.execute("SELECT width, height, maps FROM detector_correction").fetchone()
+maps = np.frombuffer(maps, "<f4").reshape(3, ch, cw)
+for k, name in enumerate(["offset", "rate", "response"]):
+    with fits.open(fits_dir / "detector" / f"{name}.fits") as hdul:
+        data = hdul[0].data
+        want = 1.0 / maps[2] if name == "response" else maps[k]
+        assert data.shape == (ch, cw), (name, data.shape)
+        assert np.allclose(data, want, rtol=1e-6, atol=0), f"{name}.fits differs from the store"
+response = 1.0 / maps[2]
+assert 0.995 < response.mean() < 1.005, response.mean()
+assert 0.005 < response.std() < 0.02, f"PRNU {response.std():.4f}: the prototype's is 1 %"
 with csv_path.open() as fh:
     table = list(csv.DictReader(fh))
 assert len(table) == len(rows), (len(table), len(rows))
 assert all(abs(float(r["x_px"]) - row[8]) < 1e-9 for r, row in zip(table, rows))
 print(f"python sqlite3/numpy/csv/astropy: {len(rows)} acquisitions of {db} read and checked "
-      f"(numpy centre of mass within {worst:.3f} px)")
+      f"(numpy centre of mass within {worst:.3f} px), the detector maps too "
+      f"(PRNU {100 * response.std():.2f} %)")

@@ -6,6 +6,7 @@ use std::path::Path;
 use sunline_core::Flags;
 use sunline_io::{FitsValue, Pixels, write_fits};
 
+use crate::correction::FrameCorrection;
 use crate::store::{Store, StoreError};
 
 /// The CSV columns, in order. Two runs with the same seeds give the same file but for the
@@ -115,7 +116,10 @@ pub fn write_csv(store: &Store, out: &Path) -> Result<u64, StoreError> {
 }
 
 /// Writes every stored window as a FITS file under `dir` (`SET/SET-PPPP-NN.fits`), the
-/// window's corner and the full frame's size in the header; returns the files written.
+/// window's corner and the full frame's size in the header (`CORRECTD`: whether the stored
+/// centroid was measured on the dark- and flat-corrected frame; the pixels are raw), and
+/// the store's detector correction, if any, as `detector/{offset,rate,response}.fits`;
+/// returns the files written.
 ///
 /// # Errors
 /// The store's errors, or a file's, naming it.
@@ -128,6 +132,11 @@ pub fn write_fits_dir(store: &Store, dir: &Path) -> Result<u64, StoreError> {
     let seed = store.meta("seed")?.unwrap_or_default();
     let sensor = store.meta("sensor")?.unwrap_or_default();
     let mut files = 0u64;
+    let correction = store.correction()?;
+    if let Some(c) = &correction {
+        files += write_correction(c, &dir.join("detector"))?;
+    }
+    let corrected = correction.is_some();
     store.for_each_acquisition(|p, a| {
         let sub = dir.join(sanitize(&p.pointing.set));
         std::fs::create_dir_all(&sub).map_err(|e| io_err(&sub, format!("cannot create: {e}")))?;
@@ -176,6 +185,11 @@ pub fn write_fits_dir(store: &Store, dir: &Path) -> Result<u64, StoreError> {
             ("SEED", FitsValue::Str(seed.clone()), "run seed"),
             ("SENSOR", FitsValue::Str(sensor.clone()), "sensor file"),
             (
+                "CORRECTD",
+                FitsValue::Bool(corrected),
+                "centroid from the dark/flat-corrected frame",
+            ),
+            (
                 "FLAGS",
                 FitsValue::Str(flag_names(m.frame_flags | m.spot_flags)),
                 "centroid flags",
@@ -215,6 +229,76 @@ pub fn write_fits_dir(store: &Store, dir: &Path) -> Result<u64, StoreError> {
         Ok(())
     })?;
     Ok(files)
+}
+
+/// The correction's maps as three full-frame FITS images (f32) in `dir`: `offset.fits` (dark
+/// output at zero exposure, DN), `rate.fits` (its growth, DN/s) and `response.fits` (the
+/// relative response, mean 1); a corrected pixel is `PEDESTAL + (raw − offset − rate·t) /
+/// response`. Returns the files written.
+fn write_correction(c: &FrameCorrection, dir: &Path) -> Result<u64, StoreError> {
+    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, format!("cannot create: {e}")))?;
+    let s = &c.summary;
+    let response: Vec<f32> = c.inv_response.iter().map(|&g| 1.0 / g).collect();
+    let maps: [(&str, &[f32], &str); 3] = [
+        ("offset", &c.offset_dn, "[DN] dark output at zero exposure"),
+        ("rate", &c.rate_dn_per_s, "[DN/s] dark output's growth"),
+        (
+            "response",
+            &response,
+            "relative response (flat field), mean 1",
+        ),
+    ];
+    for (name, map, what) in maps {
+        let path = dir.join(format!("{name}.fits"));
+        let cards = vec![
+            ("CONTENT", FitsValue::Str(what.into()), "this image"),
+            (
+                "PEDESTAL",
+                FitsValue::Float(f64::from(c.pedestal_dn)),
+                "[DN] level of corrected pixels",
+            ),
+            (
+                "NDARK",
+                FitsValue::Int(i64::from(s.darks)),
+                "darks per exposure",
+            ),
+            (
+                "DARKT0",
+                FitsValue::Float(s.dark_exposures_s[0]),
+                "[s] short dark exposure",
+            ),
+            (
+                "DARKT1",
+                FitsValue::Float(s.dark_exposures_s[1]),
+                "[s] long dark exposure",
+            ),
+            ("NFLAT", FitsValue::Int(i64::from(s.flats)), "flat fields"),
+            (
+                "FLATT",
+                FitsValue::Float(s.flat_exposure_s),
+                "[s] flat exposure",
+            ),
+            (
+                "FLATDN",
+                FitsValue::Float(s.flat_level_dn),
+                "[DN] flat level above dark",
+            ),
+            (
+                "SOURCE",
+                FitsValue::Str(s.source.clone()),
+                "where the frames came from",
+            ),
+        ];
+        write_fits(
+            &path,
+            c.width as usize,
+            c.height as usize,
+            &Pixels::F32(map.to_vec()),
+            &cards,
+        )
+        .map_err(|e| io_err(&path, e))?;
+    }
+    Ok(3)
 }
 
 fn unix_floor(t: f64) -> i64 {

@@ -633,7 +633,10 @@ fn export(args: &ExportArgs) -> anyhow::Result<ExitCode> {
     if let Some(dir) = &args.fits {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let n = write_fits_dir(&store, dir)?;
-        println!("{n} FITS windows → {}", dir.display());
+        println!(
+            "{n} FITS files (the windows, and the detector maps of a corrected store) → {}",
+            dir.display()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -636,3 +636,46 @@ fn a_plan_that_asks_for_a_correction_is_not_run_without_one() {
     );
     assert_eq!(store.progress().unwrap().acquisitions, 0);
 }
+
+#[test]
+fn a_corrected_store_exports_its_maps_and_says_so() {
+    let text = format!("{PLAN}\n[detector]\ncorrection = \"measure\"\ndarks = 2\nflats = 2\n");
+    let plan = Plan::parse(&text, "test.toml").unwrap();
+    let cfg = config();
+    let path = tmp("export-corrected");
+    let (mut store, _) =
+        Store::create_or_open(&path, &provenance(&plan, &text, &cfg), &plan.pointings()).unwrap();
+    let s = setup(&cfg);
+    let mut rig = twin_rig(cfg);
+    let c = twin_correction(&rig.camera.twin(), plan.correction.as_ref().unwrap());
+    store.set_correction(&c).unwrap();
+    Runner::new(&plan, &s, Pacing::Simulated)
+        .with_correction(c)
+        .run(&mut rig, &mut store, &mut sunline_campaign::Quiet)
+        .unwrap();
+    let dir = path.with_file_name("fits");
+    let _ = std::fs::remove_dir_all(&dir);
+    // 40 windows and the three maps.
+    assert_eq!(write_fits_dir(&store, &dir).unwrap(), 43);
+    for name in ["offset", "rate", "response"] {
+        let f = std::fs::read(dir.join("detector").join(format!("{name}.fits"))).unwrap();
+        // 512 × 512 f32 after the header.
+        assert!(
+            f.len() >= 512 * 512 * 4 && f.len().is_multiple_of(2880),
+            "{name}: {}",
+            f.len()
+        );
+        let header = String::from_utf8_lossy(&f[..2880]).to_string();
+        assert!(
+            header.contains("BITPIX  =                  -32"),
+            "{header}"
+        );
+        assert!(header.contains("PEDESTAL="), "{header}");
+    }
+    let w = std::fs::read(dir.join("A").join("A-0000-00.fits")).unwrap();
+    let header = String::from_utf8_lossy(&w[..2880 * 2]).to_string();
+    assert!(
+        header.contains("CORRECTD=                    T"),
+        "{header}"
+    );
+}
