@@ -284,6 +284,16 @@ impl<'a> Runner<'a> {
                     .into(),
             ));
         }
+        if let Some(k) = &self.correction {
+            let (cw, ch) = (k.correction.width, k.correction.height);
+            let (fw, fh) = rig.camera.frame_size();
+            if (cw, ch) != (fw, fh) {
+                return Err(RunError::Setup(format!(
+                    "the detector correction was made for a {cw}×{ch} frame; the camera's is \
+                     {fw}×{fh}"
+                )));
+            }
+        }
         let ids = identify(rig);
         let pointings = store.pointings()?;
         self.check_limits(rig, &pointings)?;

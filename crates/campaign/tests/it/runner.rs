@@ -635,6 +635,28 @@ fn a_plan_that_asks_for_a_correction_is_not_run_without_one() {
         "{e}"
     );
     assert_eq!(store.progress().unwrap().acquisitions, 0);
+    // A correction of another detector's size is refused too.
+    let mut small = config();
+    small.detector.width = 256;
+    small.detector.height = 256;
+    let other = twin_correction(
+        &twin_rig(small).camera.twin(),
+        plan.correction.as_ref().unwrap(),
+    );
+    let e = Runner::new(&plan, &s, Pacing::Simulated)
+        .with_correction(other)
+        .run(
+            &mut twin_rig(config()),
+            &mut store,
+            &mut sunline_campaign::Quiet,
+        )
+        .unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("made for a 256×256 frame; the camera's is 512×512"),
+        "{e}"
+    );
+    assert_eq!(store.progress().unwrap().acquisitions, 0);
 }
 
 #[test]
