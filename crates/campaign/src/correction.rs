@@ -450,6 +450,30 @@ mod tests {
             .collect()
     }
 
+    /// One dark frame at each of `dark_t` and one flat at 1 s under `light`.
+    fn sums(
+        off: &[f64],
+        rate: &[f64],
+        resp: &[f64],
+        dark_t: [f64; 2],
+        light: f64,
+        sat: u16,
+    ) -> (MeanFrame, MeanFrame, MeanFrame) {
+        let n = off.len();
+        let mut m = [
+            MeanFrame::new(n, sat),
+            MeanFrame::new(n, sat),
+            MeanFrame::new(n, sat),
+        ];
+        m[0].add(&frame(off, rate, resp, 0.0, dark_t[0], sat))
+            .unwrap();
+        m[1].add(&frame(off, rate, resp, 0.0, dark_t[1], sat))
+            .unwrap();
+        m[2].add(&frame(off, rate, resp, light, 1.0, sat)).unwrap();
+        let [a, b, c] = m;
+        (a, b, c)
+    }
+
     #[test]
     fn recovers_offsets_rates_and_responses() {
         let (w, h) = (16u32, 8u32);
@@ -460,15 +484,9 @@ mod tests {
             .map(|i| 1.0 + 0.02 * ((i % 5) as f64 - 2.0))
             .collect();
         let sat = 4095;
-        let mut d0 = MeanFrame::new(n, sat);
-        let mut d1 = MeanFrame::new(n, sat);
-        let mut fl = MeanFrame::new(n, sat);
-        // Noise-free frames scaled up so that rounding to DN is small: offsets ×1, the rest
-        // large.
-        d0.add(&frame(&off, &rate, &resp, 0.0, 0.0, sat)).unwrap();
-        d1.add(&frame(&off, &rate, &resp, 0.0, 10.0, sat)).unwrap();
-        fl.add(&frame(&off, &rate, &resp, 2000.0, 1.0, sat))
-            .unwrap();
+        // Noise-free frames, the light and the dark rates large enough that rounding to DN
+        // is small.
+        let (d0, d1, fl) = sums(&off, &rate, &resp, [0.0, 10.0], 2000.0, sat);
         let c =
             FrameCorrection::from_frames(w, h, [&d0, &d1], [0.0, 10.0], &fl, 1.0, "test").unwrap();
         for i in 0..n {
@@ -543,12 +561,7 @@ mod tests {
             .map(|i| if i % 2 == 0 { 0.95 } else { 1.05 })
             .collect();
         let sat = 1023;
-        let mut d0 = MeanFrame::new(n, sat);
-        let mut d1 = MeanFrame::new(n, sat);
-        let mut fl = MeanFrame::new(n, sat);
-        d0.add(&frame(&off, &rate, &resp, 0.0, 0.0, sat)).unwrap();
-        d1.add(&frame(&off, &rate, &resp, 0.0, 1.0, sat)).unwrap();
-        fl.add(&frame(&off, &rate, &resp, 500.0, 1.0, sat)).unwrap();
+        let (d0, d1, fl) = sums(&off, &rate, &resp, [0.0, 1.0], 500.0, sat);
         let c = FrameCorrection::from_frames(w, h, [&d0, &d1], [0.0, 1.0], &fl, 1.0, "t").unwrap();
         // Every unsaturated raw value, corrected, stays below the saturated level.
         let win = Window {

@@ -386,6 +386,24 @@ impl Twin {
         (rate > 0.0).then(|| fraction * self.config.detector.linear_limit_e / rate)
     }
 
+    /// Reads the mean photo-electrons `signal` of window `w` out through the detector at the
+    /// current exposure into `out`, and describes the frame.
+    fn read_out(&self, w: Window, signal: &[f64], rng: &mut Pcg64, out: &mut [u16]) -> FrameInfo {
+        self.detector.read_out(
+            [w.x0, w.y0, w.width, w.height],
+            signal,
+            self.exposure_s,
+            rng,
+            out,
+        );
+        FrameInfo {
+            window: w,
+            exposure_s: self.exposure_s,
+            sequence: self.sequence,
+            saturation_dn: self.config.detector.full_scale_dn(),
+        }
+    }
+
     /// The whole detector as a window.
     fn full_frame(&self) -> Window {
         Window {
@@ -422,20 +440,8 @@ impl Twin {
         let mut signal = std::mem::take(&mut self.signal);
         signal.resize(w.len(), 0.0);
         self.jittered_signal(w, jitter, &mut signal);
-        self.detector.read_out(
-            [w.x0, w.y0, w.width, w.height],
-            &signal,
-            self.exposure_s,
-            &mut rng,
-            out,
-        );
+        let info = self.read_out(w, &signal, &mut rng, out);
         self.signal = signal;
-        let info = FrameInfo {
-            window: w,
-            exposure_s: self.exposure_s,
-            sequence: self.sequence,
-            saturation_dn: self.config.detector.full_scale_dn(),
-        };
         self.sequence += 1;
         self.at_pointing += 1;
         Ok(info)
@@ -473,20 +479,8 @@ impl Twin {
         let mut signal = std::mem::take(&mut self.signal);
         signal.clear();
         signal.resize(w.len(), level * self.exposure_s);
-        self.detector.read_out(
-            [0, 0, w.width, w.height],
-            &signal,
-            self.exposure_s,
-            &mut rng,
-            out,
-        );
+        let info = self.read_out(w, &signal, &mut rng, out);
         self.signal = signal;
-        let info = FrameInfo {
-            window: w,
-            exposure_s: self.exposure_s,
-            sequence: self.sequence,
-            saturation_dn: self.config.detector.full_scale_dn(),
-        };
         // Not counted in the camera's sequence: a resumed campaign, which reads its
         // correction from the store, numbers its frames as an uninterrupted one does.
         Ok(info)
