@@ -82,8 +82,13 @@ fn main() {
         let f = last.unwrap();
         let epochs = f.networks.as_ref().map_or(String::new(), |n| {
             format!(
-                "; epochs α {} ({}), β {} ({})",
-                n.alpha.epochs, n.alpha.stop, n.beta.epochs, n.beta.stop
+                "; epochs α {} ({}, {} steps tried), β {} ({}, {} steps tried)",
+                n.alpha.epochs,
+                n.alpha.stop,
+                n.alpha.trials,
+                n.beta.epochs,
+                n.beta.stop,
+                n.beta.trials
             )
         });
         println!(

@@ -16,7 +16,7 @@
 //! `NET` holds `hidden`, `w1` (row-major, 2 per neuron), `b1`, `w2`, `b2`, `input_scale`
 //! (`[[min, max], [min, max]]`: pixels for `centroid` input, radians for `model` input),
 //! `output_scale` (`[min, max]`, radians) and its training record (`seed`, `restart`,
-//! `epochs`, `stop`, `train_mse`, `validation_mse`, `curve`). Numbers are written in Rust's
+//! `epochs`, `trials`, `stop`, `train_mse`, `validation_mse`, `curve`). Numbers are written in Rust's
 //! shortest round-trip form and read back exactly, so a file evaluates to the same bits as the
 //! calibration it was written from.
 
@@ -182,6 +182,9 @@ pub struct NetFile {
     pub restart: u32,
     /// Epochs trained.
     pub epochs: u32,
+    /// Steps tried (taken or refused; each a factorisation and a pass over the training set).
+    #[serde(default)]
+    pub trials: u32,
     /// Why training stopped.
     pub stop: String,
     /// Training mean square error (scaled).
@@ -286,6 +289,7 @@ impl NetFile {
             seed: t.seed,
             restart: t.restart,
             epochs: t.epochs,
+            trials: t.trials,
             stop: format!("{:?}", t.stop).to_lowercase(),
             train_mse: t.train_mse,
             validation_mse: t.validation_mse,

@@ -337,30 +337,68 @@ fn normal_equations_body<const T: usize>(
             }
         }
     }
-    // The rows past the last whole tile: T entries at a time, then one by one.
-    for i in full..n {
-        for jb in (0..full).step_by(T) {
-            let mut acc = [0.0f64; T];
-            for k in 0..m {
-                let row = &jac[k * n..(k + 1) * n];
-                let b: [f64; T] = row[jb..jb + T].try_into().expect("tile");
-                for y in 0..T {
-                    acc[y] = row[i].mul_add(b[y], acc[y]);
-                }
-            }
-            jtj[i * n + jb..i * n + jb + T].copy_from_slice(&acc);
-        }
-        for j in full..=i {
-            let mut d = 0.0;
-            for k in 0..m {
-                d = jac[k * n + i].mul_add(jac[k * n + j], d);
-            }
-            jtj[i * n + j] = d;
-        }
+    // The rows past the last whole tile, all together: as many independent sums per column
+    // as there are such rows, not one long chain of dependent additions each.
+    match n - full {
+        0 => {}
+        1 => tail_rows::<T, 1>(jac, m, n, full, jtj),
+        2 => tail_rows::<T, 2>(jac, m, n, full, jtj),
+        3 => tail_rows::<T, 3>(jac, m, n, full, jtj),
+        4 => tail_rows::<T, 4>(jac, m, n, full, jtj),
+        5 => tail_rows::<T, 5>(jac, m, n, full, jtj),
+        6 => tail_rows::<T, 6>(jac, m, n, full, jtj),
+        7 => tail_rows::<T, 7>(jac, m, n, full, jtj),
+        _ => unreachable!("fewer rows than a tile remain"),
     }
     for i in 0..n {
         for j in 0..i {
             jtj[j * n + i] = jtj[i * n + j];
+        }
+    }
+}
+
+/// The lower triangle's `R` rows past the whole `T`-tiles (`full..full + R`): against each
+/// tile of columns, then against each other, every entry summed over the rows in order by
+/// fused multiply-adds, as in [`normal_equations_body`].
+#[inline(always)]
+fn tail_rows<const T: usize, const R: usize>(
+    jac: &[f64],
+    m: usize,
+    n: usize,
+    full: usize,
+    jtj: &mut [f64],
+) {
+    for jb in (0..full).step_by(T) {
+        let mut acc = [[0.0f64; T]; R];
+        for k in 0..m {
+            let row = &jac[k * n..(k + 1) * n];
+            let b: [f64; T] = row[jb..jb + T].try_into().expect("tile");
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let a = row[full + r];
+                for y in 0..T {
+                    acc[y] = a.mul_add(b[y], acc[y]);
+                }
+            }
+        }
+        for (r, acc) in acc.iter().enumerate() {
+            let i = (full + r) * n + jb;
+            jtj[i..i + T].copy_from_slice(acc);
+        }
+    }
+    let mut acc = [[0.0f64; R]; R];
+    for k in 0..m {
+        let c: [f64; R] = jac[k * n + full..k * n + full + R]
+            .try_into()
+            .expect("tail");
+        for r in 0..R {
+            for q in 0..R {
+                acc[r][q] = c[r].mul_add(c[q], acc[r][q]);
+            }
+        }
+    }
+    for r in 0..R {
+        for q in 0..=r {
+            jtj[(full + r) * n + full + q] = acc[r][q];
         }
     }
 }
@@ -494,7 +532,15 @@ mod tests {
     fn tiled_normal_equations_equal_the_plain_sums_bit_for_bit() {
         // Every path (the dispatched one: AVX-512, AVX2 or portable; both tile sizes) sums
         // each entry over the rows in order: the same bits as the plain triple loop.
-        for (m, n) in [(37, 11), (360, 101), (20, 8), (9, 17)] {
+        for (m, n) in [
+            (37, 11),
+            (360, 101),
+            (20, 8),
+            (9, 17),
+            (5, 7),
+            (12, 15),
+            (3, 1),
+        ] {
             let jac: Vec<f64> = (0..m * n)
                 .map(|i| (f64::from(u32::try_from(i).unwrap()) * 0.7).sin())
                 .collect();
@@ -525,7 +571,7 @@ mod tests {
 
     #[test]
     fn right_looking_cholesky_equals_the_plain_one_bit_for_bit() {
-        for n in [1usize, 2, 7, 23, 101] {
+        for n in [1usize, 2, 7, 8, 9, 23, 101] {
             let mut a = vec![0.0; n * n];
             for i in 0..n {
                 for j in 0..n {
@@ -539,6 +585,7 @@ mod tests {
                 }
             }
             let mut plain = a.clone();
+            let original = a.clone();
             for j in 0..n {
                 let mut d = plain[j * n + j];
                 for k in 0..j {
@@ -563,8 +610,15 @@ mod tests {
                         "{n}: ({i}, {j})"
                     );
                 }
+                // The upper triangle is left as it was.
+                for j in i + 1..n {
+                    assert_eq!(a[i * n + j].to_bits(), original[i * n + j].to_bits());
+                }
             }
         }
+        // Not positive definite: refused.
+        let mut b = [1.0, 2.0, 2.0, 1.0];
+        assert!(!cholesky(&mut b, 2));
     }
 
     #[test]

@@ -336,6 +336,7 @@ impl Detector {
                 bits,
                 mean,
                 cols,
+                exact,
             } = scratch;
             z.resize(w + w * h, 0.0);
             fast.fill_normal(z, bits);
@@ -354,38 +355,39 @@ impl Detector {
                         0.0
                     }
             }));
-            mean.resize(w, 0.0);
-            for j in 0..h {
-                let z = &z[j * w..(j + 1) * w];
-                let row0 = (y0 as usize + j) * c.width as usize + x0 as usize;
-                let resp = &self.patterns.response[row0..row0 + w];
-                let dfac = &self.patterns.dark_factor[row0..row0 + w];
-                let sig = &signal_e[j * w..(j + 1) * w];
+            mean.resize(w * h, 0.0);
+            exact.resize(h, false);
+            gaussian_window(
+                &RowParams {
+                    dark,
+                    read_var_e,
+                    full_well_e: c.full_well_e,
+                    bias_dn: c.bias_dn,
+                    inv_gain,
+                    full,
+                    prnu: fx.prnu,
+                    dsnu: fx.dsnu,
+                    gauss_from,
+                    linear_e,
+                },
+                &Patch {
+                    width: w,
+                    sig: &signal_e[..w * h],
+                    z: &z[..w * h],
+                    cols,
+                    resp: &self.patterns.response,
+                    dfac: &self.patterns.dark_factor,
+                    first: y0 as usize * c.width as usize + x0 as usize,
+                    stride: c.width as usize,
+                },
+                mean,
+                &mut out[..w * h],
+                exact,
+            );
+            // The pixels the normal pass cannot do (few rows have one), exactly, in order.
+            for j in (0..h).filter(|&j| exact[j]) {
+                let mean = &mean[j * w..(j + 1) * w];
                 let o = &mut out[j * w..(j + 1) * w];
-                gaussian_row(
-                    &RowParams {
-                        dark,
-                        read_var_e,
-                        full_well_e: c.full_well_e,
-                        bias_dn: c.bias_dn,
-                        inv_gain,
-                        full,
-                        prnu: fx.prnu,
-                        dsnu: fx.dsnu,
-                    },
-                    [sig, z, cols],
-                    [resp, dfac],
-                    mean,
-                    o,
-                );
-                // Most rows have no such pixel: look for one by a branch-free test first.
-                let mut any = false;
-                for &e in mean.iter() {
-                    any |= !(e >= gauss_from && e <= linear_e);
-                }
-                if !any {
-                    continue;
-                }
                 for i in 0..w {
                     let mut e = mean[i];
                     if e >= gauss_from && e <= linear_e {
@@ -433,20 +435,22 @@ impl Detector {
 }
 
 /// A thread's buffers for [`Detector::read_out`], kept from frame to frame: the normals and
-/// their bits, a row's mean charges, the window's column offsets.
+/// their bits, the pixels' mean charges, the window's column offsets, which rows hold a
+/// pixel the normal pass leaves to the exact one.
 #[derive(Default)]
 struct Scratch {
     z: Vec<f64>,
     bits: Vec<u32>,
     mean: Vec<f64>,
     cols: Vec<f64>,
+    exact: Vec<bool>,
 }
 
 thread_local! {
     static SCRATCH: core::cell::RefCell<Scratch> = core::cell::RefCell::new(Scratch::default());
 }
 
-/// What [`gaussian_row`] needs of the detector and the frame.
+/// What [`gaussian_row_body`] needs of the detector and the frame.
 struct RowParams {
     dark: f64,
     read_var_e: f64,
@@ -456,24 +460,40 @@ struct RowParams {
     full: f64,
     prnu: bool,
     dsnu: bool,
+    /// The normal pass's range of mean charges: pixels outside it are done exactly.
+    gauss_from: f64,
+    linear_e: f64,
 }
 
-/// One row of a frame with shot and read noise as one normal each (`z`): the pixels' mean
-/// charges into `mean`, their DN into `o`. Branch-free, so that it vectorises; on x86-64
-/// with AVX-512F or AVX2 it runs compiled for it (no FMA: the same bits).
-fn gaussian_row(
+/// A window's inputs to [`gaussian_window`]: its mean signal and normals (row-major,
+/// `width` per row), the column offsets, and the detector's full-frame response and
+/// dark-current maps with the window's first pixel in them and their row stride.
+struct Patch<'a> {
+    width: usize,
+    sig: &'a [f64],
+    z: &'a [f64],
+    cols: &'a [f64],
+    resp: &'a [f32],
+    dfac: &'a [f32],
+    first: usize,
+    stride: usize,
+}
+
+/// [`gaussian_row_body`] over every row of a window, dispatched once; `exact[j]` says whether
+/// row `j` holds a pixel outside the normal pass's range (then done again exactly).
+fn gaussian_window(
     p: &RowParams,
-    sig_z_cols: [&[f64]; 3],
-    resp_dfac: [&[f32]; 2],
+    patch: &Patch<'_>,
     mean: &mut [f64],
-    o: &mut [u16],
+    out: &mut [u16],
+    exact: &mut [bool],
 ) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F, checked just above.
         #[allow(unsafe_code)]
         unsafe {
-            gaussian_row_avx512(p, sig_z_cols, resp_dfac, mean, o);
+            gaussian_window_avx512(p, patch, mean, out, exact);
         }
         return;
     }
@@ -482,37 +502,63 @@ fn gaussian_row(
         // SAFETY: the CPU has AVX2, checked just above.
         #[allow(unsafe_code)]
         unsafe {
-            gaussian_row_avx2(p, sig_z_cols, resp_dfac, mean, o);
+            gaussian_window_avx2(p, patch, mean, out, exact);
         }
         return;
     }
-    gaussian_row_body(p, sig_z_cols, resp_dfac, mean, o);
+    gaussian_window_body(p, patch, mean, out, exact);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn gaussian_row_avx2(
+fn gaussian_window_avx2(
     p: &RowParams,
-    sig_z_cols: [&[f64]; 3],
-    resp_dfac: [&[f32]; 2],
+    patch: &Patch<'_>,
     mean: &mut [f64],
-    o: &mut [u16],
+    out: &mut [u16],
+    exact: &mut [bool],
 ) {
-    gaussian_row_body(p, sig_z_cols, resp_dfac, mean, o);
+    gaussian_window_body(p, patch, mean, out, exact);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn gaussian_row_avx512(
+fn gaussian_window_avx512(
     p: &RowParams,
-    sig_z_cols: [&[f64]; 3],
-    resp_dfac: [&[f32]; 2],
+    patch: &Patch<'_>,
     mean: &mut [f64],
-    o: &mut [u16],
+    out: &mut [u16],
+    exact: &mut [bool],
 ) {
-    gaussian_row_body(p, sig_z_cols, resp_dfac, mean, o);
+    gaussian_window_body(p, patch, mean, out, exact);
 }
 
+#[inline(always)]
+fn gaussian_window_body(
+    p: &RowParams,
+    patch: &Patch<'_>,
+    mean: &mut [f64],
+    out: &mut [u16],
+    exact: &mut [bool],
+) {
+    let w = patch.width;
+    for (j, ((o, m), x)) in out
+        .chunks_exact_mut(w)
+        .zip(mean.chunks_exact_mut(w))
+        .zip(exact.iter_mut())
+        .enumerate()
+    {
+        let r0 = patch.first + j * patch.stride;
+        let (sig, z) = (&patch.sig[j * w..], &patch.z[j * w..]);
+        let (resp, dfac) = (&patch.resp[r0..r0 + w], &patch.dfac[r0..r0 + w]);
+        *x = gaussian_row_body(p, [sig, z, patch.cols], [resp, dfac], m, o);
+    }
+}
+
+/// One row of a frame with shot and read noise as one normal each (`z`): the pixels' mean
+/// charges into `mean`, their DN into `o`; whether some pixel is outside the normal pass's
+/// range. Branch-free, so that it vectorises; it runs
+/// compiled for the CPU inside [`gaussian_window`] (no FMA: the same bits).
 #[inline(always)]
 fn gaussian_row_body(
     p: &RowParams,
@@ -520,17 +566,17 @@ fn gaussian_row_body(
     [resp, dfac]: [&[f32]; 2],
     mean: &mut [f64],
     o: &mut [u16],
-) {
+) -> bool {
     let w = o.len();
     let (sig, z, cols, resp, dfac) = (&sig[..w], &z[..w], &cols[..w], &resp[..w], &dfac[..w]);
     let mean = &mut mean[..w];
+    let mut any = false;
     for i in 0..w {
         let r = if p.prnu { f64::from(resp[i]) } else { 1.0 };
         let d = if p.dsnu { f64::from(dfac[i]) } else { 1.0 };
-        mean[i] = sig[i] * r + p.dark * d;
-    }
-    for i in 0..w {
-        let e = mean[i];
+        let e = sig[i] * r + p.dark * d;
+        mean[i] = e;
+        any |= !(e >= p.gauss_from && e <= p.linear_e);
         let q = (e + (e + p.read_var_e).sqrt() * z[i]).min(p.full_well_e);
         let dn = p.bias_dn + q * p.inv_gain + cols[i];
         // The ADC always rounds: frames are u16, as a camera's are. (Its cost in an error
@@ -542,6 +588,7 @@ fn gaussian_row_body(
         let v = (dn.round().clamp(0.0, p.full) + 4_503_599_627_370_496.0).to_bits() as u16;
         o[i] = v;
     }
+    any
 }
 
 fn normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
@@ -709,7 +756,8 @@ mod tests {
         assert_ne!(flat(&det, 5000.0, 0.05, 1), flat(&det, 5000.0, 0.05, 2));
     }
 
-    /// The row pass compiled for this CPU and the portable one give the same DN.
+    /// The row pass compiled for this CPU and the portable one give the same DN, and say
+    /// the same rows need the exact pass.
     #[test]
     fn every_build_reads_out_the_same_bits() {
         let p = RowParams {
@@ -721,23 +769,49 @@ mod tests {
             full: 1023.0,
             prnu: true,
             dsnu: true,
+            gauss_from: 30.0,
+            linear_e: 200_000.0,
         };
-        let w = 77;
-        let sig: Vec<f64> = (0..w).map(|i| 4000.0 * f64::from(i)).collect();
-        let z: Vec<f64> = (0..w).map(|i| (f64::from(i) * 0.37).sin() * 3.0).collect();
-        let cols: Vec<f64> = (0..w).map(|i| (f64::from(i) * 1.3).cos()).collect();
-        let resp: Vec<f32> = (0..w).map(|i| 1.0 + 0.01 * (i as f32).sin()).collect();
-        let dfac: Vec<f32> = (0..w).map(|i| 1.0 + 0.1 * (i as f32).cos()).collect();
-        let (mut m1, mut m2) = (vec![0.0; w as usize], vec![0.0; w as usize]);
-        let (mut o1, mut o2) = (vec![0u16; w as usize], vec![0u16; w as usize]);
-        gaussian_row(&p, [&sig, &z, &cols], [&resp, &dfac], &mut m1, &mut o1);
-        gaussian_row_body(&p, [&sig, &z, &cols], [&resp, &dfac], &mut m2, &mut o2);
+        // Three rows of 77 pixels in a 90-pixel-wide detector, from its pixel (5, 1).
+        let (w, h, stride) = (77usize, 3usize, 90usize);
+        let n = w * h;
+        let sig: Vec<f64> = (0..n)
+            .map(|i| if i < w { 4000.0 * i as f64 } else { 1000.0 })
+            .collect();
+        let z: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin() * 3.0).collect();
+        let cols: Vec<f64> = (0..w).map(|i| (i as f64 * 1.3).cos()).collect();
+        let resp: Vec<f32> = (0..stride * 4)
+            .map(|i| 1.0 + 0.01 * (i as f32).sin())
+            .collect();
+        let dfac: Vec<f32> = (0..stride * 4)
+            .map(|i| 1.0 + 0.1 * (i as f32).cos())
+            .collect();
+        let patch = Patch {
+            width: w,
+            sig: &sig,
+            z: &z,
+            cols: &cols,
+            resp: &resp,
+            dfac: &dfac,
+            first: stride + 5,
+            stride,
+        };
+        let (mut m1, mut m2) = (vec![0.0; n], vec![0.0; n]);
+        let (mut o1, mut o2) = (vec![0u16; n], vec![0u16; n]);
+        let (mut x1, mut x2) = (vec![false; h], vec![false; h]);
+        gaussian_window(&p, &patch, &mut m1, &mut o1, &mut x1);
+        gaussian_window_body(&p, &patch, &mut m2, &mut o2, &mut x2);
         assert_eq!(o1, o2);
+        assert_eq!(x1, x2);
+        // Row 0 goes past the linear range; rows 1 and 2 are all in it.
+        assert_eq!(x1, [true, false, false]);
         // And the DN are the plain computation's, cast as `as u16` does.
-        for i in 0..w as usize {
-            let e = m1[i];
+        for i in 0..n {
+            let k = stride + 5 + (i / w) * stride + i % w;
+            let e = sig[i] * f64::from(resp[k]) + p.dark * f64::from(dfac[k]);
+            assert_eq!(m1[i].to_bits(), e.to_bits(), "pixel {i}");
             let q = (e + (e + p.read_var_e).sqrt() * z[i]).min(p.full_well_e);
-            let dn = p.bias_dn + q * p.inv_gain + cols[i];
+            let dn = p.bias_dn + q * p.inv_gain + cols[i % w];
             #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
             let want = dn.round().clamp(0.0, p.full) as u16;
             assert_eq!(o1[i], want, "pixel {i}");

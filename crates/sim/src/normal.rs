@@ -184,19 +184,18 @@ fn fill_normal_body(g: &mut Xoshiro, out: &mut [f64], bits: &mut [u32]) {
             f64::NAN
         };
     }
-    // The misses, found 16 at a time by a branch-free test (a vector compare).
-    for (os, bs) in out.chunks_mut(16).zip(bits.chunks(16)) {
-        let mut any = false;
-        for o in os.iter() {
-            any |= o.is_nan();
+    // The misses, found 32 at a time as a bit mask by a branch-free test (vector compares),
+    // then visited in order by their set bits.
+    for (os, bs) in out.chunks_mut(32).zip(bits.chunks(32)) {
+        let mut mask = 0u32;
+        for (k, o) in os.iter().enumerate() {
+            mask |= u32::from(o.is_nan()) << k;
         }
-        if any {
-            for (o, &b) in os.iter_mut().zip(bs) {
-                if o.is_nan() {
-                    let (u, i) = split32(b);
-                    *o = g.slow_normal(z, u, i);
-                }
-            }
+        while mask != 0 {
+            let k = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            let (u, i) = split32(bs[k]);
+            os[k] = g.slow_normal(z, u, i);
         }
     }
 }
