@@ -141,8 +141,8 @@ fn forward_train(p: &[f64], h: usize, u: [f64; 2], act: &mut [f64]) -> f64 {
     acc
 }
 
-/// `forward_train` over every sample: outputs to `out`, activations to `act` (`h` per
-/// sample). On x86-64 with AVX-512F or AVX2 the same code runs compiled for it (no FMA): the
+/// `forward_train` over every sample: outputs to `out`, activations to `act` (laid out as
+/// [`act_at`] reads them). On x86-64 with AVX-512F or AVX2 the same code runs compiled for it (no FMA): the
 /// same bits.
 fn forward_batch(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
@@ -179,32 +179,51 @@ fn forward_batch_avx2(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out:
     forward_batch_body(p, h, u, act, out);
 }
 
+/// Lanes of [`forward_batch`]: samples evaluated side by side.
+const LANES: usize = 8;
+
+/// Length of [`forward_batch`]'s activations for `m` samples and `h` neurons: blocks of
+/// [`LANES`] samples, the last one padded.
+fn act_len(m: usize, h: usize) -> usize {
+    m.div_ceil(LANES) * LANES * h
+}
+
+/// Sample `k`'s activation of neuron `j` in [`forward_batch`]'s layout: for each block of
+/// [`LANES`] samples, neuron by neuron, the block's samples side by side (so that a block's
+/// activations are stored as whole vectors).
+#[inline]
+fn act_at(act: &[f64], h: usize, k: usize, j: usize) -> f64 {
+    act[(k / LANES) * LANES * h + j * LANES + k % LANES]
+}
+
 /// Eight samples at a time, one per lane: each lane does exactly `forward_train`'s
 /// operations in its order (so the same bits), and the `tanh` of eight neurons' worth of
-/// samples vectorises where one sample's 25 neurons and its ordered output sum do not.
+/// samples vectorises where one sample's 25 neurons and its ordered output sum do not. The
+/// last block is padded with zero inputs, whose lanes are dropped. Activations go to `act`
+/// ([`act_len`] long) as [`act_at`] reads them.
 #[inline(always)]
 fn forward_batch_body(p: &[f64], h: usize, u: &[[f64; 2]], act: &mut [f64], out: &mut [f64]) {
-    const L: usize = 8;
+    const L: usize = LANES;
     let (w1, b1, w2, b2) = (&p[..2 * h], &p[2 * h..3 * h], &p[3 * h..4 * h], p[4 * h]);
-    let blocks = u.len() / L;
-    for b in 0..blocks {
+    for (b, block) in act[..act_len(u.len(), h)]
+        .chunks_exact_mut(L * h)
+        .enumerate()
+    {
         let k0 = b * L;
-        let x: [[f64; 2]; L] = core::array::from_fn(|s| u[k0 + s]);
+        let n = (u.len() - k0).min(L);
+        let x: [[f64; 2]; L] = core::array::from_fn(|s| if s < n { u[k0 + s] } else { [0.0; 2] });
         let mut acc = [b2; L];
-        for j in 0..h {
+        for (j, a) in block.chunks_exact_mut(L).enumerate() {
             let mut t = [0.0; L];
             for s in 0..L {
                 t[s] = tanh_train(w1[2 * j] * x[s][0] + w1[2 * j + 1] * x[s][1] + b1[j]);
             }
+            a.copy_from_slice(&t);
             for s in 0..L {
-                act[(k0 + s) * h + j] = t[s];
                 acc[s] += w2[j] * t[s];
             }
         }
-        out[k0..k0 + L].copy_from_slice(&acc);
-    }
-    for k in blocks * L..u.len() {
-        out[k] = forward_train(p, h, u[k], &mut act[k * h..(k + 1) * h]);
+        out[k0..k0 + n].copy_from_slice(&acc[..n]);
     }
 }
 
@@ -229,9 +248,10 @@ struct NetProblem<'a> {
     u: &'a [[f64; 2]],
     t: &'a [f64],
     hidden: usize,
-    /// The hidden activations of the last residual evaluation and its parameters: the solver
-    /// asks for the Jacobian at the step it just took, whose activations are known.
-    cache: std::cell::RefCell<(Vec<f64>, Vec<f64>)>,
+    /// The parameters of the last residual evaluation, its hidden activations and its
+    /// residuals: the solver asks for the Jacobian at the step it just took, whose
+    /// activations and residuals are known.
+    cache: std::cell::RefCell<(Vec<f64>, Vec<f64>, Vec<f64>)>,
 }
 
 impl<'a> NetProblem<'a> {
@@ -240,7 +260,11 @@ impl<'a> NetProblem<'a> {
             u,
             t,
             hidden,
-            cache: std::cell::RefCell::new((Vec::new(), vec![0.0; u.len() * hidden])),
+            cache: std::cell::RefCell::new((
+                Vec::new(),
+                vec![0.0; act_len(u.len(), hidden)],
+                vec![0.0; u.len()],
+            )),
         }
     }
 }
@@ -255,44 +279,35 @@ impl Problem for NetProblem<'_> {
     fn residual(&self, p: &[f64], out: &mut [f64]) {
         let h = self.hidden;
         let mut c = self.cache.borrow_mut();
-        let (cp, act) = &mut *c;
+        let (cp, act, res) = &mut *c;
         forward_batch(p, h, self.u, act, out);
         for (o, t) in out.iter_mut().zip(self.t) {
             *o -= t;
         }
         cp.clear();
         cp.extend_from_slice(p);
+        res.copy_from_slice(out);
     }
     fn jacobian(&self, p: &[f64], r: &mut [f64], jac: &mut [f64]) {
         let h = self.hidden;
         let n = self.params();
         let hit = self.cache.borrow().0.as_slice() == p;
-        if !hit {
-            self.residual(p, r);
+        if hit {
+            r.copy_from_slice(&self.cache.borrow().2);
         } else {
-            // The residuals of the cached step, recomputed from its activations (the same
-            // sums in the same order as `forward`, so the same bits).
-            let c = self.cache.borrow();
-            let w2 = &p[3 * h..4 * h];
-            for (k, t) in self.t.iter().enumerate() {
-                let mut acc = p[4 * h];
-                for (w, a) in w2.iter().zip(&c.1[k * h..(k + 1) * h]) {
-                    acc += w * a;
-                }
-                r[k] = acc - t;
-            }
+            self.residual(p, r);
         }
         let c = self.cache.borrow();
         let w2 = &p[3 * h..4 * h];
         for (k, u) in self.u.iter().enumerate() {
-            let act = &c.1[k * h..(k + 1) * h];
             let row = &mut jac[k * n..(k + 1) * n];
             for j in 0..h {
-                let d = w2[j] * (1.0 - act[j] * act[j]);
+                let a = act_at(&c.1, h, k, j);
+                let d = w2[j] * (1.0 - a * a);
                 row[2 * j] = d * u[0];
                 row[2 * j + 1] = d * u[1];
                 row[2 * h + j] = d;
-                row[3 * h + j] = act[j];
+                row[3 * h + j] = a;
             }
             row[4 * h] = 1.0;
         }
@@ -416,7 +431,7 @@ pub fn train(
         let seed = crate::derive_seed(cfg.seed, u64::from(i));
         let mut net = initial(cfg.hidden, inputs, output, seed);
         let h = cfg.hidden;
-        let (mut scratch, mut yv) = (vec![0.0; h * uv.len()], vec![0.0; uv.len()]);
+        let (mut scratch, mut yv) = (vec![0.0; act_len(uv.len(), h)], vec![0.0; uv.len()]);
         let mut val = |p: &[f64]| -> f64 {
             forward_batch(p, h, &uv, &mut scratch, &mut yv);
             yv.iter()
@@ -505,7 +520,7 @@ mod tests {
             .map(|(k, x)| forward_train(&p, h, *x, &mut want_act[k * h..(k + 1) * h]))
             .collect();
         for dispatched in [true, false] {
-            let (mut act, mut out) = (vec![0.0; u.len() * h], vec![0.0; u.len()]);
+            let (mut act, mut out) = (vec![0.0; act_len(u.len(), h)], vec![0.0; u.len()]);
             if dispatched {
                 forward_batch(&p, h, &u, &mut act, &mut out);
             } else {
@@ -514,8 +529,11 @@ mod tests {
             for k in 0..u.len() {
                 assert_eq!(out[k].to_bits(), want[k].to_bits(), "sample {k}");
             }
-            for (a, b) in act.iter().zip(&want_act) {
-                assert_eq!(a.to_bits(), b.to_bits());
+            for k in 0..u.len() {
+                for j in 0..h {
+                    let (a, b) = (act_at(&act, h, k, j), want_act[k * h + j]);
+                    assert_eq!(a.to_bits(), b.to_bits(), "sample {k}, neuron {j}");
+                }
             }
         }
     }

@@ -80,6 +80,23 @@ fn main() {
         );
     }
     let twin = Twin::new(file.config.clone());
+    let (spot_win, spot) = {
+        let mut t = Twin::new(file.config.clone());
+        t.move_stage(0, (-10f64).to_radians()).unwrap();
+        t.move_stage(1, 7f64.to_radians()).unwrap();
+        let s = t.sun_in_optics([0.0, 0.0]);
+        let p = t.renderer().pointing(s).unwrap();
+        let c = t.renderer().spot_centre_px(&p, 0);
+        let w = Window {
+            x0: (c[0] - 16.0) as u32,
+            y0: (c[1] - 16.0) as u32,
+            width: 32,
+            height: 32,
+        };
+        let mut buf = vec![0.0; w.len()];
+        t.mean_signal(s, w, 0.2, &mut buf);
+        ([w.x0, w.y0, 32, 32], buf)
+    };
     let win = [240, 240, 32, 32];
     let signal = vec![50_000.0; 1024];
     let mut out = vec![0u16; 1024];
@@ -91,7 +108,17 @@ fn main() {
         },
         2000,
     );
-    println!("   noisy realisation of a window:          min {min:8.1} µs  median {med:8.1} µs");
+    println!("   noisy realisation of a flat window:     min {min:8.1} µs  median {med:8.1} µs");
+    // The rendered spot's window (the paper's prototype at (−10°, 7°), 0.2 s): what a
+    // campaign reads out, a spot on a background of dark current.
+    let (min, med) = median_us(
+        || {
+            twin.detector()
+                .read_out(spot_win, &spot, 0.2, &mut rng, &mut out)
+        },
+        2000,
+    );
+    println!("   noisy realisation of the spot's window: min {min:8.1} µs  median {med:8.1} µs");
     // This machine runs in two speed phases: one streaming pass over a 512 × 512 u16 frame
     // (the core benchmark's reference, ~20 µs quiet, ~40 µs slow) says which this run was in.
     let frame: Vec<u16> = (0..512 * 512).map(|i| (i % 4096) as u16).collect();

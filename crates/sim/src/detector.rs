@@ -577,7 +577,9 @@ fn gaussian_row_body(
         let e = sig[i] * r + p.dark * d;
         mean[i] = e;
         any |= !(e >= p.gauss_from && e <= p.linear_e);
-        let q = (e + (e + p.read_var_e).sqrt() * z[i]).min(p.full_well_e);
+        // `min` as a compare (the same value: `z` is never NaN).
+        let q = e + (e + p.read_var_e).sqrt() * z[i];
+        let q = if q < p.full_well_e { q } else { p.full_well_e };
         let dn = p.bias_dn + q * p.inv_gain + cols[i];
         // The ADC always rounds: frames are u16, as a camera's are. (Its cost in an error
         // budget is measured with a finer gain, not by switching it off.)
