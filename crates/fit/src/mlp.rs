@@ -122,9 +122,10 @@ pub(crate) fn tanh_train(z: f64) -> f64 {
 }
 
 /// The scaled output for scaled inputs `u` with the training `tanh`, the hidden activations
-/// left in `act` (`h` of them): the pre-activations first, then `tanh` over all of them (a
-/// loop the compiler can vectorise), then the output sum in `j` order.
-#[inline(always)]
+/// left in `act` (`h` of them): the pre-activations first, then `tanh` over all of them,
+/// then the output sum in `j` order. The one-sample definition that each lane of
+/// [`forward_batch`] follows (tested bit for bit).
+#[cfg(test)]
 fn forward_train(p: &[f64], h: usize, u: [f64; 2], act: &mut [f64]) -> f64 {
     let (w1, b1, w2, b2) = (&p[..2 * h], &p[2 * h..3 * h], &p[3 * h..4 * h], p[4 * h]);
     let act = &mut act[..h];
