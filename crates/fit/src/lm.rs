@@ -404,16 +404,17 @@ fn tail_rows<const T: usize, const R: usize>(
 }
 
 /// In-place Cholesky factor `L` (lower triangle) of a symmetric positive-definite `n × n`
-/// matrix; `false` if it is not positive definite.
+/// matrix; `false` if it is not positive definite. The upper triangle is left as it was.
 ///
-/// Right-looking: column `k` is finished, then the trailing triangle takes its rank-1
-/// update, row by row as contiguous `x −= l·c` passes that vectorise. Every entry still
-/// receives its updates in `k` order and is divided last, exactly as the textbook
-/// dot-product form does it, so the factor is the same to the bit (tested), on every
-/// machine: on x86-64 the same code runs compiled for AVX-512F or AVX2 (no fused
-/// multiply-add, so the same operations).
+/// Right-looking by panels of four columns: a panel is finished (its columns' updates from
+/// one another applied in order), then the trailing triangle takes the panel's four rank-1
+/// updates, row by row as contiguous `x = (((x − l₀c₀) − l₁c₁) − l₂c₂) − l₃c₃` passes that
+/// vectorise. Every entry still receives its updates in `k` order and is divided last,
+/// exactly as the textbook dot-product form does it, so the factor is the same to the bit
+/// (tested), on every machine: on x86-64 the same code runs compiled for AVX-512F or AVX2
+/// (no fused multiply-add, so the same operations).
 pub fn cholesky(a: &mut [f64], n: usize) -> bool {
-    let mut col = vec![0.0; n];
+    let mut col = vec![0.0; PANEL * n];
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F, checked just above.
@@ -429,6 +430,9 @@ pub fn cholesky(a: &mut [f64], n: usize) -> bool {
     cholesky_body(a, n, &mut col)
 }
 
+/// Columns per panel of [`cholesky`].
+const PANEL: usize = 4;
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn cholesky_avx512(a: &mut [f64], n: usize, col: &mut [f64]) -> bool {
@@ -441,27 +445,58 @@ fn cholesky_avx2(a: &mut [f64], n: usize, col: &mut [f64]) -> bool {
     cholesky_body(a, n, col)
 }
 
+/// The factorisation; `col` (`PANEL × n`) holds the current panel's columns.
 #[inline(always)]
 fn cholesky_body(a: &mut [f64], n: usize, col: &mut [f64]) -> bool {
-    for k in 0..n {
-        let d = a[k * n + k];
-        if !(d > 0.0) || !d.is_finite() {
-            return false;
-        }
-        let d = d.sqrt();
-        a[k * n + k] = d;
-        for i in k + 1..n {
-            let l = a[i * n + k] / d;
-            a[i * n + k] = l;
-            col[i] = l;
-        }
-        for i in k + 1..n {
-            let l = col[i];
-            let row = &mut a[i * n + k + 1..=i * n + i];
-            for (x, &c) in row.iter_mut().zip(&col[k + 1..=i]) {
-                *x -= l * c;
+    let mut k0 = 0;
+    while k0 < n {
+        let kb = (n - k0).min(PANEL);
+        let end = k0 + kb;
+        // The panel: each column finished in turn, then its update of the panel's later
+        // columns.
+        for t in 0..kb {
+            let k = k0 + t;
+            let d = a[k * n + k];
+            if !(d > 0.0) || !d.is_finite() {
+                return false;
+            }
+            let d = d.sqrt();
+            a[k * n + k] = d;
+            let c = &mut col[t * n..(t + 1) * n];
+            for i in k + 1..n {
+                let l = a[i * n + k] / d;
+                a[i * n + k] = l;
+                c[i] = l;
+            }
+            for i in k + 1..n {
+                let l = c[i];
+                for j in k + 1..=i.min(end - 1) {
+                    a[i * n + j] -= l * c[j];
+                }
             }
         }
+        // The trailing triangle: the panel's updates in column order (a short last panel
+        // has none: it ends the matrix).
+        if kb == PANEL {
+            let (c0, rest) = col.split_at(n);
+            let (c1, rest) = rest.split_at(n);
+            let (c2, c3) = rest.split_at(n);
+            for i in end..n {
+                let (l0, l1, l2, l3) = (c0[i], c1[i], c2[i], c3[i]);
+                let row = &mut a[i * n + end..=i * n + i];
+                let m = row.len();
+                let (c0, c1, c2, c3) = (
+                    &c0[end..end + m],
+                    &c1[end..end + m],
+                    &c2[end..end + m],
+                    &c3[end..end + m],
+                );
+                for j in 0..m {
+                    row[j] = (((row[j] - l0 * c0[j]) - l1 * c1[j]) - l2 * c2[j]) - l3 * c3[j];
+                }
+            }
+        }
+        k0 = end;
     }
     true
 }
@@ -571,7 +606,7 @@ mod tests {
 
     #[test]
     fn right_looking_cholesky_equals_the_plain_one_bit_for_bit() {
-        for n in [1usize, 2, 7, 8, 9, 23, 101] {
+        for n in [1usize, 2, 3, 4, 5, 7, 8, 9, 23, 101] {
             let mut a = vec![0.0; n * n];
             for i in 0..n {
                 for j in 0..n {
