@@ -81,7 +81,7 @@
 //!
 //! A noise-free 32 × 32 window of the thick-mask spot: 26 µs with the default (coverage)
 //! quadrature, within 1.7·10⁻⁴ px of the reference over 24 pointings; 15 µs with
-//! [`Quadrature::fast`]; 0.4 ms with [`Quadrature::pointwise`]. One noisy realisation 5–8 µs.
+//! [`Quadrature::fast`]; 0.4 ms with [`Quadrature::pointwise`]. One noisy realisation 3–5 µs.
 //! The paper's whole campaign (1154 pointings × 30 windows) 0.3–0.4 s on 2 threads, since a
 //! pointing is rendered three times (once, and once per jittering axis) and its 30
 //! acquisitions blend those to first order in the jitter.
