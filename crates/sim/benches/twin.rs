@@ -49,6 +49,24 @@ fn campaign() -> Vec<(f64, f64)> {
     p
 }
 
+/// A twin of `cfg` pointed at (−10°, 7°), the sun's direction in its optics, and the
+/// 32 × 32 window about its spot.
+fn spot_window(cfg: sunline_sim::TwinConfig) -> (Twin, [f64; 3], Window) {
+    let mut twin = Twin::new(cfg);
+    twin.move_stage(0, (-10f64).to_radians()).unwrap();
+    twin.move_stage(1, 7f64.to_radians()).unwrap();
+    let s = twin.sun_in_optics([0.0, 0.0]);
+    let p = twin.renderer().pointing(s).unwrap();
+    let c = twin.renderer().spot_centre_px(&p, 0);
+    let win = Window {
+        x0: (c[0] - 16.0) as u32,
+        y0: (c[1] - 16.0) as u32,
+        width: 32,
+        height: 32,
+    };
+    (twin, s, win)
+}
+
 fn main() {
     let file = SensorFile::preset("paper-prototype").expect("preset");
     println!("== sunline-sim speed (paper-prototype, 32 × 32 windows)");
@@ -60,18 +78,7 @@ fn main() {
     ] {
         let mut cfg = file.config.clone();
         cfg.quadrature = q;
-        let mut twin = Twin::new(cfg);
-        twin.move_stage(0, (-10f64).to_radians()).unwrap();
-        twin.move_stage(1, 7f64.to_radians()).unwrap();
-        let s = twin.sun_in_optics([0.0, 0.0]);
-        let p = twin.renderer().pointing(s).unwrap();
-        let c = twin.renderer().spot_centre_px(&p, 0);
-        let win = Window {
-            x0: (c[0] - 16.0) as u32,
-            y0: (c[1] - 16.0) as u32,
-            width: 32,
-            height: 32,
-        };
+        let (twin, s, win) = spot_window(cfg);
         let mut buf = vec![0.0; win.len()];
         let n = if name == "reference" { 5 } else { 400 };
         let (min, med) = median_us(|| twin.mean_signal(s, win, 0.2, &mut buf), n);
@@ -81,21 +88,10 @@ fn main() {
     }
     let twin = Twin::new(file.config.clone());
     let (spot_win, spot) = {
-        let mut t = Twin::new(file.config.clone());
-        t.move_stage(0, (-10f64).to_radians()).unwrap();
-        t.move_stage(1, 7f64.to_radians()).unwrap();
-        let s = t.sun_in_optics([0.0, 0.0]);
-        let p = t.renderer().pointing(s).unwrap();
-        let c = t.renderer().spot_centre_px(&p, 0);
-        let w = Window {
-            x0: (c[0] - 16.0) as u32,
-            y0: (c[1] - 16.0) as u32,
-            width: 32,
-            height: 32,
-        };
+        let (t, s, w) = spot_window(file.config.clone());
         let mut buf = vec![0.0; w.len()];
         t.mean_signal(s, w, 0.2, &mut buf);
-        ([w.x0, w.y0, 32, 32], buf)
+        ([w.x0, w.y0, w.width, w.height], buf)
     };
     let win = [240, 240, 32, 32];
     let signal = vec![50_000.0; 1024];
