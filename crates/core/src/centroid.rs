@@ -191,7 +191,62 @@ impl Centroider {
     ///
     /// `work` must hold at least [`work_len`] values; if it holds fewer, the window is cut
     /// around the peak to fit and the centroid carries [`Flags::TRUNCATED`].
+    ///
+    /// On an x86-64 host with AVX-512 or AVX2 it runs compiled for it, with the same bits as
+    /// the baseline build (IEEE arithmetic, no fused multiply-adds; tested).
     pub fn measure<P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        bg: &Background<'_>,
+        det: &Detection,
+        work: &mut [f64],
+    ) -> Centroid {
+        #[cfg(target_arch = "x86_64")]
+        match crate::cpu::level() {
+            // SAFETY: the CPU has AVX-512 F, BW and VL and AVX2, and the OS saves their
+            // registers (checked by `level`), which is all `measure_avx512` requires.
+            #[allow(unsafe_code)]
+            crate::cpu::Level::Avx512 => {
+                return unsafe { self.measure_avx512(image, bg, det, work) };
+            }
+            // SAFETY: as above, for AVX2.
+            #[allow(unsafe_code)]
+            crate::cpu::Level::Avx2 => return unsafe { self.measure_avx2(image, bg, det, work) },
+            crate::cpu::Level::Baseline => {}
+        }
+        self.measure_body(image, bg, det, work)
+    }
+
+    /// [`measure`](Self::measure) compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn measure_avx2<P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        bg: &Background<'_>,
+        det: &Detection,
+        work: &mut [f64],
+    ) -> Centroid {
+        self.measure_body(image, bg, det, work)
+    }
+
+    /// [`measure`](Self::measure) compiled for AVX-512 (F, BW, VL).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+    fn measure_avx512<P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        bg: &Background<'_>,
+        det: &Detection,
+        work: &mut [f64],
+    ) -> Centroid {
+        self.measure_body(image, bg, det, work)
+    }
+
+    /// [`measure`](Self::measure) without dispatch (the baseline build, and the tests'
+    /// reference).
+    #[inline(always)]
+    pub(crate) fn measure_body<P: Pixel>(
         &self,
         image: &ImageView<'_, P>,
         bg: &Background<'_>,
@@ -1161,4 +1216,79 @@ fn invert_spd(a: &[[f64; NP]; NP]) -> Option<[[f64; NP]; NP]> {
         }
     }
     Some(inv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::detect::{FinderConfig, Run, Scratch, SpotFinder};
+
+    fn bits(c: &Centroid) -> [u64; 6] {
+        [c.x, c.y, c.sigma_x, c.sigma_y, c.flux, c.snr].map(f64::to_bits)
+    }
+
+    /// The centroider compiled for the host's vector instructions (AVX-512 or AVX2 where
+    /// present; the AVX2 build too where the CPU has more) and the baseline one give the same
+    /// centroid to the bit, with every method.
+    #[test]
+    fn the_dispatched_centroider_is_the_baseline_bit_for_bit() {
+        // A blurred disk of radius 2.5 px at (30.3, 27.8) on 100 DN with ±3 DN noise and a
+        // hot pixel beside it.
+        let mut d = [0u16; 64 * 64];
+        let mut s = 12345u32;
+        for (k, v) in d.iter_mut().enumerate() {
+            s = s.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            let (x, y) = ((k % 64) as f64, (k / 64) as f64);
+            let r = crate::math::sqrt((x - 30.3) * (x - 30.3) + (y - 27.8) * (y - 27.8));
+            let disk = 2000.0 / (1.0 + crate::math::exp(2.0 * (r - 2.5)));
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let p = (97.0 + f64::from((s >> 16) % 7) + disk) as u16;
+            *v = p;
+        }
+        d[26 * 64 + 34] = 3000;
+        let img = ImageView::new(&d, 64, 64).unwrap();
+        let mut sum = [0u32; 64];
+        let mut count = [0u32; 64];
+        let mut level = [0f64; 64];
+        let mut samples = [0f64; 1024];
+        let mut runs = [Run::default(); 256];
+        let mut regions = [Detection::default(); 32];
+        let mut scratch = Scratch {
+            column_sum: &mut sum,
+            column_count: &mut count,
+            column_level: &mut level,
+            samples: &mut samples,
+            runs: &mut runs,
+            regions: &mut regions,
+        };
+        let found = SpotFinder::new(FinderConfig::default())
+            .find(&img, &mut scratch)
+            .unwrap();
+        assert_eq!(found.spots.len(), 1);
+        let det = found.spots[0];
+        let mut work = [0f64; 4096];
+        assert!(work.len() >= work_len(&det, CentroidConfig::default().margin_px));
+        for method in [Method::Com, Method::Iwc, Method::Fit] {
+            let c = Centroider::new(CentroidConfig {
+                method,
+                gain_e_per_dn: Some(5.0),
+                ..CentroidConfig::default()
+            });
+            let a = c.measure(&img, &found.background, &det, &mut work);
+            let b = c.measure_body(&img, &found.background, &det, &mut work);
+            assert_eq!(a, b, "{}", method.name());
+            assert_eq!(bits(&a), bits(&b), "{}", method.name());
+            #[cfg(target_arch = "x86_64")]
+            if crate::cpu::level() >= crate::cpu::Level::Avx2 {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                #[allow(unsafe_code)]
+                let v = unsafe { c.measure_avx2(&img, &found.background, &det, &mut work) };
+                assert_eq!(bits(&v), bits(&b), "{} (AVX2)", method.name());
+            }
+            assert!(
+                (a.x - 30.3).abs() < 0.1 && (a.y - 27.8).abs() < 0.1,
+                "{a:?}"
+            );
+        }
+    }
 }

@@ -273,10 +273,58 @@ impl SpotFinder {
 
     /// Finds the spots of `image`.
     ///
+    /// On an x86-64 host with AVX-512 (F, BW, VL) or AVX2 the finder runs compiled for it
+    /// (the pass over the frame then takes 32 or 16 u16 pixels per instruction); its integer
+    /// sums and IEEE arithmetic give the same answer to the bit as the baseline build
+    /// (tested), and the flight target is not affected.
+    ///
     /// # Errors
     /// [`FindError`] when the scratch is too small or the configuration unusable; a frame
     /// without a spot is not an error but [`Flags::NO_SPOT`].
     pub fn find<'s, P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        scratch: &'s mut Scratch<'_>,
+    ) -> Result<Spots<'s>, FindError> {
+        #[cfg(target_arch = "x86_64")]
+        match crate::cpu::level() {
+            // SAFETY: the CPU has AVX-512 F, BW and VL and AVX2, and the OS saves their
+            // registers (checked by `level`), which is all `find_avx512` requires.
+            #[allow(unsafe_code)]
+            crate::cpu::Level::Avx512 => return unsafe { self.find_avx512(image, scratch) },
+            // SAFETY: as above, for AVX2.
+            #[allow(unsafe_code)]
+            crate::cpu::Level::Avx2 => return unsafe { self.find_avx2(image, scratch) },
+            crate::cpu::Level::Baseline => {}
+        }
+        self.find_body(image, scratch)
+    }
+
+    /// [`find`](Self::find) compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn find_avx2<'s, P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        scratch: &'s mut Scratch<'_>,
+    ) -> Result<Spots<'s>, FindError> {
+        self.find_body(image, scratch)
+    }
+
+    /// [`find`](Self::find) compiled for AVX-512 (F, BW, VL).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+    fn find_avx512<'s, P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        scratch: &'s mut Scratch<'_>,
+    ) -> Result<Spots<'s>, FindError> {
+        self.find_body(image, scratch)
+    }
+
+    /// [`find`](Self::find) without dispatch (the baseline build, and the tests' reference).
+    #[inline(always)]
+    pub(crate) fn find_body<'s, P: Pixel>(
         &self,
         image: &ImageView<'_, P>,
         scratch: &'s mut Scratch<'_>,
@@ -1036,6 +1084,116 @@ mod tests {
                     .contains(Flags::NO_SPOT | Flags::HOT_PIXELS_REJECTED)
             );
         });
+    }
+
+    /// What a find returned, as bits: background level, σ, threshold, column levels, the
+    /// spots, the flags and the rejected count.
+    type Fingerprint = ([u64; 3], [u64; 64], [Detection; 8], usize, u32, u32);
+
+    fn fingerprint(s: &Spots<'_>) -> Fingerprint {
+        let b = &s.background;
+        let mut cols = [0u64; 64];
+        for (c, l) in cols.iter_mut().zip(b.columns) {
+            *c = l.to_bits();
+        }
+        let mut spots = [Detection::default(); 8];
+        spots[..s.spots.len()].copy_from_slice(s.spots);
+        (
+            [b.level.to_bits(), b.sigma.to_bits(), b.threshold.to_bits()],
+            cols,
+            spots,
+            s.spots.len(),
+            s.flags.bits(),
+            s.rejected,
+        )
+    }
+
+    /// Which build of a dispatched function a test runs.
+    #[derive(Clone, Copy)]
+    enum Build {
+        /// The one the host's CPU is given.
+        Dispatched,
+        /// The crate's own target.
+        Baseline,
+        /// Compiled for AVX2 (where the CPU has it).
+        #[cfg(target_arch = "x86_64")]
+        Avx2,
+    }
+
+    /// The finder compiled for the host's vector instructions (AVX-512 or AVX2 where
+    /// present; the AVX2 build too where the CPU has more) and the baseline one give the same
+    /// answer to the bit, for every pixel type.
+    #[test]
+    fn the_dispatched_finder_is_the_baseline_bit_for_bit() {
+        fn both<P: Pixel>(data: &[P]) -> (Fingerprint, Fingerprint) {
+            let run = |build: Build| {
+                let mut sum = [0u32; 64];
+                let mut count = [0u32; 64];
+                let mut level = [0f64; 64];
+                let mut samples = [0f64; 1024];
+                let mut runs = [Run::default(); 256];
+                let mut regions = [Detection::default(); 32];
+                let mut scratch = Scratch {
+                    column_sum: &mut sum,
+                    column_count: &mut count,
+                    column_level: &mut level,
+                    samples: &mut samples,
+                    runs: &mut runs,
+                    regions: &mut regions,
+                };
+                let img = ImageView::new(data, 64, 64).unwrap();
+                let f = SpotFinder::new(FinderConfig {
+                    expected_spots: 2,
+                    ..FinderConfig::default()
+                });
+                let spots = match build {
+                    Build::Dispatched => f.find(&img, &mut scratch),
+                    Build::Baseline => f.find_body(&img, &mut scratch),
+                    // SAFETY: only asked for where the CPU has AVX2 (below).
+                    #[cfg(target_arch = "x86_64")]
+                    #[allow(unsafe_code)]
+                    Build::Avx2 => unsafe { f.find_avx2(&img, &mut scratch) },
+                };
+                fingerprint(&spots.unwrap())
+            };
+            let base = run(Build::Baseline);
+            #[cfg(target_arch = "x86_64")]
+            if crate::cpu::level() >= crate::cpu::Level::Avx2 {
+                assert_eq!(run(Build::Avx2), base);
+            }
+            (run(Build::Dispatched), base)
+        }
+        // Noise, two spots (one saturated), a hot pixel and a bright column.
+        let mut d = noisy_flat(64, 64);
+        for (cx, cy, peak) in [(20usize, 20usize, 900.0), (45, 40, 70_000.0)] {
+            for y in cy - 3..=cy + 3 {
+                for x in cx - 3..=cx + 3 {
+                    let r2 =
+                        ((x as f64 - cx as f64).powi(2) + (y as f64 - cy as f64).powi(2)) / 4.0;
+                    let v = 100.0 + peak * crate::math::exp(-r2);
+                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                    let v = v.min(65_535.0) as u16;
+                    d[y * 64 + x] = v;
+                }
+            }
+        }
+        d[10 * 64 + 50] = 3000;
+        for y in 0..64 {
+            d[y * 64 + 7] += 40;
+        }
+        let (a, b) = both(&d);
+        assert_eq!(a, b);
+        assert_eq!(a.3, 2, "both spots found");
+        let f: [f32; 64 * 64] = core::array::from_fn(|i| f32::from(d[i]) + 0.25);
+        let (a, b) = both(&f);
+        assert_eq!(a, b);
+        let g: [f64; 64 * 64] = core::array::from_fn(|i| f64::from(d[i]) * 0.5);
+        let (a, b) = both(&g);
+        assert_eq!(a, b);
+        #[allow(clippy::cast_possible_truncation)]
+        let e: [u8; 64 * 64] = core::array::from_fn(|i| (d[i] / 4).min(255) as u8);
+        let (a, b) = both(&e);
+        assert_eq!(a, b);
     }
 
     #[test]

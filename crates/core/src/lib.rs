@@ -83,6 +83,8 @@
 #[cfg(feature = "alloc")]
 extern crate alloc;
 
+#[cfg(target_arch = "x86_64")]
+mod cpu;
 mod math;
 #[cfg(feature = "alloc")]
 mod owned;

@@ -295,6 +295,9 @@ impl Detector {
             signal_e.len() >= w * h && out.len() >= w * h,
             "buffer shorter than window"
         );
+        if w == 0 || h == 0 {
+            return;
+        }
         let full = f64::from(c.full_scale_dn());
         let dark = if fx.dark_current {
             c.dark_rate_e_per_s() * exposure_s
@@ -557,8 +560,8 @@ fn gaussian_window_body(
 
 /// One row of a frame with shot and read noise as one normal each (`z`): the pixels' mean
 /// charges into `mean`, their DN into `o`; whether some pixel is outside the normal pass's
-/// range. Branch-free, so that it vectorises; it runs
-/// compiled for the CPU inside [`gaussian_window`] (no FMA: the same bits).
+/// range. Branch-free, so that it vectorises; it runs compiled for the CPU inside
+/// [`gaussian_window`] (no FMA: the same bits).
 #[inline(always)]
 fn gaussian_row_body(
     p: &RowParams,
@@ -756,6 +759,17 @@ mod tests {
         let det = Detector::new(small(DetectorConfig::ibis4_binned()), Effects::default(), 9);
         assert_eq!(flat(&det, 5000.0, 0.05, 1), flat(&det, 5000.0, 0.05, 1));
         assert_ne!(flat(&det, 5000.0, 0.05, 1), flat(&det, 5000.0, 0.05, 2));
+    }
+
+    /// A window of no pixels reads out nothing, and does not panic.
+    #[test]
+    fn an_empty_window_reads_out_nothing() {
+        let det = Detector::new(small(DetectorConfig::ibis4_binned()), Effects::default(), 9);
+        let mut rng = Pcg64::seed_from_u64(1);
+        let mut out = [7u16; 4];
+        det.read_out([3, 4, 0, 5], &[], 0.1, &mut rng, &mut out);
+        det.read_out([3, 4, 5, 0], &[], 0.1, &mut rng, &mut out);
+        assert_eq!(out, [7; 4]);
     }
 
     /// The row pass compiled for this CPU and the portable one give the same DN, and say
