@@ -1221,7 +1221,7 @@ fn invert_spd(a: &[[f64; NP]; NP]) -> Option<[[f64; NP]; NP]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::{FinderConfig, Run, Scratch, SpotFinder};
+    use crate::detect::{FinderConfig, SpotFinder, with_test_scratch};
 
     fn bits(c: &Centroid) -> [u64; 6] {
         [c.x, c.y, c.sigma_x, c.sigma_y, c.flux, c.snr].map(f64::to_bits)
@@ -1247,48 +1247,36 @@ mod tests {
         }
         d[26 * 64 + 34] = 3000;
         let img = ImageView::new(&d, 64, 64).unwrap();
-        let mut sum = [0u32; 64];
-        let mut count = [0u32; 64];
-        let mut level = [0f64; 64];
-        let mut samples = [0f64; 1024];
-        let mut runs = [Run::default(); 256];
-        let mut regions = [Detection::default(); 32];
-        let mut scratch = Scratch {
-            column_sum: &mut sum,
-            column_count: &mut count,
-            column_level: &mut level,
-            samples: &mut samples,
-            runs: &mut runs,
-            regions: &mut regions,
-        };
-        let found = SpotFinder::new(FinderConfig::default())
-            .find(&img, &mut scratch)
-            .unwrap();
-        assert_eq!(found.spots.len(), 1);
-        let det = found.spots[0];
-        let mut work = [0f64; 4096];
-        assert!(work.len() >= work_len(&det, CentroidConfig::default().margin_px));
-        for method in [Method::Com, Method::Iwc, Method::Fit] {
-            let c = Centroider::new(CentroidConfig {
-                method,
-                gain_e_per_dn: Some(5.0),
-                ..CentroidConfig::default()
-            });
-            let a = c.measure(&img, &found.background, &det, &mut work);
-            let b = c.measure_body(&img, &found.background, &det, &mut work);
-            assert_eq!(a, b, "{}", method.name());
-            assert_eq!(bits(&a), bits(&b), "{}", method.name());
-            #[cfg(target_arch = "x86_64")]
-            if crate::cpu::level() >= crate::cpu::Level::Avx2 {
-                // SAFETY: the CPU has AVX2 (checked just above).
-                #[allow(unsafe_code)]
-                let v = unsafe { c.measure_avx2(&img, &found.background, &det, &mut work) };
-                assert_eq!(bits(&v), bits(&b), "{} (AVX2)", method.name());
+        with_test_scratch(|scratch| {
+            let found = SpotFinder::new(FinderConfig::default())
+                .find(&img, scratch)
+                .unwrap();
+            assert_eq!(found.spots.len(), 1);
+            let det = found.spots[0];
+            let mut work = [0f64; 4096];
+            assert!(work.len() >= work_len(&det, CentroidConfig::default().margin_px));
+            for method in [Method::Com, Method::Iwc, Method::Fit] {
+                let c = Centroider::new(CentroidConfig {
+                    method,
+                    gain_e_per_dn: Some(5.0),
+                    ..CentroidConfig::default()
+                });
+                let a = c.measure(&img, &found.background, &det, &mut work);
+                let b = c.measure_body(&img, &found.background, &det, &mut work);
+                assert_eq!(a, b, "{}", method.name());
+                assert_eq!(bits(&a), bits(&b), "{}", method.name());
+                #[cfg(target_arch = "x86_64")]
+                if crate::cpu::level() >= crate::cpu::Level::Avx2 {
+                    // SAFETY: the CPU has AVX2 (checked just above).
+                    #[allow(unsafe_code)]
+                    let v = unsafe { c.measure_avx2(&img, &found.background, &det, &mut work) };
+                    assert_eq!(bits(&v), bits(&b), "{} (AVX2)", method.name());
+                }
+                assert!(
+                    (a.x - 30.3).abs() < 0.1 && (a.y - 27.8).abs() < 0.1,
+                    "{a:?}"
+                );
             }
-            assert!(
-                (a.x - 30.3).abs() < 0.1 && (a.y - 27.8).abs() < 0.1,
-                "{a:?}"
-            );
-        }
+        });
     }
 }

@@ -956,6 +956,25 @@ fn column_levels<P: Pixel>(
     (ok, sigma)
 }
 
+/// Runs `f` with a scratch on the stack for views up to 64 pixels wide (the crate's tests).
+#[cfg(test)]
+pub(crate) fn with_test_scratch<R>(f: impl FnOnce(&mut Scratch<'_>) -> R) -> R {
+    let mut sum = [0u32; 64];
+    let mut count = [0u32; 64];
+    let mut level = [0f64; 64];
+    let mut samples = [0f64; 1024];
+    let mut runs = [Run::default(); 256];
+    let mut regions = [Detection::default(); 32];
+    f(&mut Scratch {
+        column_sum: &mut sum,
+        column_count: &mut count,
+        column_level: &mut level,
+        samples: &mut samples,
+        runs: &mut runs,
+        regions: &mut regions,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -968,24 +987,12 @@ mod tests {
         f: impl FnOnce(&Spots<'_>),
     ) {
         let sizes = ScratchSizes::for_width(w);
-        let mut sum = [0u32; 64];
-        let mut count = [0u32; 64];
-        let mut level = [0f64; 64];
-        let mut samples = [0f64; 1024];
-        let mut runs = [Run::default(); 256];
-        let mut regions = [Detection::default(); 32];
         assert!(sizes.columns <= 64);
-        let mut scratch = Scratch {
-            column_sum: &mut sum,
-            column_count: &mut count,
-            column_level: &mut level,
-            samples: &mut samples,
-            runs: &mut runs,
-            regions: &mut regions,
-        };
-        let img = ImageView::new(data, w, h).unwrap();
-        let spots = SpotFinder::new(cfg).find(&img, &mut scratch).unwrap();
-        f(&spots);
+        with_test_scratch(|scratch| {
+            let img = ImageView::new(data, w, h).unwrap();
+            let spots = SpotFinder::new(cfg).find(&img, scratch).unwrap();
+            f(&spots);
+        });
     }
 
     fn noisy_flat(w: usize, h: usize) -> [u16; 64 * 64] {
@@ -1127,34 +1134,22 @@ mod tests {
     fn the_dispatched_finder_is_the_baseline_bit_for_bit() {
         fn both<P: Pixel>(data: &[P]) -> (Fingerprint, Fingerprint) {
             let run = |build: Build| {
-                let mut sum = [0u32; 64];
-                let mut count = [0u32; 64];
-                let mut level = [0f64; 64];
-                let mut samples = [0f64; 1024];
-                let mut runs = [Run::default(); 256];
-                let mut regions = [Detection::default(); 32];
-                let mut scratch = Scratch {
-                    column_sum: &mut sum,
-                    column_count: &mut count,
-                    column_level: &mut level,
-                    samples: &mut samples,
-                    runs: &mut runs,
-                    regions: &mut regions,
-                };
-                let img = ImageView::new(data, 64, 64).unwrap();
-                let f = SpotFinder::new(FinderConfig {
-                    expected_spots: 2,
-                    ..FinderConfig::default()
-                });
-                let spots = match build {
-                    Build::Dispatched => f.find(&img, &mut scratch),
-                    Build::Baseline => f.find_body(&img, &mut scratch),
-                    // SAFETY: only asked for where the CPU has AVX2 (below).
-                    #[cfg(target_arch = "x86_64")]
-                    #[allow(unsafe_code)]
-                    Build::Avx2 => unsafe { f.find_avx2(&img, &mut scratch) },
-                };
-                fingerprint(&spots.unwrap())
+                with_test_scratch(|scratch| {
+                    let img = ImageView::new(data, 64, 64).unwrap();
+                    let f = SpotFinder::new(FinderConfig {
+                        expected_spots: 2,
+                        ..FinderConfig::default()
+                    });
+                    let spots = match build {
+                        Build::Dispatched => f.find(&img, scratch),
+                        Build::Baseline => f.find_body(&img, scratch),
+                        // SAFETY: only asked for where the CPU has AVX2 (below).
+                        #[cfg(target_arch = "x86_64")]
+                        #[allow(unsafe_code)]
+                        Build::Avx2 => unsafe { f.find_avx2(&img, scratch) },
+                    };
+                    fingerprint(&spots.unwrap())
+                })
             };
             let base = run(Build::Baseline);
             #[cfg(target_arch = "x86_64")]
