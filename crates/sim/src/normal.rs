@@ -2,20 +2,25 @@
 //!
 //! A frame draws one normal per pixel; at ~20 ns each (`rand_distr`'s ziggurat on PCG-64,
 //! plus the 128-bit multiply's latency chain) a 32 × 32 window cost 18 µs. Here a frame
-//! seeds four xoshiro256++ (Blackman & Vigna, 2018) from the acquisition's stream, and the
+//! seeds eight xoshiro256++ (Blackman & Vigna, 2018) from the acquisition's stream, and the
 //! normals come from the ziggurat of Marsaglia & Tsang (2000: 256 layers) in Doornik's form
 //! (2005: the layer index from bits independent of the abscissa, Marsaglia's exact tail
-//! beyond r): normal variates exact but for the 24-bit abscissa, two from each 64-bit draw
-//! 98.5 % of the time, in passes that vectorise.
+//! beyond r): normal variates exact but for the 24-bit abscissa (and the rectangles' edges
+//! rounded to `f32` to match it, `Ziggurat::packed`), two from each 64-bit draw 98.5 % of the
+//! time, in passes that vectorise.
 
 use std::sync::OnceLock;
 
-/// Four xoshiro256++ generators side by side, as lane-wise arrays (`s[word][lane]`) that the
+/// Eight xoshiro256++ generators side by side, as lane-wise arrays (`s[word][lane]`) that the
 /// compiler keeps in vector registers; seeded by SplitMix64 from one seed.
 #[derive(Debug, Clone)]
 pub(crate) struct Xoshiro {
-    s: [[u64; 4]; 4],
+    s: [[u64; LANES]; 4],
 }
+
+/// Generators side by side: eight, so that the step's chain of dependent operations is
+/// spread over two 256-bit (or one 512-bit) vectors' worth of independent work.
+const LANES: usize = 8;
 
 impl Xoshiro {
     /// Generators seeded from `seed` (SplitMix64 expands it; never an all-zero state).
@@ -28,8 +33,8 @@ impl Xoshiro {
             x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
             x ^ (x >> 31)
         };
-        let mut s = [[0; 4]; 4];
-        for lane in 0..4 {
+        let mut s = [[0; LANES]; 4];
+        for lane in 0..LANES {
             for word in &mut s {
                 word[lane] = next();
             }
@@ -37,12 +42,12 @@ impl Xoshiro {
         Self { s }
     }
 
-    /// One step of the four generators: an output of each.
+    /// One step of the eight generators: an output of each.
     #[inline(always)]
-    pub(crate) fn step(&mut self) -> [u64; 4] {
+    pub(crate) fn step(&mut self) -> [u64; LANES] {
         let [s0, s1, s2, s3] = &mut self.s;
-        let mut out = [0; 4];
-        for l in 0..4 {
+        let mut out = [0; LANES];
+        for l in 0..LANES {
             out[l] = s0[l]
                 .wrapping_add(s3[l])
                 .rotate_left(23)
@@ -72,7 +77,7 @@ impl Xoshiro {
     }
 
     /// Fills `out` with standard normal variates in three passes, each a loop the compiler
-    /// vectorises: 32-bit draws into `bits` (eight per step of the generators); the
+    /// vectorises: 32-bit draws into `bits` (sixteen per step of the generators); the
     /// rectangles' fast path on every draw (98.5 % of them land there; the others are marked
     /// NaN), the table reads as gathers; the misses finished (wedge test, tail or a new draw)
     /// from their own bits, as the one-pass ziggurat would, with further draws from where
@@ -152,16 +157,16 @@ fn fill_normal_avx512(g: &mut Xoshiro, out: &mut [f64], bits: &mut [u32]) {
 
 #[inline(always)]
 fn fill_normal_body(g: &mut Xoshiro, out: &mut [f64], bits: &mut [u32]) {
-    // Eight draws per step: the four lanes' low halves, then their high halves (lane-wise,
+    // Sixteen draws per step: the eight lanes' low halves, then their high halves (lane-wise,
     // so the step and the split stay in vector registers).
-    let mut chunks = bits.chunks_exact_mut(8);
+    let mut chunks = bits.chunks_exact_mut(2 * LANES);
     for chunk in &mut chunks {
         let w = g.step();
-        for l in 0..4 {
+        for l in 0..LANES {
             #[allow(clippy::cast_possible_truncation)]
             {
                 chunk[l] = w[l] as u32;
-                chunk[4 + l] = (w[l] >> 32) as u32;
+                chunk[LANES + l] = (w[l] >> 32) as u32;
             }
         }
     }
@@ -171,15 +176,26 @@ fn fill_normal_body(g: &mut Xoshiro, out: &mut [f64], bits: &mut [u32]) {
         for (k, b) in rest.iter_mut().enumerate() {
             #[allow(clippy::cast_possible_truncation)]
             {
-                *b = (w[k % 4] >> (32 * (k / 4))) as u32;
+                *b = (w[k % LANES] >> (32 * (k / LANES))) as u32;
             }
         }
     }
     let z = ziggurat();
     for (o, &b) in out.iter_mut().zip(bits.iter()) {
-        let (u, i) = split32(b);
-        *o = if u.abs() < z.ratio[i] {
-            u * z.x[i]
+        // One 64-bit read per draw, which the compiler makes one gather per vector: the
+        // layer's acceptance bound and its edge.
+        let e = z.packed[(b & 0xff) as usize];
+        // The abscissa as an odd integer: u = s · 2⁻²⁴ exactly (`split32`'s u).
+        #[allow(clippy::cast_possible_wrap)]
+        let s = (((b >> 8) << 1) as i32).wrapping_add(1 - (1 << 24));
+        #[allow(clippy::cast_possible_truncation, clippy::cast_possible_wrap)]
+        let bound = e as u32 as i32;
+        #[allow(clippy::cast_possible_truncation)]
+        let x = f64::from(f32::from_bits((e >> 32) as u32));
+        // |u| < ratio[i] ⇔ |s| < bound[i] exactly; s · x̃ is u · x[i] with the edge rounded
+        // to f32 (a relative 2⁻²⁵ at most), and the product itself is exact.
+        *o = if s.abs() < bound {
+            f64::from(s) * x
         } else {
             f64::NAN
         };
@@ -233,6 +249,12 @@ struct Ziggurat {
     ratio: [f64; LAYERS],
     /// f(x[i]) = e^(−x[i]²/2).
     f: [f64; LAYERS + 1],
+    /// The fast path's table: `ceil(ratio[i] · 2²⁴)` in the low 32 bits (the bound on the
+    /// abscissa as an integer: the same test as `ratio`'s), the bits of `x[i] · 2⁻²⁴` rounded
+    /// to `f32` in the high 32. One 64-bit read per draw where two were (on x86-64 one gather
+    /// per eight draws instead of two); the fast path's variate `u · x[i]` then carries the
+    /// edge's rounding, at most 2⁻²⁵ of it, below the 24-bit abscissa's own step.
+    packed: [u64; LAYERS],
 }
 
 fn ziggurat() -> &'static Ziggurat {
@@ -248,11 +270,24 @@ fn ziggurat() -> &'static Ziggurat {
         }
         x[LAYERS] = 0.0;
         let mut ratio = [0.0; LAYERS];
+        let mut packed = [0; LAYERS];
+        let scale = f64::from(1u32 << 24);
         for i in 0..LAYERS {
             ratio[i] = x[i + 1] / x[i];
+            // ≤ 2²⁴, an integer.
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let bound = (ratio[i] * scale).ceil() as u64;
+            #[allow(clippy::cast_possible_truncation)]
+            let edge = u64::from(((x[i] / scale) as f32).to_bits());
+            packed[i] = bound | (edge << 32);
         }
         let f = x.map(|x| (-0.5 * x * x).exp());
-        Ziggurat { x, ratio, f }
+        Ziggurat {
+            x,
+            ratio,
+            f,
+            packed,
+        }
     })
 }
 
@@ -344,11 +379,29 @@ mod tests {
     }
 
     #[test]
+    fn the_packed_table_is_the_float_test() {
+        let z = ziggurat();
+        let scale = f64::from(1u32 << 24);
+        for i in 0..LAYERS {
+            // The integer bound accepts exactly the abscissae the float test accepts ...
+            #[allow(clippy::cast_possible_truncation)]
+            let bound = f64::from(z.packed[i] as u32);
+            assert!(bound >= z.ratio[i] * scale && bound - 1.0 < z.ratio[i] * scale);
+            // ... and the edge is within half an f32 step of the layer's.
+            let edge = f64::from(f32::from_bits((z.packed[i] >> 32) as u32)) * scale;
+            assert!(
+                (edge / z.x[i] - 1.0).abs() <= 0.5 * f64::from(f32::EPSILON),
+                "{i}"
+            );
+        }
+    }
+
+    #[test]
     fn seeded_streams_repeat_and_differ() {
         let (mut a, mut b, mut c) = (Xoshiro::new(1), Xoshiro::new(1), Xoshiro::new(2));
-        let va: Vec<[u64; 4]> = (0..8).map(|_| a.step()).collect();
-        let vb: Vec<[u64; 4]> = (0..8).map(|_| b.step()).collect();
-        let vc: Vec<[u64; 4]> = (0..8).map(|_| c.step()).collect();
+        let va: Vec<[u64; LANES]> = (0..8).map(|_| a.step()).collect();
+        let vb: Vec<[u64; LANES]> = (0..8).map(|_| b.step()).collect();
+        let vc: Vec<[u64; LANES]> = (0..8).map(|_| c.step()).collect();
         assert_eq!(va, vb);
         assert_ne!(va, vc);
     }
