@@ -79,10 +79,11 @@
 //!
 //! # Speed (`cargo bench -p sunline-sim --bench twin`, this project's 2-core machine)
 //!
-//! A noise-free 32 × 32 window of the thick-mask spot: 26 µs with the default (coverage)
-//! quadrature, within 1.7·10⁻⁴ px of the reference over 24 pointings; 15 µs with
-//! [`Quadrature::fast`]; 0.4 ms with [`Quadrature::pointwise`]. One noisy realisation 3–5 µs.
-//! The paper's whole campaign (1154 pointings × 30 windows) 0.3–0.4 s on 2 threads, since a
+//! On an AMD EPYC (Zen 4) that streams a 512 × 512 u16 frame in 12–13 µs: a noise-free 32 × 32
+//! window of the thick-mask spot 18 µs with the default (coverage) quadrature, within
+//! 1.7·10⁻⁴ px of the reference over 24 pointings; 8 µs with [`Quadrature::fast`]; 0.26 ms
+//! with [`Quadrature::pointwise`]. One noisy realisation 2.1–2.7 µs (0.2 of that pass).
+//! The paper's whole campaign (1154 pointings × 30 windows) 0.12 s on 2 threads, since a
 //! pointing is rendered three times (once, and once per jittering axis) and its 30
 //! acquisitions blend those to first order in the jitter.
 //!
