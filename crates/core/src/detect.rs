@@ -37,6 +37,12 @@ const SAMPLE_GRID: usize = 16;
 const BACKGROUND_ROWS: usize = 256;
 /// Samples per axis of the noise estimate about the column levels.
 const NOISE_GRID: usize = 32;
+/// The larger of the two grids.
+const MAX_GRID: usize = if SAMPLE_GRID > NOISE_GRID {
+    SAMPLE_GRID
+} else {
+    NOISE_GRID
+};
 
 /// Configuration of the spot finder.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -655,6 +661,11 @@ fn sample_grid<P: Pixel>(
     let (w, h) = (image.width(), image.height());
     let nx = w.min(grid);
     let ny = h.min(grid);
+    // The columns before each row's shift, computed once: no division per sample.
+    let mut base = [0usize; MAX_GRID];
+    for (i, b) in base.iter_mut().enumerate().take(nx) {
+        *b = (2 * i + 1) * w / (2 * nx);
+    }
     let mut n = 0;
     for j in 0..ny {
         let y = (2 * j + 1) * h / (2 * ny);
@@ -663,8 +674,8 @@ fn sample_grid<P: Pixel>(
         // together they visit every column phase: a periodic column pattern (even/odd
         // columns, ADC channels) is then sampled, not aliased away.
         let shift = (j * 7 % ny) * w / (nx * ny);
-        for i in 0..nx {
-            let x = ((2 * i + 1) * w / (2 * nx) + shift).min(w - 1);
+        for &b in &base[..nx] {
+            let x = (b + shift).min(w - 1);
             let v = row[x].to_f64() - levels.map_or(0.0, |l| l[x]);
             if v.is_finite() {
                 out[n] = v;
@@ -889,40 +900,62 @@ fn column_levels<P: Pixel>(
     let mut inv_n = 0.0;
     let mut m = 0.0f64;
     let h = image.height();
-    for x in 0..w {
-        let n = counts[x];
-        if n == 0 {
-            // No pixel of the column below the first threshold: a column brighter than the
-            // view's level by more than the threshold's margin (CMOS column offsets in a
-            // small window). Its median (up to `samples.len()` rows, evenly spread) is its
-            // level, unless it has too few pixels to say.
-            let m = h.min(samples.len());
-            if m < 3 {
-                ok = false;
-                out[x] = level0;
-                continue;
-            }
-            let mut k = 0;
-            for i in 0..m {
-                let v = image.row(i * h / m)[x].to_f64();
-                if v.is_finite() {
-                    samples[k] = v;
-                    k += 1;
-                }
-            }
-            if k < 3 {
-                ok = false;
-                out[x] = level0;
-                continue;
-            }
-            out[x] = select_median(&mut samples[..k]);
-            continue;
+    // A column with no background pixel: no pixel of it below the first threshold, a column
+    // brighter than the view's level by more than the threshold's margin (CMOS column
+    // offsets in a small window). Its median (up to `samples.len()` rows, evenly spread) is
+    // its level, unless it has too few pixels to say.
+    let mut level_from_median = |x: usize, ok: &mut bool| -> f64 {
+        let m = h.min(samples.len());
+        if m < 3 {
+            *ok = false;
+            return level0;
         }
-        let v = out[x] / f64::from(n);
-        out[x] = v;
-        dev_sq += (v - level0) * (v - level0);
-        inv_n += 1.0 / f64::from(n);
-        m += 1.0;
+        let mut k = 0;
+        for i in 0..m {
+            let v = image.row(i * h / m)[x].to_f64();
+            if v.is_finite() {
+                samples[k] = v;
+                k += 1;
+            }
+        }
+        if k < 3 {
+            *ok = false;
+            return level0;
+        }
+        select_median(&mut samples[..k])
+    };
+    // Eight columns at a time: their divisions as one vector operation, then the sums in
+    // column order (the same bits as one column at a time).
+    const LANES: usize = 8;
+    let mut x = 0;
+    while x < w {
+        let lanes = LANES.min(w - x);
+        let c = &counts[x..x + lanes];
+        if lanes < LANES || c.contains(&0) {
+            for (i, &n) in c.iter().enumerate() {
+                if n == 0 {
+                    out[x + i] = level_from_median(x + i, &mut ok);
+                    continue;
+                }
+                let v = out[x + i] / f64::from(n);
+                out[x + i] = v;
+                dev_sq += (v - level0) * (v - level0);
+                inv_n += 1.0 / f64::from(n);
+                m += 1.0;
+            }
+        } else {
+            let n: [f64; LANES] = core::array::from_fn(|i| f64::from(c[i]));
+            let o = &mut out[x..x + LANES];
+            let v: [f64; LANES] = core::array::from_fn(|i| o[i] / n[i]);
+            let inv: [f64; LANES] = n.map(|n| 1.0 / n);
+            o.copy_from_slice(&v);
+            for i in 0..LANES {
+                dev_sq += (v[i] - level0) * (v[i] - level0);
+                inv_n += inv[i];
+                m += 1.0;
+            }
+        }
+        x += lanes;
     }
     // σ of a pixel about its column's level, from a grid of samples (robust: MAD). Lit
     // pixels among the samples are few, and the MAD ignores them.
@@ -941,17 +974,17 @@ fn column_levels<P: Pixel>(
     // τ²: the spread of true column levels, the observed spread of the means minus what
     // their noise σ²/n alone would give.
     let tau_sq = (dev_sq / m - pixel_var * inv_n / m).max(0.0);
-    for x in 0..w {
-        if counts[x] == 0 {
-            continue;
-        }
-        let noise = pixel_var / f64::from(counts[x]);
+    // Branch-free, so that it vectorises: a column without background pixels keeps its
+    // median.
+    for (o, &n) in out[..w].iter_mut().zip(&counts[..w]) {
+        let noise = pixel_var / f64::from(n);
         let shrink = if tau_sq > 0.0 {
             tau_sq / (tau_sq + noise)
         } else {
             0.0
         };
-        out[x] = level0 + shrink * (out[x] - level0);
+        let shrunk = level0 + shrink * (*o - level0);
+        *o = if n == 0 { *o } else { shrunk };
     }
     (ok, sigma)
 }
