@@ -301,19 +301,20 @@ impl Centroider {
         let (weights, rest) = rest.split_at_mut(n);
         let spare = &mut rest[..n];
         let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
-        let mut peak = f64::NEG_INFINITY;
-        for j in 0..h {
-            let row = image.row(y0 + j);
-            for i in 0..w {
-                let v = row[x0 + i].to_f64();
-                let e = v - bg.at(x0 + i);
-                let k = j * w + i;
-                raw[k] = e;
-                clean[k] = e;
-                status[k] = if v >= saturation { SATURATED } else { 0.0 };
-                peak = peak.max(e);
+        let levels = &bg.columns[x0..x0 + w];
+        for ((src, r), st) in (y0..y0 + h)
+            .map(|y| &image.row(y)[x0..x0 + w])
+            .zip(raw.chunks_exact_mut(w))
+            .zip(status.chunks_exact_mut(w))
+        {
+            for (((&p, r), st), &l) in src.iter().zip(r).zip(st).zip(levels) {
+                let v = p.to_f64();
+                *r = v - l;
+                *st = if v >= saturation { SATURATED } else { 0.0 };
             }
         }
+        clean.copy_from_slice(raw);
+        let peak = math::max_of(raw);
         let mut win = Win {
             w,
             h,
@@ -441,7 +442,7 @@ struct Com {
 }
 
 fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
-    let peak = win.clean.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let peak = math::max_of(win.clean);
     let half = 0.5 * peak;
     // One pass: the variance of the centre, Σ (x − c)²·v, from the moments Σ v, Σ x·v, Σ x²·v.
     let (mut s, mut sx, mut sy, mut fw) = (0.0, 0.0, 0.0, 0.0);

@@ -703,10 +703,7 @@ fn median_mad(v: &mut [f64]) -> (f64, f64) {
     let mad = if n % 2 == 1 {
         hi
     } else {
-        let lo = v[..n / 2]
-            .iter()
-            .map(|x| crate::math::abs(*x))
-            .fold(f64::NEG_INFINITY, f64::max);
+        let lo = crate::math::max_abs_of(&v[..n / 2]);
         0.5 * (lo + hi)
     };
     (med, mad)
@@ -720,7 +717,7 @@ fn select_median(v: &mut [f64]) -> f64 {
         hi
     } else {
         // The lower middle is the largest of the lower half.
-        let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let lo = crate::math::max_of(&v[..n / 2]);
         0.5 * (lo + hi)
     }
 }
