@@ -167,6 +167,8 @@ struct Win<'w> {
 }
 
 const SATURATED: f64 = 1.0;
+/// `status` of a pixel that is not a finite number: left out (its value set to 0).
+const NON_FINITE: f64 = 3.0;
 /// Radius (px) of the area above half peak from which a spot counts as resolved, so that the
 /// symmetry test for hot pixels applies.
 const MIN_RESOLVED_RADIUS_PX: f64 = 1.5;
@@ -302,6 +304,7 @@ impl Centroider {
         let spare = &mut rest[..n];
         let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
         let levels = &bg.columns[x0..x0 + w];
+        let mut non_finite = false;
         for ((src, r), st) in (y0..y0 + h)
             .map(|y| &image.row(y)[x0..x0 + w])
             .zip(raw.chunks_exact_mut(w))
@@ -309,9 +312,21 @@ impl Centroider {
         {
             for (((&p, r), st), &l) in src.iter().zip(r).zip(st).zip(levels) {
                 let v = p.to_f64();
-                *r = v - l;
-                *st = if v >= saturation { SATURATED } else { 0.0 };
+                // A non-finite pixel (float frames) is left out, as a saturated one is.
+                let ok = p.finite();
+                non_finite |= !ok;
+                *r = if ok { v - l } else { 0.0 };
+                *st = if !ok {
+                    NON_FINITE
+                } else if v >= saturation {
+                    SATURATED
+                } else {
+                    0.0
+                };
             }
+        }
+        if non_finite {
+            flags.insert(Flags::NON_FINITE);
         }
         clean.copy_from_slice(raw);
         let peak = math::max_of(raw);

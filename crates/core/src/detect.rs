@@ -380,6 +380,7 @@ impl SpotFinder {
             prev: (0, 0),
             prev_y: u32::MAX,
             full: false,
+            non_finite: false,
         };
         // Integer frames sum one pair of rows in `pair_stride` into the column levels, so
         // that at least BACKGROUND_ROWS rows are summed (all of them in a frame with fewer);
@@ -434,6 +435,9 @@ impl SpotFinder {
         if runs_full {
             flags.insert(Flags::TRUNCATED);
         }
+        if runs.non_finite {
+            flags.insert(Flags::NON_FINITE);
+        }
 
         // 3. Column background and noise.
         let (background_ok, noise_sigma) = column_levels(
@@ -476,6 +480,7 @@ impl SpotFinder {
                 prev: (0, 0),
                 prev_y: u32::MAX,
                 full: false,
+                non_finite: false,
             };
             for y in 0..h {
                 again.scan_levels(image.row(y), y, levels, margin);
@@ -730,6 +735,8 @@ struct RunBuilder<'r> {
     prev: (usize, usize),
     prev_y: u32,
     full: bool,
+    /// A non-finite pixel was seen (float frames).
+    non_finite: bool,
 }
 
 impl RunBuilder<'_> {
@@ -756,14 +763,15 @@ impl RunBuilder<'_> {
                 && x + CHUNK <= w
                 && !row[x..x + CHUNK]
                     .iter()
-                    .fold(false, |any, &v| any | (v > thr))
+                    .fold(false, |any, &v| any | (v > thr) | !v.finite())
             {
                 x += CHUNK;
                 continue;
             }
-            if row[x] > thr {
+            // Non-finite pixels (floats only) are never above threshold: ±∞ is no signal.
+            if row[x] > thr && row[x].finite() {
                 let x0 = x;
-                while x < w && row[x] > thr {
+                while x < w && row[x] > thr && row[x].finite() {
                     if P::INTEGER && summed {
                         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
                         let v = row[x].to_f64() as u32; // exact: an integer pixel
@@ -775,6 +783,7 @@ impl RunBuilder<'_> {
                 // Out of run records: the background sums stay right, the run is dropped.
                 self.push(yy, x0, x - 1);
             } else {
+                self.non_finite |= !row[x].finite();
                 x += 1;
             }
         }
@@ -812,7 +821,7 @@ impl RunBuilder<'_> {
         let w = row.len();
         let yy = to_u32(y);
         let start = self.n;
-        let above = |x: usize| row[x].to_f64() > levels[x] + margin;
+        let above = |x: usize| row[x].finite() && row[x].to_f64() > levels[x] + margin;
         let mut x = 0usize;
         while x < w {
             if above(x) {

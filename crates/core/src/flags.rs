@@ -54,6 +54,9 @@ flags! {
     /// Calibration: the spot or the angles lie outside the domain the calibration was fitted
     /// on (its centroid and α/β boxes); the value is an extrapolation.
     OUT_OF_DOMAIN = 14, "out_of_domain";
+    /// Frame: some pixels are not finite numbers (NaN, ±∞; float frames only); they are
+    /// neither background nor spot. Spot: such pixels in the spot's window were left out.
+    NON_FINITE = 15, "non_finite";
 }
 
 impl Flags {

@@ -31,6 +31,12 @@ pub trait Pixel: Copy + PartialOrd + Send + Sync + 'static + sealed::Sealed {
     /// Whether the type is an integer (exact sums; every value finite).
     #[doc(hidden)]
     const INTEGER: bool;
+    /// Whether the value is a finite number (always, for integers).
+    #[doc(hidden)]
+    #[inline]
+    fn finite(self) -> bool {
+        Self::INTEGER || self.to_f64().is_finite()
+    }
     /// The spot finder's hot loop, written per type so that it vectorises. Integers add
     /// every pixel of `row` to `partial` (the caller takes the above-threshold ones out
     /// again, which are rare) and count nothing; floats add the finite pixels `≤ thr` to

@@ -284,12 +284,26 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Image, ErrorKind> {
     };
     let bzero = h.real("BZERO")?.unwrap_or(0.0);
     let bscale = h.real("BSCALE")?.unwrap_or(1.0);
+    if !bzero.is_finite() {
+        return Err(header(
+            "FITS",
+            "BZERO",
+            format!("value {bzero}: expected a finite number"),
+        ));
+    }
+    if !(bscale.is_finite() && bscale != 0.0) {
+        return Err(header(
+            "FITS",
+            "BSCALE",
+            format!("value {bscale}: expected a finite, non-zero number"),
+        ));
+    }
     let blank = h.int("BLANK")?;
-    let n = w
-        .checked_mul(ht)
-        .ok_or_else(|| header("FITS", "NAXIS1", "image too large"))?;
     let bpp = (bitpix.unsigned_abs() / 8) as usize;
-    let needed = n * bpp;
+    let needed = w
+        .checked_mul(ht)
+        .and_then(|n| n.checked_mul(bpp))
+        .ok_or_else(|| header("FITS", "NAXIS1", "image too large"))?;
     let data = bytes.get(h.len..).unwrap_or(&[]);
     if data.len() < needed {
         return Err(ErrorKind::Truncated {
@@ -537,6 +551,36 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("END"), "{e}");
+        // Scaling that would make every pixel the same, or not a number.
+        for (key, value, want) in [
+            ("BSCALE", "0.0", "non-zero"),
+            ("BSCALE", "NaN", "finite"),
+            ("BZERO", "inf", "finite"),
+        ] {
+            write_fits(
+                &p,
+                2,
+                2,
+                &Pixels::U8(vec![0; 4]),
+                &[(key, FitsValue::Float(1.5), "")],
+            )
+            .unwrap();
+            let mut b = std::fs::read(&p).unwrap();
+            let s = String::from_utf8_lossy(&b[..2880]).to_string();
+            let i = s.rfind(key).unwrap();
+            b[i + 10..i + 30].copy_from_slice(format!("{value:>20}").as_bytes());
+            let e = crate::read_image_bytes(&p, &b).unwrap_err().to_string();
+            assert!(e.contains(key) && e.contains(want), "{key} = {value}: {e}");
+        }
+        // Dimensions whose byte count overflows.
+        let mut b = good.clone();
+        for key in ["NAXIS1", "NAXIS2"] {
+            let s = String::from_utf8_lossy(&b[..2880]).to_string();
+            let i = s.find(key).unwrap();
+            b[i + 10..i + 30].copy_from_slice(format!("{:>20}", 1u64 << 33).as_bytes());
+        }
+        let e = crate::read_image_bytes(&p, &b).unwrap_err().to_string();
+        assert!(e.contains("NAXIS1") && e.contains("too large"), "{e}");
         std::fs::remove_file(&p).ok();
     }
 }

@@ -212,6 +212,69 @@ fn no_spot_is_flagged() {
     assert!(r.flags.contains(Flags::NO_SPOT));
 }
 
+/// NaN and ±∞ pixels of a float frame are neither background nor spot: a spot beside them is
+/// measured from its finite pixels, as well as without them, and both it and the frame say
+/// what was left out; a patch of +∞ is no spot.
+#[test]
+fn non_finite_pixels_are_left_out_and_flagged() {
+    let (x, y) = (32.3, 30.6);
+    let clean = frame(64, 64, BG, &[(x, y, FLUX)], 1.0, 5);
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let mut b = Buffers::new(64);
+        let view = ImageView::new(&clean, 64, 64).unwrap();
+        let r0 = b.measure(&view, &SpotFinder::default(), &centroider(method));
+        let s0 = b.spots(&r0)[0];
+        let mut d = clean.clone();
+        // In the background, in a corner of the spot's window (its faint wing: a dark pixel
+        // 5 px from the centre), and a +∞ column segment far from it.
+        d[10 * 64 + 10] = f64::NAN;
+        d[50 * 64 + 5] = f64::NEG_INFINITY;
+        d[(30 + 5) * 64 + 32] = f64::NAN;
+        for row in 40..50 {
+            d[row * 64 + 55] = f64::INFINITY;
+        }
+        let view = ImageView::new(&d, 64, 64).unwrap();
+        let r = b.measure(&view, &SpotFinder::default(), &centroider(method));
+        assert_eq!(r.spots, 1, "{method:?}: {}", r.flags);
+        assert!(
+            r.flags.contains(Flags::NON_FINITE),
+            "{method:?}: {}",
+            r.flags
+        );
+        let s = b.spots(&r)[0];
+        assert!(
+            s.flags.contains(Flags::NON_FINITE),
+            "{method:?}: {:?}",
+            s.flags
+        );
+        assert!(
+            s.x.is_finite() && s.y.is_finite() && s.flux.is_finite(),
+            "{s:?}"
+        );
+        assert!(
+            (s.x - s0.x).abs() < 0.002 && (s.y - s0.y).abs() < 0.002,
+            "{method:?}: {s:?} vs {s0:?}"
+        );
+        assert!(!s0.flags.contains(Flags::NON_FINITE));
+    }
+    // Nothing but +∞ on a flat frame: no spot, flagged.
+    let mut d = frame(64, 64, BG, &[], 1.0, 6);
+    for row in 20..30 {
+        for col in 20..30 {
+            d[row * 64 + col] = f64::INFINITY;
+        }
+    }
+    let view = ImageView::new(&d, 64, 64).unwrap();
+    let mut b = Buffers::new(64);
+    let r = b.measure(&view, &SpotFinder::default(), &centroider(Method::Fit));
+    assert_eq!(r.spots, 0);
+    assert!(
+        r.flags.contains(Flags::NO_SPOT | Flags::NON_FINITE),
+        "{}",
+        r.flags
+    );
+}
+
 #[test]
 fn a_single_lit_pixel_is_a_hot_pixel_not_a_spot() {
     let mut d = to_type(&frame(64, 64, BG, &[], 1.0, 2), |v| v.round() as u16);
