@@ -125,7 +125,10 @@ mod tests {
         }
         v[3] = f64::NAN;
         v[20] = f64::NAN;
-        assert_eq!(max_of(&v), 50.0);
-        assert_eq!(max_of(&[f64::NAN; 9]), f64::NEG_INFINITY);
+        assert_eq!(max_of(&v).to_bits(), 50f64.to_bits());
+        assert_eq!(
+            max_of(&[f64::NAN; 9]).to_bits(),
+            f64::NEG_INFINITY.to_bits()
+        );
     }
 }

@@ -573,7 +573,7 @@ mod tests {
             assert!(e.contains(key) && e.contains(want), "{key} = {value}: {e}");
         }
         // Dimensions whose byte count overflows.
-        let mut b = good.clone();
+        let mut b = good;
         for key in ["NAXIS1", "NAXIS2"] {
             let s = String::from_utf8_lossy(&b[..2880]).to_string();
             let i = s.find(key).unwrap();
