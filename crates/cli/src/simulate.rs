@@ -87,6 +87,17 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     }
     let configuration = format!("{cfg:?}");
     let seed = cfg.seed;
+    // The auto-exposure needs a spot to expose for: where the geometry puts none on the
+    // detector (the sun behind the mask, or its spots off the focal plane), say so rather
+    // than write frames at whatever exposure the search gave up at.
+    if args.exposure.is_none() && !spot_on_detector(&cfg, args.alpha, args.beta)? {
+        bail!(
+            "no spot on the detector at α {}°, β {}°: nothing for the auto-exposure to \
+             expose for (give --exposure S to write frames without a spot)",
+            args.alpha,
+            args.beta
+        );
+    }
     let (mut s1, mut s2, mut cam) = Twin::new(cfg).into_devices();
     s1.move_to(args.alpha.to_radians())
         .and_then(|()| s2.move_to(args.beta.to_radians()))
@@ -247,4 +258,29 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         args.out.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Whether some hole lights the detector with the stages at (α, β): its central ray meets
+/// the focal plane on the detector, and light gets through the hole there (a thick mask
+/// closes off axis). The facility's nominal pointing, no stage errors drawn: a probe twin of
+/// the same configuration, so the written frames' streams are not touched.
+fn spot_on_detector(cfg: &sunline_sim::TwinConfig, alpha: f64, beta: f64) -> anyhow::Result<bool> {
+    let mut probe = Twin::new(cfg.clone());
+    probe
+        .move_stage(0, alpha.to_radians())
+        .and_then(|()| probe.move_stage(1, beta.to_radians()))
+        .with_context(|| format!("pointing α {alpha}°, β {beta}°"))?;
+    let r = probe.renderer();
+    let Some(p) = r.pointing(probe.sun_in_optics([0.0, 0.0])) else {
+        return Ok(false);
+    };
+    let (w, h) = (f64::from(r.grid.width), f64::from(r.grid.height));
+    let (f, s) = (r.optics.focal_length_m, p.sun_hat);
+    Ok(r.optics.holes_m.iter().any(|&hole| {
+        let q = [hole[0] - f * s[0] / s[2], hole[1] - f * s[1] / s[2]];
+        let [x, y] = r.grid.to_pixels(q);
+        (-0.5..w - 0.5).contains(&x)
+            && (-0.5..h - 0.5).contains(&y)
+            && p.irradiance(&r.optics, hole, q) > 0.0
+    }))
 }

@@ -169,3 +169,59 @@ fn bad_sensor_files_and_presets_are_named() {
         "{err}"
     );
 }
+
+/// Where no spot reaches the detector (the sun behind the mask, or beyond the thick mask's
+/// cut-off) the auto-exposure has nothing to expose for: an error that says so, unless an
+/// exposure is given, and then the frames are written (dark: no spot in them).
+#[test]
+fn no_spot_for_the_auto_exposure_is_an_error() {
+    let dir = tmpdir("nospot");
+    for alpha in ["95", "50"] {
+        let o = sunline()
+            .args([
+                "simulate",
+                "--preset",
+                "paper-prototype",
+                "--alpha",
+                alpha,
+                "--beta",
+                "0",
+                "--out",
+            ])
+            .arg(dir.join("auto"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains("no spot on the detector") && err.contains("--exposure"),
+            "{err}"
+        );
+        assert!(!dir.join("auto").join("frame-0000.fits").exists());
+    }
+    let out = dir.join("fixed");
+    let o = sunline()
+        .args([
+            "simulate",
+            "--preset",
+            "paper-prototype",
+            "--alpha",
+            "50",
+            "--beta",
+            "0",
+            "--exposure",
+            "0.2",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = sunline()
+        .args(["centroid", "--json"])
+        .arg(out.join("frame-0000.fits"))
+        .output()
+        .unwrap();
+    let line = String::from_utf8_lossy(&o.stdout);
+    assert!(line.contains("no_spot"), "{line}");
+}
