@@ -256,6 +256,57 @@ fn timing(c: &mut Criterion) {
     });
 }
 
+/// Median time of `f` over `n` calls, µs.
+fn median_of(n: usize, mut f: impl FnMut()) -> f64 {
+    let v: Vec<f64> = (0..n)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    median_us(v)
+}
+
+/// The speeds in units of one streaming pass over the frame, measured side by side: the
+/// issue's targets were set on a machine whose pass took ~37 µs (55 µs ≈ 1.49 passes for one
+/// spot, 150 µs ≈ 4.05 for the grid), and machines differ by more than the margins.
+fn passes() {
+    let single = make_frame(42, &[(200.3, 301.7)], false, false);
+    let grid = make_frame(43, &grid_positions(43), false, false);
+    let pass = median_of(3000, || {
+        black_box(
+            black_box(&single.pixels)
+                .iter()
+                .map(|&p| u32::from(p))
+                .sum::<u32>(),
+        );
+    });
+    println!("== Speed in passes (one streaming pass over the frame: median {pass:.1} µs)");
+    println!(
+        "   method   one spot µs (passes; target 1.49)   10 × 10 grid µs (passes; target 4.05)"
+    );
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let cen = centroider(method);
+        let (f1, f100) = (finder(1), finder(100));
+        let mut b = Buffers::new(512);
+        let img1 = ImageView::new(&single.pixels, 512, 512).unwrap();
+        let img100 = ImageView::new(&grid.pixels, 512, 512).unwrap();
+        let t1 = median_of(2000, || {
+            black_box(b.measure(black_box(&img1), &f1, &cen));
+        });
+        let t100 = median_of(if method == Method::Fit { 100 } else { 500 }, || {
+            black_box(b.measure(black_box(&img100), &f100, &cen));
+        });
+        println!(
+            "   {:<6} {t1:>12.1} ({:.2})                        {t100:>10.1} ({:.2})",
+            method.name(),
+            t1 / pass,
+            t100 / pass
+        );
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let n_frames = std::env::var("SUNLINE_BENCH_FRAMES")
@@ -268,6 +319,7 @@ fn main() {
     if args.iter().any(|a| a == "--accuracy") {
         return;
     }
+    passes();
     let mut c = Criterion::default().configure_from_args();
     timing(&mut c);
     c.final_summary();
