@@ -42,6 +42,187 @@ pub struct Args {
     /// Threads (default: all cores).
     #[arg(long)]
     jobs: Option<usize>,
+    /// Master dark frame (DN, taken at the images' exposure), subtracted from each image: the
+    /// same size, or the full frame an image's window (XORGSUBF/YORGSUBF) lies in.
+    #[arg(long, value_name = "FILE")]
+    dark: Option<PathBuf>,
+    /// Master flat field (dark-subtracted; any scale: it is normalised to a mean of 1), each
+    /// image divided by it. Its non-positive pixels are left out of the images (non_finite).
+    #[arg(long, value_name = "FILE")]
+    flat: Option<PathBuf>,
+}
+
+/// A master dark and flat, as full frames of `width × height` (either may be absent).
+struct Correction {
+    width: usize,
+    height: usize,
+    /// The dark, DN.
+    dark: Option<Vec<f64>>,
+    /// 1 / (flat / its mean), NaN where the flat is not positive.
+    inv_flat: Option<Vec<f64>>,
+    /// The mean of the dark: corrected images stay on the raw images' DN scale.
+    pedestal: f64,
+    /// What was applied, for the output.
+    applied: Vec<&'static str>,
+}
+
+fn load_master(path: &Path, what: &str) -> anyhow::Result<(usize, usize, Vec<f64>)> {
+    let img = read_image(path).with_context(|| format!("--{what}"))?;
+    if img.meta.binning.is_some_and(|k| k != 1) || img.meta.window_origin.is_some() {
+        bail!(
+            "--{what} {}: a master frame must be the full, unbinned frame",
+            path.display()
+        );
+    }
+    let v: Vec<f64> = match &img.pixels {
+        Pixels::U8(v) => v.iter().map(|&x| f64::from(x)).collect(),
+        Pixels::U16(v) => v.iter().map(|&x| f64::from(x)).collect(),
+        Pixels::F32(v) => v.iter().map(|&x| f64::from(x)).collect(),
+        Pixels::F64(v) => v.clone(),
+    };
+    Ok((img.width, img.height, v))
+}
+
+impl Correction {
+    fn load(dark: Option<&Path>, flat: Option<&Path>) -> anyhow::Result<Option<Self>> {
+        if dark.is_none() && flat.is_none() {
+            return Ok(None);
+        }
+        let d = dark.map(|p| load_master(p, "dark")).transpose()?;
+        let f = flat.map(|p| load_master(p, "flat")).transpose()?;
+        if let (Some((dw, dh, _)), Some((fw, fh, _))) = (&d, &f)
+            && (dw, dh) != (fw, fh)
+        {
+            bail!(
+                "--flat {}: {fw}×{fh}, the dark is {dw}×{dh}: expected the same size",
+                flat.map_or(String::new(), |p| p.display().to_string())
+            );
+        }
+        let (width, height) = d
+            .as_ref()
+            .map(|(w, h, _)| (*w, *h))
+            .or(f.as_ref().map(|(w, h, _)| (*w, *h)))
+            .unwrap_or((0, 0));
+        let mut applied = Vec::new();
+        let (dark, pedestal) = match d {
+            Some((_, _, v)) => {
+                applied.push("dark");
+                let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+                let pedestal = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
+                (Some(v), pedestal)
+            }
+            None => (None, 0.0),
+        };
+        let inv_flat = match f {
+            Some((_, _, v)) => {
+                applied.push("flat");
+                let good: Vec<f64> = v
+                    .iter()
+                    .copied()
+                    .filter(|x| x.is_finite() && *x > 0.0)
+                    .collect();
+                if good.is_empty() {
+                    bail!(
+                        "--flat {}: no positive pixel: expected a flat field",
+                        flat.map_or(String::new(), |p| p.display().to_string())
+                    );
+                }
+                let mean = good.iter().sum::<f64>() / good.len() as f64;
+                Some(
+                    v.iter()
+                        .map(|&x| {
+                            if x.is_finite() && x > 0.0 {
+                                mean / x
+                            } else {
+                                f64::NAN
+                            }
+                        })
+                        .collect(),
+                )
+            }
+            None => None,
+        };
+        Ok(Some(Self {
+            width,
+            height,
+            dark,
+            inv_flat,
+            pedestal,
+            applied,
+        }))
+    }
+
+    /// `pedestal + (raw − dark) / flat` over the image's pixels (its window of the frame if
+    /// it is one), and the level its raw-saturated pixels are set to (above every
+    /// unsaturated corrected value, so that they are still flagged), if a saturation level
+    /// is known.
+    fn apply(
+        &self,
+        path: &Path,
+        img: &Image,
+        saturation: Option<f64>,
+    ) -> anyhow::Result<(Vec<f64>, Option<f64>)> {
+        let (ox, oy) = if (img.width, img.height) == (self.width, self.height) {
+            (0, 0)
+        } else {
+            let (ox, oy) = img.meta.window_origin.unwrap_or((0, 0));
+            let (ox, oy) = (ox as usize, oy as usize);
+            if img.meta.binning.is_some_and(|k| k != 1)
+                || ox + img.width > self.width
+                || oy + img.height > self.height
+            {
+                bail!(
+                    "{}: a {}×{} image{} that the {}×{} dark/flat does not cover",
+                    path.display(),
+                    img.width,
+                    img.height,
+                    img.meta
+                        .window_origin
+                        .map_or(String::new(), |(x, y)| format!(" at ({x}, {y})")),
+                    self.width,
+                    self.height
+                );
+            }
+            (ox, oy)
+        };
+        let raw: Vec<f64> = match &img.pixels {
+            Pixels::U8(v) => v.iter().map(|&x| f64::from(x)).collect(),
+            Pixels::U16(v) => v.iter().map(|&x| f64::from(x)).collect(),
+            Pixels::F32(v) => v.iter().map(|&x| f64::from(x)).collect(),
+            Pixels::F64(v) => v.clone(),
+        };
+        let sat = saturation.or(match img.pixels {
+            Pixels::U8(_) => Some(255.0),
+            Pixels::U16(_) => Some(65535.0),
+            _ => None,
+        });
+        let mut out = vec![0.0; raw.len()];
+        let mut top = f64::NEG_INFINITY;
+        let mut saturated = Vec::new();
+        for j in 0..img.height {
+            let from = (oy + j) * self.width + ox;
+            for i in 0..img.width {
+                let k = j * img.width + i;
+                let d = self.dark.as_ref().map_or(0.0, |v| v[from + i]);
+                let g = self.inv_flat.as_ref().map_or(1.0, |v| v[from + i]);
+                let c = |r: f64| self.pedestal + (r - d) * g;
+                if let Some(s) = sat {
+                    top = top.max(c(s));
+                    if raw[k] >= s {
+                        saturated.push(k);
+                    }
+                }
+                out[k] = c(raw[k]);
+            }
+        }
+        let level = sat.map(|_| (top + 1.0).ceil());
+        if let Some(l) = level {
+            for k in saturated {
+                out[k] = l;
+            }
+        }
+        Ok((out, level))
+    }
 }
 
 fn parse_method(s: &str) -> Result<Method, String> {
@@ -71,6 +252,9 @@ struct FileJson<'a> {
     noise_dn: f64,
     flags: Vec<&'static str>,
     spots: Vec<SpotJson>,
+    /// The master frames applied (`dark`, `flat`), when any.
+    #[serde(skip_serializing_if = "<[_]>::is_empty")]
+    corrected: &'a [&'static str],
 }
 
 #[derive(Serialize)]
@@ -116,14 +300,38 @@ fn placement(path: &Path, img: &Image) -> anyhow::Result<Option<Placement>> {
     }))
 }
 
-fn measure_file(path: &Path, args: &Args, bufs: &mut FrameMeasurer) -> anyhow::Result<String> {
-    let img = read_image(path)?;
+fn measure_file(
+    path: &Path,
+    args: &Args,
+    correction: Option<&Correction>,
+    bufs: &mut FrameMeasurer,
+) -> anyhow::Result<String> {
+    let mut img = read_image(path)?;
+    let kind = match correction {
+        None => img.pixels.type_name().to_string(),
+        Some(c) => format!(
+            "{} ({} corrected)",
+            img.pixels.type_name(),
+            c.applied.join("+")
+        ),
+    };
     let gain = args.gain.or(img.meta.gain_e_per_dn);
-    let saturation = args.saturation.or(img.meta.saturation);
+    let mut saturation = args.saturation.or(img.meta.saturation);
+    // A corrected integer image is a float one whose values step by about a DN.
+    let mut quantum = None;
+    if let Some(c) = correction {
+        if matches!(img.pixels, Pixels::U8(_) | Pixels::U16(_)) {
+            quantum = Some(1.0);
+        }
+        let (v, level) = c.apply(path, &img, saturation)?;
+        img.pixels = Pixels::F64(v);
+        saturation = level;
+    }
     let finder = SpotFinder::new(FinderConfig {
         detect_sigma: args.threshold,
         saturation,
         expected_spots: args.expect,
+        quantum,
         ..FinderConfig::default()
     });
     let centroider = Centroider::new(CentroidConfig {
@@ -179,10 +387,11 @@ fn measure_file(path: &Path, args: &Args, bufs: &mut FrameMeasurer) -> anyhow::R
                     flags: c.flags.names().collect(),
                 })
                 .collect(),
+            corrected: correction.map_or(&[], |c| &c.applied),
         };
         Ok(serde_json::to_string(&j)?)
     } else {
-        Ok(text(&file, &img, &report, spots))
+        Ok(text(&file, &img, &kind, &report, spots))
     }
 }
 
@@ -194,13 +403,12 @@ fn flag_text(f: Flags) -> String {
     }
 }
 
-fn text(file: &str, img: &Image, r: &FrameReport, spots: &[Centroid]) -> String {
+fn text(file: &str, img: &Image, kind: &str, r: &FrameReport, spots: &[Centroid]) -> String {
     use std::fmt::Write as _;
     let mut s = format!(
-        "{file}: {}x{} {}, background {:.1} DN, noise {:.2} DN, {} spot{}, flags {}",
+        "{file}: {}x{} {kind}, background {:.1} DN, noise {:.2} DN, {} spot{}, flags {}",
         img.width,
         img.height,
-        img.pixels.type_name(),
         r.background_level,
         r.background_sigma,
         r.spots,
@@ -240,6 +448,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     {
         bail!("--gain {g}: expected a positive number of e-/DN");
     }
+    let correction = Correction::load(args.dark.as_deref(), args.flat.as_deref())?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs.unwrap_or(0))
         .build()
@@ -253,7 +462,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
             chunk
                 .par_iter()
                 .map_init(FrameMeasurer::new, |bufs, path| {
-                    match measure_file(path, args, bufs) {
+                    match measure_file(path, args, correction.as_ref(), bufs) {
                         Ok(line) => Outcome { line, error: None },
                         Err(e) => {
                             let file = path.display().to_string();

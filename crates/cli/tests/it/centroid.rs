@@ -406,3 +406,105 @@ fn a_closed_pipe_ends_the_output_quietly() {
 fn libc_sigpipe() -> i32 {
     13
 }
+
+/// `--dark` and `--flat`: an image made through a strong dark pattern and a steep flat is
+/// centroided where its clean spot is; without them it is not; a master that does not fit
+/// is an error naming it, and a flat's dead pixels are left out and flagged.
+#[test]
+fn master_dark_and_flat_correct_the_image() {
+    let src = sunline_io::read_image(testdata("spot-window.fits")).unwrap();
+    let Pixels::U16(clean) = &src.pixels else {
+        panic!("u16 expected")
+    };
+    let (w, h) = (src.width, src.height);
+    let d = tmpdir("masters");
+    let dark: Vec<f64> = (0..w * h)
+        .map(|k| 200.0 + 40.0 * ((k % w) % 3) as f64 + 0.5 * (k / w) as f64)
+        .collect();
+    let flat: Vec<f64> = (0..w * h)
+        .map(|k| 0.5 + (k % w) as f64 / w as f64)
+        .collect();
+    let raw: Vec<u16> = (0..w * h)
+        .map(|k| (dark[k] + flat[k] * f64::from(clean[k])).round() as u16)
+        .collect();
+    write_fits(d.join("raw.fits"), w, h, &Pixels::U16(raw), &[]).unwrap();
+    write_fits(d.join("clean.fits"), w, h, &Pixels::U16(clean.clone()), &[]).unwrap();
+    write_fits(d.join("dark.fits"), w, h, &Pixels::F64(dark), &[]).unwrap();
+    write_fits(d.join("flat.fits"), w, h, &Pixels::F64(flat.clone()), &[]).unwrap();
+    let centre = |extra: &[&str], file: &str| -> Value {
+        let o = sunline()
+            .args(["centroid", "--json"])
+            .args(extra)
+            .arg(d.join(file))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        json_lines(&o.stdout).remove(0)
+    };
+    let xy = |v: &Value| {
+        (
+            v["spots"][0]["x"].as_f64().unwrap(),
+            v["spots"][0]["y"].as_f64().unwrap(),
+        )
+    };
+    let (cx, cy) = xy(&centre(&[], "clean.fits"));
+    let (dp, fp) = (
+        d.join("dark.fits").display().to_string(),
+        d.join("flat.fits").display().to_string(),
+    );
+    let masters = ["--dark", dp.as_str(), "--flat", fp.as_str()];
+    let v = centre(&masters, "raw.fits");
+    assert_eq!(v["corrected"], serde_json::json!(["dark", "flat"]), "{v}");
+    let (x, y) = xy(&v);
+    assert!(
+        (x - cx).abs() < 0.003 && (y - cy).abs() < 0.003,
+        "{x} {y} vs {cx} {cy}"
+    );
+    let (x0, _) = xy(&centre(&[], "raw.fits"));
+    assert!(
+        (x0 - cx).abs() > 0.01,
+        "uncorrected {x0} vs {cx}: the test's flat is too mild"
+    );
+    // A dead pixel of the flat inside the spot's window: left out, flagged.
+    let mut dead = flat;
+    let k = (cy.round() as usize + 3) * w + cx.round() as usize;
+    dead[k] = 0.0;
+    write_fits(d.join("dead.fits"), w, h, &Pixels::F64(dead), &[]).unwrap();
+    let dead_path = d.join("dead.fits").display().to_string();
+    let masters_dead = ["--dark", dp.as_str(), "--flat", dead_path.as_str()];
+    let v = centre(&masters_dead, "raw.fits");
+    assert!(
+        v["flags"]
+            .as_array()
+            .unwrap()
+            .contains(&"non_finite".into()),
+        "{v}"
+    );
+    let (x, y) = xy(&v);
+    assert!(
+        (x - cx).abs() < 0.01 && (y - cy).abs() < 0.01,
+        "{x} {y} vs {cx} {cy}"
+    );
+    // A master of another size.
+    write_fits(d.join("small.fits"), 8, 8, &Pixels::F64(vec![0.0; 64]), &[]).unwrap();
+    let o = sunline()
+        .args(["centroid", "--dark"])
+        .arg(d.join("small.fits"))
+        .arg(d.join("raw.fits"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("raw.fits") && err.contains("does not cover"),
+        "{err}"
+    );
+    let o = sunline()
+        .args(["centroid", "--flat", "/nonexistent/flat.fits"])
+        .arg(d.join("raw.fits"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--flat") && err.contains("flat.fits"), "{err}");
+}
