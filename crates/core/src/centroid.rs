@@ -6,9 +6,13 @@
 //! `var(e) = max(e, 0)/gain + σ²` (DN², `gain` in e⁻/DN; without a gain only the background
 //! noise is counted).
 //!
-//! - [`Method::Com`], the baseline: centre of mass of the pixels more than `com_sigma`·σ
-//!   above the background. The threshold removes the noise of the empty pixels and biases the
-//!   result slightly with sub-pixel phase.
+//! - [`Method::Com`], the baseline: centre of mass of the pixels more than `t = com_sigma`·σ
+//!   above the background, each weighted by its signal above the threshold, `e − t`. The
+//!   threshold removes the noise of the empty pixels; subtracting it makes a pixel that
+//!   crosses it as the spot moves enter with weight 0 instead of `t`, which cuts the bias
+//!   with sub-pixel phase to a third (0.00033 instead of 0.00094 px at worst on the
+//!   benchmark spot, `examples/phase_bias.rs`) and the RMS error from 1.17 to 1.15 times the
+//!   Cramér–Rao bound.
 //! - [`Method::Iwc`]: iteratively weighted centre of mass (SExtractor's `XWIN`, SEP's
 //!   `winpos`): Gaussian weights of the spot's own size, iterated
 //!   `x ← x + 2·Σ w e (x_i − x) / Σ w e` to a fixed point. No threshold, little noise from
@@ -460,7 +464,7 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
     let peak = math::max_of(win.clean);
     let half = 0.5 * peak;
     // One pass: the variance of the centre, Σ (x − c)²·v, from the moments Σ v, Σ x·v, Σ x²·v.
-    let (mut s, mut sx, mut sy, mut fw) = (0.0, 0.0, 0.0, 0.0);
+    let (mut s, mut sx, mut sy, mut fw, mut lit) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let (mut v0, mut vx1, mut vx2, mut vy1, mut vy2) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let (mut npix, mut n_half) = (0u32, 0u32);
     for j in 0..win.h {
@@ -472,9 +476,13 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
             if e > t {
                 let x = i as f64;
                 let v = win.var(e);
-                s += e;
-                sx += e * x;
-                sy += e * y;
+                // Weighted by the signal above the threshold: a pixel enters with weight 0 as
+                // the spot moves, not with a jump of `t`.
+                let q = e - t;
+                lit += e;
+                s += q;
+                sx += q * x;
+                sy += q * y;
                 npix += 1;
                 v0 += v;
                 vx1 += x * v;
@@ -498,7 +506,7 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
         sy: math::sqrt(vy) / s,
         npix,
         flux_window: fw,
-        snr: if v0 > 0.0 { s / math::sqrt(v0) } else { 0.0 },
+        snr: if v0 > 0.0 { lit / math::sqrt(v0) } else { 0.0 },
         n_half,
         peak,
     }
