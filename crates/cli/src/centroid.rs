@@ -74,13 +74,7 @@ fn load_master(path: &Path, what: &str) -> anyhow::Result<(usize, usize, Vec<f64
             path.display()
         );
     }
-    let v: Vec<f64> = match &img.pixels {
-        Pixels::U8(v) => v.iter().map(|&x| f64::from(x)).collect(),
-        Pixels::U16(v) => v.iter().map(|&x| f64::from(x)).collect(),
-        Pixels::F32(v) => v.iter().map(|&x| f64::from(x)).collect(),
-        Pixels::F64(v) => v.clone(),
-    };
-    Ok((img.width, img.height, v))
+    Ok((img.width, img.height, img.pixels.to_f64()))
 }
 
 impl Correction {
@@ -185,12 +179,7 @@ impl Correction {
             }
             (ox, oy)
         };
-        let raw: Vec<f64> = match &img.pixels {
-            Pixels::U8(v) => v.iter().map(|&x| f64::from(x)).collect(),
-            Pixels::U16(v) => v.iter().map(|&x| f64::from(x)).collect(),
-            Pixels::F32(v) => v.iter().map(|&x| f64::from(x)).collect(),
-            Pixels::F64(v) => v.clone(),
-        };
+        let raw = img.pixels.to_f64();
         let sat = saturation.or(match img.pixels {
             Pixels::U8(_) => Some(255.0),
             Pixels::U16(_) => Some(65535.0),

@@ -48,6 +48,16 @@ impl Pixels {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// Every pixel as `f64` (exact for every type).
+    pub fn to_f64(&self) -> Vec<f64> {
+        match self {
+            Pixels::U8(v) => v.iter().map(|&x| f64::from(x)).collect(),
+            Pixels::U16(v) => v.iter().map(|&x| f64::from(x)).collect(),
+            Pixels::F32(v) => v.iter().map(|&x| f64::from(x)).collect(),
+            Pixels::F64(v) => v.clone(),
+        }
+    }
+
     /// The type's name (`u8`, `u16`, `f32`, `f64`).
     pub fn type_name(&self) -> &'static str {
         match self {
