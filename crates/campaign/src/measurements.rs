@@ -7,8 +7,8 @@ use sunline_fit::{CampaignId, Measurements, Pointing};
 use crate::store::{Status, Store, StoreError};
 
 /// Flags that make an acquisition unusable for calibration: a centroid that is not a whole,
-/// single, measured spot. (`fit_fallback`, `hot_pixel`, `hot_pixels_rejected` are fine: the
-/// value is still a sound centroid.)
+/// single, measured spot, whose every pixel was read. (`fit_fallback`, `hot_pixel`,
+/// `hot_pixels_rejected` are fine: the value is still a sound centroid.)
 pub fn usable(spots: u32, frame: u32, spot: u32) -> bool {
     let bad_frame = Flags::NO_SPOT.bits()
         | Flags::MULTIPLE_SPOTS.bits()
@@ -19,7 +19,8 @@ pub fn usable(spots: u32, frame: u32, spot: u32) -> bool {
         | Flags::FRAME_EDGE.bits()
         | Flags::LOW_SNR.bits()
         | Flags::NOT_CONVERGED.bits()
-        | Flags::TRUNCATED.bits();
+        | Flags::TRUNCATED.bits()
+        | Flags::NON_FINITE.bits();
     spots == 1 && frame & bad_frame == 0 && spot & bad_spot == 0
 }
 

@@ -55,7 +55,9 @@ flags! {
     /// on (its centroid and α/β boxes); the value is an extrapolation.
     OUT_OF_DOMAIN = 14, "out_of_domain";
     /// Frame: some pixels are not finite numbers (NaN, ±∞; float frames only); they are
-    /// neither background nor spot. Spot: such pixels in the spot's window were left out.
+    /// neither background nor spot. Spot: such pixels in the spot's window were left out
+    /// (`fit` leaves them out of its model; `com` and `iwc` count them as background, which
+    /// biases a spot that one of its own pixels is missing from).
     NON_FINITE = 15, "non_finite";
 }
 
