@@ -110,8 +110,22 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
         None => {
             let target = 0.8 * det.linear_limit_e / det.gain_e_per_dn;
             // A lab's first guess: 1 ms, then the auto-exposure scales it.
-            let t = auto_exposure(&mut cam, target, 1e-3, 0.02, 12)?;
-            cam.set_exposure(t)?
+            let found = auto_exposure(&mut cam, target, 1e-3, 0.02, 12).with_context(|| {
+                format!(
+                    "auto-exposure at α {}°, β {}° (a spot too faint to find lengthens it \
+                     without end; give --exposure S)",
+                    args.alpha, args.beta
+                )
+            })?;
+            if !found.converged {
+                eprintln!(
+                    "sunline: warning: the auto-exposure did not reach its target in 12 frames \
+                     (the spot-centre pixel {:.0} DN above the background, target {target:.0} \
+                     DN): frames at the last exposure tried, {:.4} s",
+                    found.signal_dn, found.exposure_s
+                );
+            }
+            cam.set_exposure(found.exposure_s)?
         }
     };
     let window = match args.window {

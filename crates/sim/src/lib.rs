@@ -112,8 +112,8 @@ pub use preset::{PRESETS, PresetError, SensorFile};
 pub mod bench;
 
 pub use twin::{
-    HoleLayout, Illumination, SensorGeometry, SimCamera, SimError, SimStage, Twin, TwinConfig,
-    TwinEffects, auto_exposure,
+    AutoExposure, HoleLayout, Illumination, SensorGeometry, SimCamera, SimError, SimStage, Twin,
+    TwinConfig, TwinEffects, auto_exposure,
 };
 
 use rand::{Rng, RngExt, SeedableRng};

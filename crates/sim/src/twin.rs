@@ -766,11 +766,11 @@ impl Camera for SimCamera {
     }
 }
 
-/// The facility's exposure rule as a lab runs it (§2.2): acquire a full frame, take the
-/// spot-centre pixel (the brightest pixel whose neighbours are lit too, so a hot pixel does
-/// not count) above the frame's median (the background), and scale the exposure until that
-/// pixel's signal is `target_dn` above the background, within `tolerance` (relative).
-/// Returns the exposure; after `max_iterations` the last one tried.
+/// The facility's exposure rule as a lab runs it (§2.2): acquire a full frame, find the spot
+/// in it (the core's finder: hot pixels and hot column segments are not spots), and scale
+/// the exposure until the spot's brightest pixel is `target_dn` above its background,
+/// within `tolerance` (relative).
+/// Returns the exposure found, or after `max_iterations` the last one tried, and which.
 ///
 /// # Errors
 /// The camera's errors.
@@ -780,68 +780,93 @@ pub fn auto_exposure<C: Camera>(
     start_s: f64,
     tolerance: f64,
     max_iterations: u32,
-) -> Result<f64, C::Error> {
+) -> Result<AutoExposure, C::Error> {
     let (w, h) = cam.frame_size();
     cam.set_window(None)?;
     let mut buf = vec![0u16; w as usize * h as usize];
+    let mut measurer = sunline_core::FrameMeasurer::new();
     let mut t = cam.set_exposure(start_s)?;
+    let mut last_signal = f64::NAN;
     for _ in 0..max_iterations {
         let info = cam.acquire(&mut buf)?;
-        let (bg, peak) = centre_pixel(&buf, w as usize, h as usize);
-        let sat = f64::from(info.saturation_dn);
-        let signal = peak - bg;
-        let next = if peak >= 0.98 * sat {
+        let (signal, saturated) = spot_peak(
+            &mut measurer,
+            &buf,
+            w as usize,
+            h as usize,
+            info.saturation_dn,
+        );
+        let next = if saturated {
             t * 0.3 // saturated: back off and look again
         } else if signal <= 0.0 {
             t * 10.0
         } else {
             let r = target_dn / signal;
             if (r - 1.0).abs() <= tolerance {
-                return Ok(t);
+                return Ok(AutoExposure {
+                    exposure_s: t,
+                    converged: true,
+                    signal_dn: signal,
+                });
             }
             t * r
         };
+        last_signal = signal;
         t = cam.set_exposure(next)?;
     }
-    Ok(t)
+    Ok(AutoExposure {
+        exposure_s: t,
+        converged: false,
+        signal_dn: last_signal,
+    })
 }
 
-/// (median, spot-centre pixel) of a frame: the brightest pixel whose four neighbours all hold
-/// at least half its signal above the median (a hot pixel's do not).
-fn centre_pixel(buf: &[u16], w: usize, h: usize) -> (f64, f64) {
-    let mut hist = vec![0u32; 65536];
-    for &v in buf {
-        hist[v as usize] += 1;
+/// The brightest spot's peak above its background in a full frame (0 without a spot), and
+/// whether a spot has pixels near saturation: the core's spot finder, which tells a spot
+/// from hot pixels and hot column segments whatever the spot's shape (a lens two pixels
+/// across off axis is one), and the centre of mass for its peak.
+fn spot_peak(
+    m: &mut sunline_core::FrameMeasurer,
+    buf: &[u16],
+    w: usize,
+    h: usize,
+    saturation_dn: u16,
+) -> (f64, bool) {
+    use sunline_core::{CentroidConfig, Centroider, FinderConfig, Flags, ImageView, Method};
+    // Near saturation is saturated here: the search backs off before the ADC clips.
+    let sat = 0.98 * f64::from(saturation_dn);
+    let finder = sunline_core::SpotFinder::new(FinderConfig {
+        saturation: Some(sat),
+        expected_spots: u32::MAX,
+        ..FinderConfig::default()
+    });
+    let centroider = Centroider::new(CentroidConfig {
+        method: Method::Com,
+        saturation: Some(sat),
+        ..CentroidConfig::default()
+    });
+    // A frame the camera made always fits the measurer (it sizes its own buffers); one it
+    // could not search has no spot to expose for.
+    let found = ImageView::new(buf, w, h)
+        .ok()
+        .and_then(|img| m.measure(&img, &finder, &centroider).ok());
+    if found.is_none() {
+        return (0.0, false);
     }
-    let half = buf.len() / 2;
-    let (mut acc, mut med) = (0usize, 0u16);
-    for (v, &c) in hist.iter().enumerate() {
-        acc += c as usize;
-        if acc > half {
-            #[allow(clippy::cast_possible_truncation)]
-            let m = v as u16;
-            med = m;
-            break;
-        }
-    }
-    let bg = f64::from(med);
-    let mut best = bg;
-    for y in 1..h.saturating_sub(1) {
-        for x in 1..w.saturating_sub(1) {
-            let v = f64::from(buf[y * w + x]);
-            if v <= best {
-                continue;
-            }
-            let n = [
-                buf[y * w + x - 1],
-                buf[y * w + x + 1],
-                buf[(y - 1) * w + x],
-                buf[(y + 1) * w + x],
-            ];
-            if n.iter().all(|&m| f64::from(m) - bg >= 0.5 * (v - bg)) {
-                best = v;
-            }
-        }
-    }
-    (bg, best)
+    let spots = m.spots();
+    let peak = spots.iter().map(|c| c.peak).fold(0.0, f64::max);
+    let saturated = spots.iter().any(|c| c.flags.contains(Flags::SATURATED));
+    (peak, saturated)
+}
+
+/// What [`auto_exposure`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AutoExposure {
+    /// The exposure, s: the one that met the target, or the last one tried.
+    pub exposure_s: f64,
+    /// Whether the spot's brightest pixel met the target within the tolerance.
+    pub converged: bool,
+    /// That pixel's signal above the background in the last frame measured, DN (0 if no
+    /// spot was found).
+    pub signal_dn: f64,
 }

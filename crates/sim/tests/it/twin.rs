@@ -117,21 +117,31 @@ fn frames_are_reproducible_and_resumable() {
     assert_eq!(all, run(&[(-3.0, 2.0), (-4.0, 3.0)]));
 }
 
-/// The lab's auto-exposure puts the spot-centre pixel at 80 % of the linear limit.
+/// The lab's auto-exposure puts the spot-centre pixel at 80 % of the linear limit, also off
+/// axis where the thick mask's lens is two pixels narrow (which a test of all four neighbours
+/// took for a hot pixel, sending the search to 20 s at 20°).
 #[test]
 fn auto_exposure_reaches_80_percent_of_the_linear_limit() {
     let cfg = SensorFile::preset("paper-prototype").unwrap().config;
     let det = cfg.detector.clone();
     let (mut s1, mut s2, mut cam) = Twin::new(cfg).into_devices();
-    s1.move_to(f64::to_radians(-6.0)).unwrap();
-    s2.move_to(f64::to_radians(4.0)).unwrap();
-    let target_dn = 0.8 * det.linear_limit_e / det.gain_e_per_dn;
-    let t = auto_exposure(&mut cam, target_dn, 0.01, 0.02, 10).unwrap();
-    let oracle = cam.twin().borrow().exposure_for_peak(0.8).unwrap();
-    assert!(
-        (t / oracle - 1.0).abs() < 0.06,
-        "auto {t} s, model {oracle} s"
-    );
+    for (a, b) in [(-6.0, 4.0), (20.0, 0.0), (30.0, 5.0), (-12.0, -35.0)] {
+        s1.move_to(f64::to_radians(a)).unwrap();
+        s2.move_to(f64::to_radians(b)).unwrap();
+        let target_dn = 0.8 * det.linear_limit_e / det.gain_e_per_dn;
+        let found = auto_exposure(&mut cam, target_dn, 0.01, 0.02, 10).unwrap();
+        assert!(found.converged, "({a}, {b}): {found:?}");
+        assert!(
+            (found.signal_dn / target_dn - 1.0).abs() <= 0.02,
+            "{found:?}"
+        );
+        let t = found.exposure_s;
+        let oracle = cam.twin().borrow().exposure_for_peak(0.8).unwrap();
+        assert!(
+            (t / oracle - 1.0).abs() < 0.06,
+            "({a}, {b}): auto {t} s, model {oracle} s"
+        );
+    }
 }
 
 #[test]
