@@ -278,7 +278,12 @@ impl Store {
         }
     }
 
-    fn connect(path: &Path) -> Result<Connection, StoreError> {
+    /// A connection to the store at `path`. The runner (`create`) sets the file's page size
+    /// and journal mode, which persist in it; a reader only reads them, since changing a
+    /// journal mode takes the file's exclusive lock, and a reader that tried while a runner
+    /// was creating the store (`campaign status` at a run's start) failed one or the other
+    /// with "database is locked".
+    fn connect(path: &Path, create: bool) -> Result<Connection, StoreError> {
         let e = |m: String| StoreError {
             path: path.to_path_buf(),
             message: m,
@@ -290,11 +295,14 @@ impl Store {
         // 32 KiB pages hold fifteen 32 × 32 windows each (4 KiB pages would hold one 2 KiB
         // window and waste the rest); WAL with synchronous = NORMAL survives a killed process
         // (not a power cut between checkpoints) at a fraction of FULL's cost.
-        conn.execute_batch(
+        let setup = if create {
             "PRAGMA page_size = 32768; PRAGMA journal_mode = WAL; \
-             PRAGMA synchronous = NORMAL; PRAGMA foreign_keys = ON;",
-        )
-        .map_err(|x| e(format!("cannot set up SQLite: {x}")))?;
+             PRAGMA synchronous = NORMAL; PRAGMA foreign_keys = ON;"
+        } else {
+            "PRAGMA synchronous = NORMAL; PRAGMA foreign_keys = ON;"
+        };
+        conn.execute_batch(setup)
+            .map_err(|x| e(format!("cannot set up SQLite: {x}")))?;
         Ok(conn)
     }
 
@@ -308,7 +316,7 @@ impl Store {
         pointings: &[Pointing],
     ) -> Result<(Self, bool), StoreError> {
         let mut s = Self {
-            conn: Self::connect(path)?,
+            conn: Self::connect(path, true)?,
             path: path.to_path_buf(),
         };
         // The schema is created in one transaction: a store killed before it committed has no
@@ -393,7 +401,7 @@ impl Store {
             });
         }
         let s = Self {
-            conn: Self::connect(path)?,
+            conn: Self::connect(path, false)?,
             path: path.to_path_buf(),
         };
         s.check_version()?;
