@@ -168,6 +168,9 @@ struct Win<'w> {
     status: &'w mut [f64],
     sigma2: f64,
     inv_gain: f64,
+    /// The fit's profile integrals may use AVX-512 (the CPU has it; the caller is compiled
+    /// for it).
+    avx512: bool,
 }
 
 const SATURATED: f64 = 1.0;
@@ -233,7 +236,7 @@ impl Centroider {
         det: &Detection,
         work: &mut [f64],
     ) -> Centroid {
-        self.measure_body(image, bg, det, work)
+        self.measure_with(image, bg, det, work, false)
     }
 
     /// [`measure`](Self::measure) compiled for AVX-512 (F, BW, VL).
@@ -246,7 +249,7 @@ impl Centroider {
         det: &Detection,
         work: &mut [f64],
     ) -> Centroid {
-        self.measure_body(image, bg, det, work)
+        self.measure_with(image, bg, det, work, true)
     }
 
     /// [`measure`](Self::measure) without dispatch (the baseline build, and the tests'
@@ -258,6 +261,19 @@ impl Centroider {
         bg: &Background<'_>,
         det: &Detection,
         work: &mut [f64],
+    ) -> Centroid {
+        self.measure_with(image, bg, det, work, false)
+    }
+
+    /// [`measure_body`](Self::measure_body), the fit's inner loop in AVX-512 if `avx512`.
+    #[inline(always)]
+    fn measure_with<P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        bg: &Background<'_>,
+        det: &Detection,
+        work: &mut [f64],
+        avx512: bool,
     ) -> Centroid {
         let cfg = &self.config;
         let mut flags = det.flags;
@@ -344,6 +360,7 @@ impl Centroider {
             inv_gain: cfg
                 .gain_e_per_dn
                 .map_or(0.0, |g| if g > 0.0 { 1.0 / g } else { 0.0 }),
+            avx512,
         };
         let t = cfg.com_sigma * bg.sigma;
 
@@ -758,8 +775,12 @@ const GL_WEIGHTS: [[f64; GL_N]; GL_N] = {
 /// `g` is a cubic Hermite interpolant of the exact values and slopes at the nodes, so its
 /// slope (the centre's Jacobian) is the derivative of the same function the fit evaluates:
 /// Gauss–Newton then stops at the minimum of that function, not near it. With 32 intervals
-/// its error is below 10⁻⁴ of the plateau; the table that it replaced, linear with 128
-/// points, cost four times as many `atan2` pairs per pass. `∂g/∂R` and `∂g/∂b` (which steer
+/// its error is 8·10⁻⁴ of the plateau at most on the benchmark's spot, 4·10⁻³ where the sun's
+/// disk is as wide as the hole (test `the_profile_table_follows_the_lens_area`; largest next
+/// to the zone's ends, where the area grows as a power 3/2 of the distance); 16 intervals,
+/// which the vector lookups would take in one permute instead of three, triple that. The
+/// table that it replaced, linear with 128 points, cost four times as many `atan2` pairs per
+/// pass. `∂g/∂R` and `∂g/∂b` (which steer
 /// the step, not where it stops) are interpolated linearly.
 struct Profile {
     r: f64,
@@ -767,11 +788,18 @@ struct Profile {
     d0: f64,
     s0: f64,
     inv_step: f64,
-    /// Per interval: `g = c0 + t (c1 + t (c2 + t c3))` for `t ∈ [0, 1)`, then
-    /// `∂g/∂R` and `∂g/∂b` at its start and their increments over it.
-    t: [[f64; 8]; TABLE],
+    /// Row `k + 1` for interval `k`: `g = c0 + t (c1 + t (c2 + t c3))` for `t ∈ [0, 1)`, then
+    /// `∂g/∂R` and `∂g/∂b` at its start and their increments over it. Row 0 is the plateau
+    /// and row `TABLE + 1` the dark outside, as constants (`c1 = c2 = c3 = 0`): a lookup
+    /// without branches evaluates them to the same bits as the plateau's and the dark's
+    /// values, so that [`Profile::at_lanes`] equals [`Profile::at`] lane by lane.
+    t: [[f64; 8]; TABLE + 2],
     /// Values inside the zone (d < |R − b|): g, ∂g/∂R, ∂g/∂b.
     inner: [f64; 3],
+    /// The interval rows of `t` by coefficient (`cols[c][k] = t[k + 1][c]`), for lookups by
+    /// vector permutes.
+    #[cfg(target_arch = "x86_64")]
+    cols: [[f64; TABLE]; 8],
 }
 
 impl Profile {
@@ -791,6 +819,21 @@ impl Profile {
                 -2.0 * r * r / (b * b * b),
             ]
         };
+        // The interior nodes' lens areas, eight at a time (lane k − 1 of `nodes` is node k).
+        let mut nodes = [[0.0f64; TABLE]; 5]; // d, area, ∂/∂d, ∂/∂R, ∂/∂b
+        for block in 0..TABLE / LANES {
+            let d: [f64; LANES] = core::array::from_fn(|l| {
+                let k = block * LANES + l + 1;
+                math::sqrt(s0 + step * k as f64)
+            });
+            let lens = lens_lanes(r, b, &d);
+            for (l, &v) in d.iter().enumerate() {
+                nodes[0][block * LANES + l] = v;
+            }
+            for (q, values) in lens.iter().enumerate() {
+                nodes[q + 1][block * LANES..(block + 1) * LANES].copy_from_slice(values);
+            }
+        }
         // Node k: [g, Δ·∂g/∂s, ∂g/∂R, ∂g/∂b]; the end points exactly at the plateau and zero.
         let node = |k: usize| -> [f64; 4] {
             if k == 0 {
@@ -799,8 +842,14 @@ impl Profile {
             if k == TABLE {
                 return [0.0; 4];
             }
-            let d = math::sqrt(s0 + step * k as f64);
-            let (area, dd, dr, db) = lens(r, b, d);
+            let n = k - 1;
+            let (d, area, dd, dr, db) = (
+                nodes[0][n],
+                nodes[1][n],
+                nodes[2][n],
+                nodes[3][n],
+                nodes[4][n],
+            );
             // ∂g/∂s = (∂g/∂d) / (2d)
             [
                 area / pb2,
@@ -809,9 +858,10 @@ impl Profile {
                 db / pb2 - 2.0 * area / (pb2 * b),
             ]
         };
-        let mut t = [[0.0; 8]; TABLE];
+        let mut t = [[0.0; 8]; TABLE + 2];
+        t[0] = [inner[0], 0.0, 0.0, 0.0, inner[1], 0.0, inner[2], 0.0];
         let mut lo = node(0);
-        for (k, row) in t.iter_mut().enumerate() {
+        for (k, row) in t[1..=TABLE].iter_mut().enumerate() {
             let hi = node(k + 1);
             let (g0, m0, g1, m1) = (lo[0], lo[1], hi[0], hi[1]);
             *row = [
@@ -826,6 +876,9 @@ impl Profile {
             ];
             lo = hi;
         }
+        #[cfg(target_arch = "x86_64")]
+        let cols: [[f64; TABLE]; 8] =
+            core::array::from_fn(|c| core::array::from_fn(|k| t[k + 1][c]));
         Self {
             r,
             b,
@@ -834,6 +887,8 @@ impl Profile {
             inv_step: 1.0 / step,
             t,
             inner,
+            #[cfg(target_arch = "x86_64")]
+            cols,
         }
     }
 
@@ -851,7 +906,7 @@ impl Profile {
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
         let k = u as i32 as usize;
         let f = u - k as f64;
-        let c = &self.t[k];
+        let c = &self.t[k + 1];
         [
             c[0] + f * (c[1] + f * (c[2] + f * c[3])),
             (c[1] + f * (2.0 * c[2] + f * 3.0 * c[3])) * self.inv_step,
@@ -859,11 +914,47 @@ impl Profile {
             c[6] + f * c[7],
         ]
     }
+
+    /// [`at`](Self::at) at `LANES` points, without branches (the plateau and the dark are
+    /// rows of the table), so that it compiles to vector instructions: the same bits.
+    #[inline(always)]
+    fn at_lanes(&self, s: &[f64; LANES]) -> [[f64; LANES]; 4] {
+        let mut out = [[0.0; LANES]; 4];
+        for l in 0..LANES {
+            let u = (s[l] - self.s0) * self.inv_step;
+            // For 0 < u < TABLE the interval and its fraction are `at`'s; outside, any finite
+            // fraction gives the constant rows' values.
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let k = u.max(0.0).min(TABLE as f64 - 0.5) as i32;
+            let f = u - f64::from(k);
+            #[allow(clippy::cast_sign_loss)]
+            let row = if u <= 0.0 {
+                0
+            } else if u >= TABLE as f64 {
+                TABLE + 1
+            } else {
+                k as usize + 1
+            };
+            // (`min`: in range, so that no bounds check stops the vectorisation.)
+            let c = &self.t[row.min(TABLE + 1)];
+            out[0][l] = c[0] + f * (c[1] + f * (c[2] + f * c[3]));
+            out[1][l] = (c[1] + f * (2.0 * c[2] + f * 3.0 * c[3])) * self.inv_step;
+            out[2][l] = c[4] + f * c[5];
+            out[3][l] = c[6] + f * c[7];
+        }
+        out
+    }
 }
+
+/// Edge pixels whose profile integrals are evaluated together (one vector of `f64` with
+/// AVX-512).
+const LANES: usize = 8;
 
 /// Overlap area of disks of radii `r` and `b` with centres `d` apart, and its derivatives
 /// with respect to `d`, `r` and `b`: `−K/d` (minus the common chord), `2r·θ_r`, `2b·θ_b` (the arcs
 /// of each circle inside the other).
+/// (The tests' reference; the fit computes it in lanes, `lens_lanes`.)
+#[cfg(test)]
 fn lens(r: f64, b: f64, d: f64) -> (f64, f64, f64, f64) {
     let pi = core::f64::consts::PI;
     if d >= r + b {
@@ -884,6 +975,74 @@ fn lens(r: f64, b: f64, d: f64) -> (f64, f64, f64, f64) {
     let tb = math::atan2(k, d * d + b * b - r * r);
     let area = r * r * tr + b * b * tb - 0.5 * k;
     (area, -k / d, 2.0 * r * tr, 2.0 * b * tb)
+}
+
+/// `lens` at `LANES` distances strictly inside the edge zone (`|r − b| < d < r + b`; at its
+/// ends the same formula gives the same limits), without branches, with [`atan2_lanes`]
+/// for `libm`'s `atan2`: within a few units in the last place of it, and eight at a time.
+#[inline(always)]
+fn lens_lanes(r: f64, b: f64, d: &[f64; LANES]) -> [[f64; LANES]; 4] {
+    let k: [f64; LANES] = core::array::from_fn(|l| {
+        let d = d[l];
+        math::sqrt(((-d + r + b) * (d + r - b) * (d - r + b) * (d + r + b)).max(0.0))
+    });
+    let xr: [f64; LANES] = core::array::from_fn(|l| d[l] * d[l] + r * r - b * b);
+    let xb: [f64; LANES] = core::array::from_fn(|l| d[l] * d[l] + b * b - r * r);
+    let tr = atan2_lanes(&k, &xr);
+    let tb = atan2_lanes(&k, &xb);
+    [
+        core::array::from_fn(|l| r * r * tr[l] + b * b * tb[l] - 0.5 * k[l]),
+        core::array::from_fn(|l| -k[l] / d[l]),
+        core::array::from_fn(|l| 2.0 * r * tr[l]),
+        core::array::from_fn(|l| 2.0 * b * tb[l]),
+    ]
+}
+
+/// `atan2(y, x)` for `y ≥ 0`, lane by lane without branches, within 4 units in the last place
+/// (test `the_lane_atan2_is_libms_to_a_few_ulp`). `a = min(|x|, y)/max(|x|, y)`, reduced to
+/// `|t| ≤ tan(π/12)` by `atan a = π/6 + atan((a√3 − 1)/(a + √3))` above `tan(π/12)`; there
+/// `atan t = t + t³·Q(t²)`, `Q` a Chebyshev fit of degree 8 on `[0, tan²(π/12)]` (made for
+/// this with `mpmath`: error 1.4·10⁻¹⁷); then the octant.
+#[inline(always)]
+fn atan2_lanes(y: &[f64; LANES], x: &[f64; LANES]) -> [f64; LANES] {
+    const Q: [f64; 9] = [
+        -0.039_578_935_915_461_96,
+        0.057_163_298_944_428_52,
+        -0.066_549_450_536_776_58,
+        0.076_918_196_381_987_08,
+        -0.090_908_970_815_922_11,
+        0.111_111_109_445_169_39,
+        -0.142_857_142_845_538_13,
+        0.199_999_999_999_968_8,
+        -0.333_333_333_333_333_3,
+    ];
+    const TAN_PI_12: f64 = 0.267_949_192_431_122_7;
+    const SQRT_3: f64 = 1.732_050_807_568_877_2;
+    let (pi, half_pi, sixth_pi) = (
+        core::f64::consts::PI,
+        core::f64::consts::FRAC_PI_2,
+        core::f64::consts::FRAC_PI_6,
+    );
+    core::array::from_fn(|l| {
+        let (y, x) = (y[l], x[l]);
+        let ax = math::abs(x);
+        let (lo, hi) = if y > ax { (ax, y) } else { (y, ax) };
+        let a = if hi > 0.0 { lo / hi } else { 0.0 };
+        let big = a > TAN_PI_12;
+        let t = if big {
+            (a * SQRT_3 - 1.0) / (a + SQRT_3)
+        } else {
+            a
+        };
+        let u = t * t;
+        let mut q = Q[0];
+        for &c in &Q[1..] {
+            q = q * u + c;
+        }
+        let at = (if big { sixth_pi } else { 0.0 }) + (t + t * (u * q));
+        let at = if y > ax { half_pi - at } else { at };
+        if x < 0.0 { pi - at } else { at }
+    })
 }
 
 /// Which parameters a pixel's model depends on.
@@ -944,6 +1103,138 @@ fn pixel_model(p: &[f64; NP], prof: &Profile, i: f64, j: f64, grad: &mut [f64; N
     (a * acc[0], Zone::Edge)
 }
 
+/// The integrals of [`pixel_model`]'s edge zone for `LANES` pixels at offsets `(dx, dy)` from
+/// the centre: `[Σw·g, Σw·∂g/∂s·s_x, Σw·∂g/∂s·s_y, Σw·∂g/∂R, Σw·∂g/∂b]` per lane, each summed
+/// in `pixel_model`'s order (the same bits).
+#[inline(always)]
+fn edge_integrals(prof: &Profile, dx: &[f64; LANES], dy: &[f64; LANES]) -> [[f64; LANES]; NP] {
+    let mut acc = [[0.0; LANES]; NP];
+    for (&(oy, _), wrow) in GL_NODES.iter().zip(&GL_WEIGHTS) {
+        let sy: [f64; LANES] = core::array::from_fn(|l| dy[l] + oy);
+        for (&(ox, _), &w) in GL_NODES.iter().zip(wrow) {
+            let sx: [f64; LANES] = core::array::from_fn(|l| dx[l] + ox);
+            let s: [f64; LANES] = core::array::from_fn(|l| sx[l] * sx[l] + sy[l] * sy[l]);
+            let g = prof.at_lanes(&s);
+            for l in 0..LANES {
+                acc[0][l] += w * g[0][l];
+                let wgs = w * g[1][l];
+                acc[1][l] += wgs * sx[l];
+                acc[2][l] += wgs * sy[l];
+                acc[3][l] += w * g[2][l];
+                acc[4][l] += w * g[3][l];
+            }
+        }
+    }
+    acc
+}
+
+/// [`edge_integrals`] with AVX-512: the table's coefficients for eight samples by permutes
+/// from four vectors each (no gathers, which are slow on the CPUs that have AVX-512), the
+/// arithmetic lane by lane as the portable code does it (IEEE operations in the same order, no
+/// fused multiply-adds): the same bits (tested).
+///
+/// # Safety
+/// The CPU must have AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(unsafe_code)]
+unsafe fn edge_integrals_avx512(
+    prof: &Profile,
+    dx: &[f64; LANES],
+    dy: &[f64; LANES],
+) -> [[f64; LANES]; NP] {
+    use core::arch::x86_64::*;
+    // SAFETY: unaligned loads and stores of whole `[f64; 8]` arrays.
+    let load = |a: &[f64; LANES]| unsafe { _mm512_loadu_pd(a.as_ptr()) };
+    let load_at = |a: &[f64; TABLE], at: usize| unsafe { _mm512_loadu_pd(a[at..at + 8].as_ptr()) };
+    let (dx, dy) = (load(dx), load(dy));
+    let s0 = _mm512_set1_pd(prof.s0);
+    let inv = _mm512_set1_pd(prof.inv_step);
+    let zero = _mm512_setzero_pd();
+    let last = _mm512_set1_pd(TABLE as f64 - 0.5);
+    let table = _mm512_set1_pd(TABLE as f64);
+    let (two, three) = (_mm512_set1_pd(2.0), _mm512_set1_pd(3.0));
+    let inner = prof.inner.map(|v| _mm512_set1_pd(v));
+    let sixteen = _mm512_set1_epi64(16);
+    // The 32 rows of each coefficient as four vectors.
+    let cols: [[__m512d; 4]; 8] =
+        core::array::from_fn(|c| core::array::from_fn(|q| load_at(&prof.cols[c], 8 * q)));
+    let mut acc = [zero; NP];
+    for (&(oy, _), wrow) in GL_NODES.iter().zip(&GL_WEIGHTS) {
+        let sy = _mm512_add_pd(dy, _mm512_set1_pd(oy));
+        let sy2 = _mm512_mul_pd(sy, sy);
+        for (&(ox, _), &w) in GL_NODES.iter().zip(wrow) {
+            let sx = _mm512_add_pd(dx, _mm512_set1_pd(ox));
+            let s = _mm512_add_pd(_mm512_mul_pd(sx, sx), sy2);
+            let u = _mm512_mul_pd(_mm512_sub_pd(s, s0), inv);
+            // vmaxpd gives its second operand for a NaN: k = 0 there, as `as i32` gives.
+            let k32 = _mm512_cvttpd_epi32(_mm512_min_pd(_mm512_max_pd(u, zero), last));
+            let k = _mm512_cvtepi32_epi64(k32);
+            let f = _mm512_sub_pd(u, _mm512_cvtepi32_pd(k32));
+            let high = _mm512_test_epi64_mask(k, sixteen);
+            let coef = |c: usize| {
+                let [a, b, cc, d] = cols[c];
+                let lo = _mm512_permutex2var_pd(a, k, b);
+                let hi = _mm512_permutex2var_pd(cc, k, d);
+                _mm512_mask_blend_pd(high, lo, hi)
+            };
+            let (c0, c1, c2, c3) = (coef(0), coef(1), coef(2), coef(3));
+            let (c4, c5, c6, c7) = (coef(4), coef(5), coef(6), coef(7));
+            // c0 + f (c1 + f (c2 + f c3))
+            let mut g0 = _mm512_add_pd(
+                c0,
+                _mm512_mul_pd(
+                    f,
+                    _mm512_add_pd(
+                        c1,
+                        _mm512_mul_pd(f, _mm512_add_pd(c2, _mm512_mul_pd(f, c3))),
+                    ),
+                ),
+            );
+            // (c1 + f (2 c2 + (f·3) c3)) / step
+            let mut g1 = _mm512_mul_pd(
+                _mm512_add_pd(
+                    c1,
+                    _mm512_mul_pd(
+                        f,
+                        _mm512_add_pd(
+                            _mm512_mul_pd(two, c2),
+                            _mm512_mul_pd(_mm512_mul_pd(f, three), c3),
+                        ),
+                    ),
+                ),
+                inv,
+            );
+            let mut g2 = _mm512_add_pd(c4, _mm512_mul_pd(f, c5));
+            let mut g3 = _mm512_add_pd(c6, _mm512_mul_pd(f, c7));
+            // The plateau (u ≤ 0) and the dark (u ≥ TABLE), as `at` returns them.
+            let plateau = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(u, zero);
+            let dark = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(u, table);
+            g0 = _mm512_mask_blend_pd(dark, _mm512_mask_blend_pd(plateau, g0, inner[0]), zero);
+            g1 = _mm512_mask_blend_pd(dark | plateau, g1, zero);
+            g2 = _mm512_mask_blend_pd(dark, _mm512_mask_blend_pd(plateau, g2, inner[1]), zero);
+            g3 = _mm512_mask_blend_pd(dark, _mm512_mask_blend_pd(plateau, g3, inner[2]), zero);
+            let w = _mm512_set1_pd(w);
+            acc[0] = _mm512_add_pd(acc[0], _mm512_mul_pd(w, g0));
+            let wgs = _mm512_mul_pd(w, g1);
+            acc[1] = _mm512_add_pd(acc[1], _mm512_mul_pd(wgs, sx));
+            acc[2] = _mm512_add_pd(acc[2], _mm512_mul_pd(wgs, sy));
+            acc[3] = _mm512_add_pd(acc[3], _mm512_mul_pd(w, g2));
+            acc[4] = _mm512_add_pd(acc[4], _mm512_mul_pd(w, g3));
+        }
+    }
+    let mut out = [[0.0; LANES]; NP];
+    for (o, a) in out.iter_mut().zip(acc) {
+        // SAFETY: as the loads.
+        unsafe { _mm512_storeu_pd(o.as_mut_ptr(), a) };
+    }
+    out
+}
+
+/// Pixels of the window taken per segment by [`evaluate`]: their models are computed first
+/// (the edge pixels `LANES` at a time), then summed into the normal equations in raster order.
+const SEGMENT: usize = 64;
+
 /// One pass of the fit over the window at parameters `p`: the weighted chi² with the weights
 /// of the previous pass (`old_weights`; for the step test), and with the weights at `p` (stored
 /// into `new_weights`) the normal equations, chi², and the worst positive outlier.
@@ -957,6 +1248,7 @@ struct Pass {
     worst: (f64, usize),
 }
 
+#[inline(always)]
 fn evaluate(
     win: &Win<'_>,
     p: &[f64; NP],
@@ -972,14 +1264,79 @@ fn evaluate(
         used: 0,
         worst: (0.0, usize::MAX),
     };
-    for j in 0..win.h {
-        for i in 0..win.w {
-            let k = j * win.w + i;
+    let a = p[2];
+    let n = win.w * win.h;
+    let outer = prof.r + prof.b;
+    // Per segment pixel: model, gradient, zone (`pixel_model`'s, to the bit).
+    let mut model = [0.0f64; SEGMENT];
+    let mut grad = [[0.0f64; NP]; SEGMENT];
+    let mut zone = [Zone::Dark; SEGMENT];
+    let mut start = 0;
+    while start < n {
+        let len = SEGMENT.min(n - start);
+        // Zones, and the edge pixels' offsets, in lanes.
+        let mut edge = [0usize; SEGMENT];
+        let mut n_edge = 0;
+        for q in 0..len {
+            let k = start + q;
+            let (i, j) = (k % win.w, k / win.w);
+            let (dx, dy) = (i as f64 - p[0], j as f64 - p[1]);
+            let (ax, ay) = (math::abs(dx), math::abs(dy));
+            let (nx, ny) = ((ax - 0.5).max(0.0), (ay - 0.5).max(0.0));
+            let (fx, fy) = (ax + 0.5, ay + 0.5);
+            if win.status[k] != 0.0 || nx * nx + ny * ny >= outer * outer {
+                model[q] = 0.0;
+                grad[q] = [0.0; NP];
+                zone[q] = Zone::Dark;
+            } else if fx * fx + fy * fy <= prof.d0 * prof.d0 {
+                let g = prof.inner;
+                model[q] = a * g[0];
+                grad[q] = [0.0, 0.0, g[0], a * g[1], a * g[2]];
+                zone[q] = Zone::Plateau;
+            } else {
+                zone[q] = Zone::Edge;
+                edge[n_edge] = q;
+                n_edge += 1;
+            }
+        }
+        for block in edge[..n_edge].chunks(LANES) {
+            // A short block's spare lanes repeat its first pixel; their results are dropped.
+            let lane = |l: usize| block[l.min(block.len() - 1)];
+            let dx: [f64; LANES] =
+                core::array::from_fn(|l| ((start + lane(l)) % win.w) as f64 - p[0]);
+            let dy: [f64; LANES] =
+                core::array::from_fn(|l| ((start + lane(l)) / win.w) as f64 - p[1]);
+            #[cfg(target_arch = "x86_64")]
+            let acc = if win.avx512 {
+                // SAFETY: `avx512` is set only by `measure_avx512`, called only where the CPU
+                // has AVX-512 F.
+                #[allow(unsafe_code)]
+                unsafe {
+                    edge_integrals_avx512(&prof, &dx, &dy)
+                }
+            } else {
+                edge_integrals(&prof, &dx, &dy)
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let acc = edge_integrals(&prof, &dx, &dy);
+            for (l, &q) in block.iter().enumerate() {
+                // ∂s/∂x = −2 s_x
+                grad[q] = [
+                    -2.0 * a * acc[1][l],
+                    -2.0 * a * acc[2][l],
+                    acc[0][l],
+                    a * acc[3][l],
+                    a * acc[4][l],
+                ];
+                model[q] = a * acc[0][l];
+            }
+        }
+        for q in 0..len {
+            let k = start + q;
             if win.status[k] != 0.0 {
                 continue;
             }
-            let mut d = [0.0; NP];
-            let (m, zone) = pixel_model(p, &prof, i as f64, j as f64, &mut d);
+            let (m, d) = (model[q], &grad[q]);
             let r = win.raw[k] - m;
             let wgt = 1.0 / win.var(m);
             new_weights[k] = wgt;
@@ -994,7 +1351,7 @@ fn evaluate(
                 out.worst = (z, k);
             }
             // Only the parameters the pixel depends on (most pixels are dark or plateau).
-            let first = match zone {
+            let first = match zone[q] {
                 Zone::Dark => continue,
                 Zone::Plateau => 2,
                 Zone::Edge => 0,
@@ -1007,6 +1364,7 @@ fn evaluate(
                 }
             }
         }
+        start += len;
     }
     for a in 0..NP {
         for b in 0..a {
@@ -1016,6 +1374,7 @@ fn evaluate(
     out
 }
 
+#[inline(always)]
 fn fit(
     win: &mut Win<'_>,
     weights: &mut [f64],
@@ -1209,7 +1568,11 @@ fn cholesky(a: &[[f64; NP]; NP]) -> Option<[[f64; NP]; NP]> {
 }
 
 fn solve_spd(a: &[[f64; NP]; NP], b: &[f64; NP]) -> Option<[f64; NP]> {
-    let l = cholesky(a)?;
+    Some(solve_factored(&cholesky(a)?, b))
+}
+
+/// Solves `L Lᵀ x = b`.
+fn solve_factored(l: &[[f64; NP]; NP], b: &[f64; NP]) -> [f64; NP] {
     let mut y = [0.0; NP];
     for i in 0..NP {
         let mut s = b[i];
@@ -1226,15 +1589,16 @@ fn solve_spd(a: &[[f64; NP]; NP], b: &[f64; NP]) -> Option<[f64; NP]> {
         }
         x[i] = s / l[i][i];
     }
-    Some(x)
+    x
 }
 
 fn invert_spd(a: &[[f64; NP]; NP]) -> Option<[[f64; NP]; NP]> {
+    let l = cholesky(a)?;
     let mut inv = [[0.0; NP]; NP];
     for c in 0..NP {
         let mut e = [0.0; NP];
         e[c] = 1.0;
-        let x = solve_spd(a, &e)?;
+        let x = solve_factored(&l, &e);
         for r in 0..NP {
             inv[r][c] = x[r];
         }
@@ -1249,6 +1613,152 @@ mod tests {
 
     fn bits(c: &Centroid) -> [u64; 6] {
         [c.x, c.y, c.sigma_x, c.sigma_y, c.flux, c.snr].map(f64::to_bits)
+    }
+
+    /// The lane `atan2` against `libm`'s over every octant, the reduction's seams and the axes.
+    #[test]
+    fn the_lane_atan2_is_libms_to_a_few_ulp() {
+        let mut seed = 5u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24)
+        };
+        let mut worst = 0.0f64;
+        let mut check = |y: [f64; LANES], x: [f64; LANES]| {
+            let got = atan2_lanes(&y, &x);
+            for l in 0..LANES {
+                let want = math::atan2(y[l], x[l]);
+                let ulp = f64::from_bits(want.abs().to_bits() + 1) - want.abs();
+                let e = if want == 0.0 {
+                    got[l].abs()
+                } else {
+                    (got[l] - want).abs() / ulp
+                };
+                worst = worst.max(e);
+            }
+        };
+        for _ in 0..20_000 {
+            let y = core::array::from_fn(|_| 4.0 * next());
+            let x = core::array::from_fn(|_| 8.0 * next() - 4.0);
+            check(y, x);
+        }
+        let t = 0.267_949_192_431_122_7;
+        check(
+            [t, t, 1.0, 1.0, 0.0, 1.0, 1e-300, 2.0],
+            [1.0, -1.0, 1.0, -1.0, 1.0, 0.0, 1.0, 2.0 * t],
+        );
+        assert!(worst <= 4.0, "{worst} ulp");
+        assert_eq!(
+            atan2_lanes(&[0.0; LANES], &[1.0; LANES]).map(f64::to_bits),
+            [0u64; LANES]
+        );
+    }
+
+    /// The tabulated profile against the exact lens area over the edge zone, from a narrow edge
+    /// to one as wide as the hole (and a hole smaller than the sun's disk), relative to the
+    /// plateau: the cubic's error is largest next to the zone's ends, where the area grows as a
+    /// power 3/2 of the distance. Its slope `∂g/∂s` is the derivative of the same function.
+    #[test]
+    fn the_profile_table_follows_the_lens_area() {
+        let pi = core::f64::consts::PI;
+        // (R, b, largest error measured with 32 intervals, rounded up)
+        for (r, b, bound) in [
+            (2.0, 0.555, 9e-4), // the benchmark's spot
+            (3.0, 0.3, 6e-4),
+            (2.0, 0.05, 5e-4),
+            (1.5, 1.0, 4.3e-3),
+            (0.8, 1.2, 4.3e-3),
+        ] {
+            let prof = Profile::new(r, b);
+            let (lo, hi) = ((r - b) * (r - b), (r + b) * (r + b));
+            let plateau = if r >= b { 1.0 } else { r * r / (b * b) };
+            let mut worst = 0.0f64;
+            for i in 0..=4000 {
+                let s = lo + (hi - lo) * f64::from(i) / 4000.0;
+                let exact = lens(r, b, crate::math::sqrt(s)).0 / (pi * b * b);
+                let g = prof.at(s);
+                worst = worst.max((g[0] - exact).abs() / plateau);
+                let h = (hi - lo) * 1e-7;
+                if s - h > lo && s + h < hi {
+                    let d = (prof.at(s + h)[0] - prof.at(s - h)[0]) / (2.0 * h);
+                    assert!(
+                        (d - g[1]).abs() <= 1e-5 * (1.0 + d.abs()) / (hi - lo),
+                        "{r} {b} {s}: {d} {}",
+                        g[1]
+                    );
+                }
+            }
+            assert!(worst < bound, "R {r} b {b}: {worst}");
+            assert!(
+                worst > 0.3 * bound,
+                "R {r} b {b}: {worst}, the bound is stale"
+            );
+            assert_eq!(
+                prof.at(lo * 0.5).map(f64::to_bits),
+                [prof.inner[0], 0.0, prof.inner[1], prof.inner[2]].map(f64::to_bits)
+            );
+            assert_eq!(prof.at(hi * 1.5).map(f64::to_bits), [0u64; 4]);
+        }
+    }
+
+    /// The branch-free lookups and the AVX-512 integrals are the scalar code's, to the bit, on
+    /// every zone (plateau, edge, dark), at the edge's ends, and on NaN.
+    #[test]
+    fn the_lane_integrals_are_the_scalar_ones() {
+        let prof = Profile::new(2.0, 0.555);
+        let mut seed = 99u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24)
+        };
+        let ends = [prof.s0, (prof.r + prof.b) * (prof.r + prof.b)];
+        for round in 0..200 {
+            let s: [f64; LANES] = core::array::from_fn(|l| match (round + l) % 11 {
+                0 => ends[0],
+                1 => ends[1],
+                2 => f64::NAN,
+                3 => 0.0,
+                _ => 9.0 * next(),
+            });
+            let lanes = prof.at_lanes(&s);
+            for l in 0..LANES {
+                let one = prof.at(s[l]);
+                for c in 0..4 {
+                    assert_eq!(
+                        lanes[c][l].to_bits(),
+                        one[c].to_bits(),
+                        "s = {} ({c})",
+                        s[l]
+                    );
+                }
+            }
+            let dx: [f64; LANES] = core::array::from_fn(|_| 8.0 * next() - 4.0);
+            let dy: [f64; LANES] = core::array::from_fn(|_| 8.0 * next() - 4.0);
+            let portable = edge_integrals(&prof, &dx, &dy);
+            for l in 0..LANES {
+                let mut grad = [0.0; NP];
+                let (_, zone) = pixel_model(
+                    &[0.0, 0.0, 1.0, prof.r, prof.b],
+                    &prof,
+                    dx[l],
+                    dy[l],
+                    &mut grad,
+                );
+                if zone == Zone::Edge {
+                    assert_eq!(portable[0][l].to_bits(), grad[2].to_bits());
+                    assert_eq!((-2.0 * portable[1][l]).to_bits(), grad[0].to_bits());
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            if crate::cpu::level() >= crate::cpu::Level::Avx512 {
+                // SAFETY: the CPU has AVX-512 F (checked just above).
+                #[allow(unsafe_code)]
+                let wide = unsafe { edge_integrals_avx512(&prof, &dx, &dy) };
+                for (a, b) in wide.iter().flatten().zip(portable.iter().flatten()) {
+                    assert_eq!(a.to_bits(), b.to_bits());
+                }
+            }
+        }
     }
 
     /// The centroider compiled for the host's vector instructions (AVX-512 or AVX2 where
