@@ -788,16 +788,12 @@ struct Profile {
     d0: f64,
     s0: f64,
     inv_step: f64,
-    /// Row `k + 1` for interval `k`: `g = c0 + t (c1 + t (c2 + t c3))` for `t ∈ [0, 1)`, then
-    /// `∂g/∂R` and `∂g/∂b` at its start and their increments over it. Row 0 is the plateau
-    /// and row `TABLE + 1` the dark outside, as constants (`c1 = c2 = c3 = 0`): a lookup
-    /// without branches evaluates them to the same bits as the plateau's and the dark's
-    /// values, so that [`Profile::at_lanes`] equals [`Profile::at`] lane by lane.
-    t: [[f64; 8]; TABLE + 2],
+    /// Per interval: `g = c0 + t (c1 + t (c2 + t c3))` for `t ∈ [0, 1)`, then
+    /// `∂g/∂R` and `∂g/∂b` at its start and their increments over it.
+    t: [[f64; 8]; TABLE],
     /// Values inside the zone (d < |R − b|): g, ∂g/∂R, ∂g/∂b.
     inner: [f64; 3],
-    /// The interval rows of `t` by coefficient (`cols[c][k] = t[k + 1][c]`), for lookups by
-    /// vector permutes.
+    /// `t` by coefficient (`cols[c][k] = t[k][c]`), for lookups by vector permutes.
     #[cfg(target_arch = "x86_64")]
     cols: [[f64; TABLE]; 8],
 }
@@ -858,10 +854,9 @@ impl Profile {
                 db / pb2 - 2.0 * area / (pb2 * b),
             ]
         };
-        let mut t = [[0.0; 8]; TABLE + 2];
-        t[0] = [inner[0], 0.0, 0.0, 0.0, inner[1], 0.0, inner[2], 0.0];
+        let mut t = [[0.0; 8]; TABLE];
         let mut lo = node(0);
-        for (k, row) in t[1..=TABLE].iter_mut().enumerate() {
+        for (k, row) in t.iter_mut().enumerate() {
             let hi = node(k + 1);
             let (g0, m0, g1, m1) = (lo[0], lo[1], hi[0], hi[1]);
             *row = [
@@ -877,8 +872,7 @@ impl Profile {
             lo = hi;
         }
         #[cfg(target_arch = "x86_64")]
-        let cols: [[f64; TABLE]; 8] =
-            core::array::from_fn(|c| core::array::from_fn(|k| t[k + 1][c]));
+        let cols: [[f64; TABLE]; 8] = core::array::from_fn(|c| core::array::from_fn(|k| t[k][c]));
         Self {
             r,
             b,
@@ -906,43 +900,13 @@ impl Profile {
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
         let k = u as i32 as usize;
         let f = u - k as f64;
-        let c = &self.t[k + 1];
+        let c = &self.t[k];
         [
             c[0] + f * (c[1] + f * (c[2] + f * c[3])),
             (c[1] + f * (2.0 * c[2] + f * 3.0 * c[3])) * self.inv_step,
             c[4] + f * c[5],
             c[6] + f * c[7],
         ]
-    }
-
-    /// [`at`](Self::at) at `LANES` points, without branches (the plateau and the dark are
-    /// rows of the table), so that it compiles to vector instructions: the same bits.
-    #[inline(always)]
-    fn at_lanes(&self, s: &[f64; LANES]) -> [[f64; LANES]; 4] {
-        let mut out = [[0.0; LANES]; 4];
-        for l in 0..LANES {
-            let u = (s[l] - self.s0) * self.inv_step;
-            // For 0 < u < TABLE the interval and its fraction are `at`'s; outside, any finite
-            // fraction gives the constant rows' values.
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            let k = u.max(0.0).min(TABLE as f64 - 0.5) as i32;
-            let f = u - f64::from(k);
-            #[allow(clippy::cast_sign_loss)]
-            let row = if u <= 0.0 {
-                0
-            } else if u >= TABLE as f64 {
-                TABLE + 1
-            } else {
-                k as usize + 1
-            };
-            // (`min`: in range, so that no bounds check stops the vectorisation.)
-            let c = &self.t[row.min(TABLE + 1)];
-            out[0][l] = c[0] + f * (c[1] + f * (c[2] + f * c[3]));
-            out[1][l] = (c[1] + f * (2.0 * c[2] + f * 3.0 * c[3])) * self.inv_step;
-            out[2][l] = c[4] + f * c[5];
-            out[3][l] = c[6] + f * c[7];
-        }
-        out
     }
 }
 
@@ -1103,35 +1067,12 @@ fn pixel_model(p: &[f64; NP], prof: &Profile, i: f64, j: f64, grad: &mut [f64; N
     (a * acc[0], Zone::Edge)
 }
 
-/// The integrals of [`pixel_model`]'s edge zone for `LANES` pixels at offsets `(dx, dy)` from
-/// the centre: `[Σw·g, Σw·∂g/∂s·s_x, Σw·∂g/∂s·s_y, Σw·∂g/∂R, Σw·∂g/∂b]` per lane, each summed
-/// in `pixel_model`'s order (the same bits).
-#[inline(always)]
-fn edge_integrals(prof: &Profile, dx: &[f64; LANES], dy: &[f64; LANES]) -> [[f64; LANES]; NP] {
-    let mut acc = [[0.0; LANES]; NP];
-    for (&(oy, _), wrow) in GL_NODES.iter().zip(&GL_WEIGHTS) {
-        let sy: [f64; LANES] = core::array::from_fn(|l| dy[l] + oy);
-        for (&(ox, _), &w) in GL_NODES.iter().zip(wrow) {
-            let sx: [f64; LANES] = core::array::from_fn(|l| dx[l] + ox);
-            let s: [f64; LANES] = core::array::from_fn(|l| sx[l] * sx[l] + sy[l] * sy[l]);
-            let g = prof.at_lanes(&s);
-            for l in 0..LANES {
-                acc[0][l] += w * g[0][l];
-                let wgs = w * g[1][l];
-                acc[1][l] += wgs * sx[l];
-                acc[2][l] += wgs * sy[l];
-                acc[3][l] += w * g[2][l];
-                acc[4][l] += w * g[3][l];
-            }
-        }
-    }
-    acc
-}
-
-/// [`edge_integrals`] with AVX-512: the table's coefficients for eight samples by permutes
-/// from four vectors each (no gathers, which are slow on the CPUs that have AVX-512), the
-/// arithmetic lane by lane as the portable code does it (IEEE operations in the same order, no
-/// fused multiply-adds): the same bits (tested).
+/// The integrals of [`pixel_model`]'s edge zone for eight pixels at offsets `(dx, dy)` from
+/// the centre, with AVX-512: `[Σw·g, Σw·∂g/∂s·s_x, Σw·∂g/∂s·s_y, Σw·∂g/∂R, Σw·∂g/∂b]` per
+/// lane. The table's coefficients for eight samples come by permutes from four vectors each
+/// (not gathers, which are slower on the CPUs that have AVX-512), the plateau's and the dark's
+/// values by masks; the arithmetic is `pixel_model`'s, operation for operation (IEEE, no fused
+/// multiply-adds): the same bits (test `the_avx512_integrals_are_pixel_models`).
 ///
 /// # Safety
 /// The CPU must have AVX-512 F.
@@ -1293,12 +1234,18 @@ fn evaluate(
                 model[q] = a * g[0];
                 grad[q] = [0.0, 0.0, g[0], a * g[1], a * g[2]];
                 zone[q] = Zone::Plateau;
-            } else {
+            } else if win.avx512 {
                 zone[q] = Zone::Edge;
                 edge[n_edge] = q;
                 n_edge += 1;
+            } else {
+                // Without AVX-512, one pixel at a time: its branches skip the samples on the
+                // plateau and in the dark, which lanes cannot (the same bits either way).
+                let (m, z) = pixel_model(p, &prof, i as f64, j as f64, &mut grad[q]);
+                (model[q], zone[q]) = (m, z);
             }
         }
+        #[cfg(target_arch = "x86_64")]
         for block in edge[..n_edge].chunks(LANES) {
             // A short block's spare lanes repeat its first pixel; their results are dropped.
             let lane = |l: usize| block[l.min(block.len() - 1)];
@@ -1306,19 +1253,10 @@ fn evaluate(
                 core::array::from_fn(|l| ((start + lane(l)) % win.w) as f64 - p[0]);
             let dy: [f64; LANES] =
                 core::array::from_fn(|l| ((start + lane(l)) / win.w) as f64 - p[1]);
-            #[cfg(target_arch = "x86_64")]
-            let acc = if win.avx512 {
-                // SAFETY: `avx512` is set only by `measure_avx512`, called only where the CPU
-                // has AVX-512 F.
-                #[allow(unsafe_code)]
-                unsafe {
-                    edge_integrals_avx512(&prof, &dx, &dy)
-                }
-            } else {
-                edge_integrals(&prof, &dx, &dy)
-            };
-            #[cfg(not(target_arch = "x86_64"))]
-            let acc = edge_integrals(&prof, &dx, &dy);
+            // SAFETY: `avx512` (the only way into `edge`) is set only by `measure_avx512`,
+            // called only where the CPU has AVX-512 F.
+            #[allow(unsafe_code)]
+            let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy) };
             for (l, &q) in block.iter().enumerate() {
                 // ∂s/∂x = −2 s_x
                 grad[q] = [
@@ -1701,63 +1639,44 @@ mod tests {
         }
     }
 
-    /// The branch-free lookups and the AVX-512 integrals are the scalar code's, to the bit, on
-    /// every zone (plateau, edge, dark), at the edge's ends, and on NaN.
+    /// The AVX-512 integrals are `pixel_model`'s, to the bit, on edge pixels of every kind
+    /// (samples on the plateau, across the edge, in the dark), for a narrow and a wide edge.
     #[test]
-    fn the_lane_integrals_are_the_scalar_ones() {
-        let prof = Profile::new(2.0, 0.555);
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx512_integrals_are_pixel_models() {
+        if crate::cpu::level() < crate::cpu::Level::Avx512 {
+            return; // nothing to compare on this CPU
+        }
         let mut seed = 99u32;
         let mut next = || {
             seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
             f64::from(seed >> 8) / f64::from(1u32 << 24)
         };
-        let ends = [prof.s0, (prof.r + prof.b) * (prof.r + prof.b)];
-        for round in 0..200 {
-            let s: [f64; LANES] = core::array::from_fn(|l| match (round + l) % 11 {
-                0 => ends[0],
-                1 => ends[1],
-                2 => f64::NAN,
-                3 => 0.0,
-                _ => 9.0 * next(),
-            });
-            let lanes = prof.at_lanes(&s);
-            for l in 0..LANES {
-                let one = prof.at(s[l]);
-                for c in 0..4 {
-                    assert_eq!(
-                        lanes[c][l].to_bits(),
-                        one[c].to_bits(),
-                        "s = {} ({c})",
-                        s[l]
-                    );
-                }
-            }
-            let dx: [f64; LANES] = core::array::from_fn(|_| 8.0 * next() - 4.0);
-            let dy: [f64; LANES] = core::array::from_fn(|_| 8.0 * next() - 4.0);
-            let portable = edge_integrals(&prof, &dx, &dy);
-            for l in 0..LANES {
-                let mut grad = [0.0; NP];
-                let (_, zone) = pixel_model(
-                    &[0.0, 0.0, 1.0, prof.r, prof.b],
-                    &prof,
-                    dx[l],
-                    dy[l],
-                    &mut grad,
-                );
-                if zone == Zone::Edge {
-                    assert_eq!(portable[0][l].to_bits(), grad[2].to_bits());
-                    assert_eq!((-2.0 * portable[1][l]).to_bits(), grad[0].to_bits());
-                }
-            }
-            #[cfg(target_arch = "x86_64")]
-            if crate::cpu::level() >= crate::cpu::Level::Avx512 {
-                // SAFETY: the CPU has AVX-512 F (checked just above).
+        for (r, b) in [(2.0, 0.555), (1.5, 1.0), (3.0, 0.05)] {
+            let prof = Profile::new(r, b);
+            let p = [0.0, 0.0, 1.0, r, b];
+            let mut tested = 0;
+            for _ in 0..400 {
+                let dx: [f64; LANES] = core::array::from_fn(|_| 8.0 * next() - 4.0);
+                let dy: [f64; LANES] = core::array::from_fn(|_| 8.0 * next() - 4.0);
+                // SAFETY: the CPU has AVX-512 F (checked above).
                 #[allow(unsafe_code)]
-                let wide = unsafe { edge_integrals_avx512(&prof, &dx, &dy) };
-                for (a, b) in wide.iter().flatten().zip(portable.iter().flatten()) {
-                    assert_eq!(a.to_bits(), b.to_bits());
+                let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy) };
+                for l in 0..LANES {
+                    let mut g = [0.0; NP];
+                    // The pixel whose centre is at (dx, dy) from a spot at the origin.
+                    if pixel_model(&p, &prof, dx[l], dy[l], &mut g).1 != Zone::Edge {
+                        continue;
+                    }
+                    tested += 1;
+                    // a = 1: grad = [−2·acc₁, −2·acc₂, acc₀, acc₃, acc₄], all exact.
+                    let want = [g[2], -0.5 * g[0], -0.5 * g[1], g[3], g[4]];
+                    for c in 0..NP {
+                        assert_eq!(acc[c][l].to_bits(), want[c].to_bits(), "R {r} b {b} ({c})");
+                    }
                 }
             }
+            assert!(tested > 300, "{tested}");
         }
     }
 
