@@ -1185,7 +1185,7 @@ struct Pass {
     chi2_old_weights: f64,
     chi2: f64,
     used: usize,
-    /// (normalised residual, pixel index) of the worst hot-pixel candidate.
+    /// (squared normalised residual, pixel index) of the worst hot-pixel candidate.
     worst: (f64, usize),
 }
 
@@ -1213,15 +1213,22 @@ fn evaluate(
     let mut grad = [[0.0f64; NP]; SEGMENT];
     let mut zone = [Zone::Dark; SEGMENT];
     let mut start = 0;
+    // The column and row of pixel `start + q`, counted (not divided out).
+    let (mut i, mut j) = (0usize, 0usize);
     while start < n {
         let len = SEGMENT.min(n - start);
-        // Zones, and the edge pixels' offsets, in lanes.
+        // Zones, and the edge pixels' offsets for the lanes.
         let mut edge = [0usize; SEGMENT];
+        let (mut edge_dx, mut edge_dy) = ([0.0f64; SEGMENT], [0.0f64; SEGMENT]);
         let mut n_edge = 0;
         for q in 0..len {
             let k = start + q;
-            let (i, j) = (k % win.w, k / win.w);
             let (dx, dy) = (i as f64 - p[0], j as f64 - p[1]);
+            let (pi, pj) = (i, j);
+            i += 1;
+            if i == win.w {
+                (i, j) = (0, j + 1);
+            }
             let (ax, ay) = (math::abs(dx), math::abs(dy));
             let (nx, ny) = ((ax - 0.5).max(0.0), (ay - 0.5).max(0.0));
             let (fx, fy) = (ax + 0.5, ay + 0.5);
@@ -1236,23 +1243,21 @@ fn evaluate(
                 zone[q] = Zone::Plateau;
             } else if win.avx512 {
                 zone[q] = Zone::Edge;
-                edge[n_edge] = q;
+                (edge[n_edge], edge_dx[n_edge], edge_dy[n_edge]) = (q, dx, dy);
                 n_edge += 1;
             } else {
                 // Without AVX-512, one pixel at a time: its branches skip the samples on the
                 // plateau and in the dark, which lanes cannot (the same bits either way).
-                let (m, z) = pixel_model(p, &prof, i as f64, j as f64, &mut grad[q]);
+                let (m, z) = pixel_model(p, &prof, pi as f64, pj as f64, &mut grad[q]);
                 (model[q], zone[q]) = (m, z);
             }
         }
         #[cfg(target_arch = "x86_64")]
-        for block in edge[..n_edge].chunks(LANES) {
-            // A short block's spare lanes repeat its first pixel; their results are dropped.
-            let lane = |l: usize| block[l.min(block.len() - 1)];
-            let dx: [f64; LANES] =
-                core::array::from_fn(|l| ((start + lane(l)) % win.w) as f64 - p[0]);
-            let dy: [f64; LANES] =
-                core::array::from_fn(|l| ((start + lane(l)) / win.w) as f64 - p[1]);
+        for (b0, block) in (0..n_edge).step_by(LANES).zip(edge[..n_edge].chunks(LANES)) {
+            // A short block's spare lanes repeat its last pixel; their results are dropped.
+            let lane = |l: usize| b0 + l.min(block.len() - 1);
+            let dx: [f64; LANES] = core::array::from_fn(|l| edge_dx[lane(l)]);
+            let dy: [f64; LANES] = core::array::from_fn(|l| edge_dy[lane(l)]);
             // SAFETY: `avx512` (the only way into `edge`) is set only by `measure_avx512`,
             // called only where the CPU has AVX-512 F.
             #[allow(unsafe_code)]
@@ -1284,9 +1289,10 @@ fn evaluate(
             out.chi2 += r * r * wgt;
             out.used += 1;
             // Hot-pixel candidate: far beyond the noise and a real fraction of the plateau.
-            let z = r * math::sqrt(wgt);
-            if z > 8.0 && r > 0.1 * p[2] && z > out.worst.0 {
-                out.worst = (z, k);
+            // (z² = r²·w for z = r·√w > 0: no square root.)
+            let z2 = r * r * wgt;
+            if r > 0.0 && z2 > 64.0 && r > 0.1 * p[2] && z2 > out.worst.0 {
+                out.worst = (z2, k);
             }
             // Only the parameters the pixel depends on (most pixels are dark or plateau).
             let first = match zone[q] {
