@@ -816,6 +816,7 @@ impl Profile {
             }
         }
         // Node k: [g, Δ·∂g/∂s, ∂g/∂R, ∂g/∂b]; the end points exactly at the plateau and zero.
+        let (inv_pb2, inv_b) = (1.0 / pb2, 1.0 / b);
         let node = |k: usize| -> [f64; 4] {
             if k == 0 {
                 return [inner[0], 0.0, inner[1], inner[2]];
@@ -831,12 +832,13 @@ impl Profile {
                 nodes[3][n],
                 nodes[4][n],
             );
-            // ∂g/∂s = (∂g/∂d) / (2d)
+            // ∂g/∂s = (∂g/∂d) / (2d); divisions as products with reciprocals, which are
+            // computed once.
             [
-                area / pb2,
-                step * dd / (pb2 * 2.0 * d),
-                dr / pb2,
-                db / pb2 - 2.0 * area / (pb2 * b),
+                area * inv_pb2,
+                step * dd * inv_pb2 * (0.5 / d),
+                dr * inv_pb2,
+                db * inv_pb2 - 2.0 * area * inv_pb2 * inv_b,
             ]
         };
         let mut t = [[0.0; 8]; TABLE];
@@ -868,9 +870,9 @@ impl Profile {
             let c = &t[k];
             let h = 0.5 * step;
             m[k + 1] = [
-                m[k][0] + h * (c[0] + c[1] / 2.0 + c[2] / 3.0 + c[3] / 4.0),
-                m[k][1] + h * (c[4] + c[5] / 2.0),
-                m[k][2] + h * (c[6] + c[7] / 2.0),
+                m[k][0] + h * (c[0] + c[1] * 0.5 + c[2] * (1.0 / 3.0) + c[3] * 0.25),
+                m[k][1] + h * (c[4] + c[5] * 0.5),
+                m[k][2] + h * (c[6] + c[7] * 0.5),
             ];
         }
         let flux_inner = [0.5 * inner[0], 0.5 * inner[1], 0.5 * inner[2]];
@@ -881,8 +883,9 @@ impl Profile {
                 return [flux_inner[0], 0.0, flux_inner[1], flux_inner[2]];
             }
             let g = if k == TABLE { 0.0 } else { t[k][0] };
-            let f = m[k][0] / sk;
-            [f, step * (0.5 * g - f) / sk, m[k][1] / sk, m[k][2] / sk]
+            let q = 1.0 / sk;
+            let f = m[k][0] * q;
+            [f, step * (0.5 * g - f) * q, m[k][1] * q, m[k][2] * q]
         };
         let mut flux = [[0.0; 8]; TABLE];
         let mut lo = fnode(0);

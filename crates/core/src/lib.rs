@@ -72,7 +72,7 @@
 //!   benchmark spot binned 4×, up to 0.03 binned px), the fit is not attempted and hot pixels
 //!   cannot be told from it.
 //! - The spot finder costs about 1.3 passes over the frame (a plain streaming sum over it
-//!   being one), `com` then ~0.6 µs per spot and the profile fit ~8–10 µs per spot on a
+//!   being one), `com` then ~0.6 µs per spot and the profile fit ~6–9 µs per spot on a
 //!   2026 x86-64 server core with AVX-512 (`cargo bench -p sunline-core --bench centroid`
 //!   prints them in passes). On x86-64 hosts both run compiled for AVX-512 or AVX2 where the
 //!   CPU has them, with the same bits.

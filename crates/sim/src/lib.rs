@@ -56,8 +56,8 @@
 //! (shot, read, dark, the APS column noise, quantisation) gives the twin only 0.0028° of M − μ
 //! on β and less than that on α. The paper suspects a rotation stage; the twin puts
 //! servo jitter on both stages, 0.0102° on axis 1 and 0.0030° on axis 2, which reproduces
-//! both: over the whole TrS the twin gives M − μ = 0.0209° (α) and 0.0063° (β), μ = 0.1750°
-//! and 0.2447° (paper 0.1716°, 0.2587°) (`cargo run --release -p sunline-sim --example
+//! both: over the whole TrS the twin gives M − μ = 0.0209° (α) and 0.0063° (β), μ = 0.1749°
+//! and 0.2445° (paper 0.1716°, 0.2587°) (`cargo run --release -p sunline-sim --example
 //! table4_scatter -- paper-prototype 1`; the test `table4` checks 54 TrS pointings to 20 %). The per-frame
 //! column offsets hardly count: the spot finder estimates each column's level in the window
 //! and removes it. These are assumptions that fit, not measurements of the paper's stages.
