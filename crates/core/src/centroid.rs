@@ -1809,7 +1809,8 @@ mod tests {
     }
 
     /// The pixel model against the pixel's integral of the exact lens profile (400 × 400
-    /// points), on edge pixels of spots from a narrow to a wide edge, relative to the plateau;
+    /// points), on edge pixels of spots from a narrow to a wide edge and a hole smaller than
+    /// the sun's disk, relative to the plateau;
     /// and its centre derivatives against its own finite differences.
     #[test]
     fn the_pixel_model_is_the_pixel_integral() {
@@ -1820,7 +1821,12 @@ mod tests {
             f64::from(seed >> 8) / f64::from(1u32 << 24)
         };
         // (R, b, bound on the error)
-        for (r, b, bound) in [(2.0, 0.555, 4e-4), (3.0, 0.3, 9e-4), (1.5, 1.0, 7e-4)] {
+        for (r, b, bound) in [
+            (2.0, 0.555, 4e-4),
+            (3.0, 0.3, 9e-4),
+            (1.5, 1.0, 7e-4),
+            (0.8, 1.2, 6e-4),
+        ] {
             let prof = Profile::new(r, b);
             let p = [0.0, 0.0, 1.0, r, b];
             let (mut worst, mut tested) = (0.0f64, 0);
@@ -1843,7 +1849,8 @@ mod tests {
                     sum += lens(r, b, crate::math::sqrt(x * x + y * y)).0;
                 }
                 let exact = sum / (n * n) as f64 / (pi * b * b);
-                worst = worst.max((m - exact).abs());
+                let plateau = if r >= b { 1.0 } else { r * r / (b * b) };
+                worst = worst.max((m - exact).abs() / plateau);
                 // ∂/∂x of the model is the derivative of the same function.
                 let h = 1e-6;
                 let mut gg = [0.0; NP];
