@@ -841,23 +841,7 @@ impl Profile {
                 db * inv_pb2 - 2.0 * area * inv_pb2 * inv_b,
             ]
         };
-        let mut t = [[0.0; 8]; TABLE];
-        let mut lo = node(0);
-        for (k, row) in t.iter_mut().enumerate() {
-            let hi = node(k + 1);
-            let (g0, m0, g1, m1) = (lo[0], lo[1], hi[0], hi[1]);
-            *row = [
-                g0,
-                m0,
-                3.0 * (g1 - g0) - 2.0 * m0 - m1,
-                2.0 * (g0 - g1) + m0 + m1,
-                lo[2],
-                hi[2] - lo[2],
-                lo[3],
-                hi[3] - lo[3],
-            ];
-            lo = hi;
-        }
+        let t = hermite_rows(node);
         // M, ∂M/∂R, ∂M/∂b at the nodes: ½ the integrals of g's cubics and of its linear
         // shape derivatives, from s = 0 (where the inner values hold up to s₀).
         let mut m = [[0.0f64; 3]; TABLE + 1];
@@ -887,23 +871,7 @@ impl Profile {
             let f = m[k][0] * q;
             [f, step * (0.5 * g - f) * q, m[k][1] * q, m[k][2] * q]
         };
-        let mut flux = [[0.0; 8]; TABLE];
-        let mut lo = fnode(0);
-        for (k, row) in flux.iter_mut().enumerate() {
-            let hi = fnode(k + 1);
-            let (f0, m0, f1, m1) = (lo[0], lo[1], hi[0], hi[1]);
-            *row = [
-                f0,
-                m0,
-                3.0 * (f1 - f0) - 2.0 * m0 - m1,
-                2.0 * (f0 - f1) + m0 + m1,
-                lo[2],
-                hi[2] - lo[2],
-                lo[3],
-                hi[3] - lo[3],
-            ];
-            lo = hi;
-        }
+        let flux = hermite_rows(fnode);
         #[cfg(target_arch = "x86_64")]
         let cols: [[f64; TABLE]; 8] =
             core::array::from_fn(|c| core::array::from_fn(|k| flux[k][c]));
@@ -972,6 +940,31 @@ impl Profile {
             c[6] + f * c[7],
         ]
     }
+}
+
+/// The table rows from nodes `k = 0..=TABLE`, each `[v, Δ·v', a, c]`: per interval the cubic
+/// Hermite `v = c0 + t (c1 + t (c2 + t c3))` from the ends' values and slopes, then `a` and `c`
+/// at its start and their increments over it (linear).
+#[inline]
+fn hermite_rows(node: impl Fn(usize) -> [f64; 4]) -> [[f64; 8]; TABLE] {
+    let mut t = [[0.0; 8]; TABLE];
+    let mut lo = node(0);
+    for (k, row) in t.iter_mut().enumerate() {
+        let hi = node(k + 1);
+        let (v0, m0, v1, m1) = (lo[0], lo[1], hi[0], hi[1]);
+        *row = [
+            v0,
+            m0,
+            3.0 * (v1 - v0) - 2.0 * m0 - m1,
+            2.0 * (v0 - v1) + m0 + m1,
+            lo[2],
+            hi[2] - lo[2],
+            lo[3],
+            hi[3] - lo[3],
+        ];
+        lo = hi;
+    }
+    t
 }
 
 /// Edge pixels whose profile integrals are evaluated together (one vector of `f64` with
