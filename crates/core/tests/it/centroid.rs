@@ -558,3 +558,39 @@ fn strong_column_offsets_in_a_small_window() {
     assert!(!s.flags.contains(Flags::WINDOW_EDGE), "{s:?}");
     assert!((s.x - x).abs() < 0.003 && (s.y - y).abs() < 0.003, "{s:?}");
 }
+
+/// The fit's bias with sub-pixel phase, on noise-free spots of three shapes (a narrow edge,
+/// the benchmark's pinhole, a sun disk half as wide as the hole), both axes, eleven phases:
+/// what its pixel model's error leaves, which noise-averaged figures hide. Measured worst
+/// (2026-12-17, the pixel model by the sides' flux): 2.6·10⁻⁴, 1.4·10⁻⁴ and 0.7·10⁻⁴ px; the
+/// area rule before it left 11.4·10⁻⁴, 3.7·10⁻⁴ and 4.8·10⁻⁴ px.
+#[test]
+fn the_fit_is_unbiased_at_every_sub_pixel_phase() {
+    for (hole, sun, bound) in [(3.0, 0.3, 4e-4), (2.0, 0.555, 2.5e-4), (2.0, 1.0, 1.5e-4)] {
+        let r = sunline_sim::SpotRenderer {
+            hole_radius_px: hole,
+            sun_radius_px: sun,
+            supersample: 32,
+        };
+        let (w, h) = (40usize, 40usize);
+        let mut worst = 0.0f64;
+        for k in 0..=10 {
+            let (cx, cy) = (20.0 + f64::from(k) / 10.0, 20.3 + f64::from(k) / 25.0);
+            let mut e = vec![BG; w * h];
+            r.add_spot(&mut e, w, h, cx, cy, FLUX);
+            let img = ImageView::new(&e, w, h).unwrap();
+            let mut b = Buffers::new(w);
+            // Noise-free: the noise model's floor is a 1 DN step's (σ = 0 would weight the dark
+            // pixels without bound).
+            let f = SpotFinder::new(FinderConfig {
+                quantum: Some(1.0),
+                ..FinderConfig::default()
+            });
+            let rep = b.measure(&img, &f, &centroider(Method::Fit));
+            let s = b.spots(&rep)[0];
+            assert_eq!(s.method, Method::Fit, "{hole} {sun}: {:?}", s.flags);
+            worst = worst.max((s.x - cx).abs()).max((s.y - cy).abs());
+        }
+        assert!(worst < bound, "R {hole} b {sun}: {worst} px");
+    }
+}
