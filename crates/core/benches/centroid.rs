@@ -10,7 +10,8 @@
 //! included), and the median time of detection + centroid. Then criterion's timings.
 //!
 //! `cargo bench -p sunline-core --bench centroid` (all); `-- --accuracy` (accuracy only,
-//! `SUNLINE_BENCH_FRAMES=N` frames, default 2000).
+//! `SUNLINE_BENCH_FRAMES=N` frames, default 2000); `-- --passes` (accuracy and the speeds in
+//! passes, no criterion; `SUNLINE_BENCH_FRAMES=0` skips the accuracy).
 
 // Benchmark frames: positions and counts in range by construction.
 #![allow(
@@ -256,35 +257,46 @@ fn timing(c: &mut Criterion) {
     });
 }
 
-/// Median time of `f` over `n` calls, µs.
-fn median_of(n: usize, mut f: impl FnMut()) -> f64 {
-    let v: Vec<f64> = (0..n)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    median_us(v)
+/// `f` and the reference `pass` timed in alternation, `n` pairs: the medians of each (µs) and
+/// the median of the pairs' ratios, so that the ratio compares the two in the same phase of a
+/// machine whose speed drifts (a shared host's memory bandwidth moves the pass by 2–3×).
+fn paired(n: usize, mut pass: impl FnMut(), mut f: impl FnMut()) -> (f64, f64, f64) {
+    let time = |g: &mut dyn FnMut()| {
+        let t = Instant::now();
+        g();
+        t.elapsed().as_secs_f64()
+    };
+    let (mut tp, mut tf, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..n {
+        let (p, x) = (time(&mut pass), time(&mut f));
+        tp.push(p);
+        tf.push(x);
+        ratio.push(x / p);
+    }
+    ratio.sort_by(f64::total_cmp);
+    (median_us(tp), median_us(tf), ratio[ratio.len() / 2])
 }
 
 /// The speeds in units of one streaming pass over the frame, measured side by side: the
 /// issue's targets were set on a machine whose pass took ~37 µs (55 µs ≈ 1.49 passes for one
-/// spot, 150 µs ≈ 4.05 for the grid), and machines differ by more than the margins.
+/// spot, 150 µs ≈ 4.05 for the grid), and machines differ by more than the margins. Each case
+/// alternates with the pass (`paired`).
 fn passes() {
     let single = make_frame(42, &[(200.3, 301.7)], false, false);
     let grid = make_frame(43, &grid_positions(43), false, false);
-    let pass = median_of(3000, || {
+    let pass = || {
         black_box(
             black_box(&single.pixels)
                 .iter()
                 .map(|&p| u32::from(p))
                 .sum::<u32>(),
         );
-    });
-    println!("== Speed in passes (one streaming pass over the frame: median {pass:.1} µs)");
+    };
     println!(
-        "   method   one spot µs (passes; target 1.49)   10 × 10 grid µs (passes; target 4.05)"
+        "== Speed in passes (one streaming pass over the frame, timed in alternation with each case)"
+    );
+    println!(
+        "   method   one spot: pass µs, µs, passes (target 1.49)   10 × 10 grid: pass µs, µs, passes (target 4.05)"
     );
     for method in [Method::Com, Method::Iwc, Method::Fit] {
         let cen = centroider(method);
@@ -292,17 +304,16 @@ fn passes() {
         let mut b = Buffers::new(512);
         let img1 = ImageView::new(&single.pixels, 512, 512).unwrap();
         let img100 = ImageView::new(&grid.pixels, 512, 512).unwrap();
-        let t1 = median_of(2000, || {
+        let (p1, t1, r1) = paired(2000, pass, || {
             black_box(b.measure(black_box(&img1), &f1, &cen));
         });
-        let t100 = median_of(if method == Method::Fit { 100 } else { 500 }, || {
-            black_box(b.measure(black_box(&img100), &f100, &cen));
-        });
+        let (p100, t100, r100) =
+            paired(if method == Method::Fit { 200 } else { 1000 }, pass, || {
+                black_box(b.measure(black_box(&img100), &f100, &cen));
+            });
         println!(
-            "   {:<6} {t1:>12.1} ({:.2})                        {t100:>10.1} ({:.2})",
+            "   {:<6} {p1:>9.1} {t1:>8.1} ({r1:.2})                        {p100:>9.1} {t100:>8.1} ({r100:.2})",
             method.name(),
-            t1 / pass,
-            t100 / pass
         );
     }
 }
@@ -320,6 +331,9 @@ fn main() {
         return;
     }
     passes();
+    if args.iter().any(|a| a == "--passes") {
+        return;
+    }
     let mut c = Criterion::default().configure_from_args();
     timing(&mut c);
     c.final_summary();
