@@ -784,6 +784,7 @@ struct Profile {
 }
 
 impl Profile {
+    #[inline(always)]
     fn new(r: f64, b: f64) -> Self {
         let pi = core::f64::consts::PI;
         let d0 = math::abs(r - b);
@@ -1337,14 +1338,14 @@ fn evaluate(
     let mut model = [0.0f64; SEGMENT];
     let mut grad = [[0.0f64; NP]; SEGMENT];
     let mut zone = [Zone::Dark; SEGMENT];
+    // The edge pixels of a segment and their offsets, for the lanes.
+    let mut edge = [0usize; SEGMENT];
+    let (mut edge_dx, mut edge_dy) = ([0.0f64; SEGMENT], [0.0f64; SEGMENT]);
     let mut start = 0;
     // The column and row of pixel `start + q`, counted (not divided out).
     let (mut i, mut j) = (0usize, 0usize);
     while start < n {
         let len = SEGMENT.min(n - start);
-        // Zones, and the edge pixels' offsets for the lanes.
-        let mut edge = [0usize; SEGMENT];
-        let (mut edge_dx, mut edge_dy) = ([0.0f64; SEGMENT], [0.0f64; SEGMENT]);
         let mut n_edge = 0;
         for q in 0..len {
             let k = start + q;
