@@ -318,6 +318,62 @@ fn passes() {
     }
 }
 
+/// The same on frames that are in no cache, as a camera's frames arrive (written to memory by
+/// DMA): 96 copies of each frame (48 MB, beyond a 32 MB L3), visited in turn, the pass over
+/// one copy alternating with the case on the next.
+fn cold_passes() {
+    const COPIES: usize = 96;
+    let single = make_frame(42, &[(200.3, 301.7)], false, false);
+    let grid = make_frame(43, &grid_positions(43), false, false);
+    let singles: Vec<Vec<u16>> = (0..COPIES).map(|_| single.pixels.clone()).collect();
+    let grids: Vec<Vec<u16>> = (0..COPIES).map(|_| grid.pixels.clone()).collect();
+    println!("== The same on frames in no cache ({COPIES} copies visited in turn)");
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let cen = centroider(method);
+        let (f1, f100) = (finder(1), finder(100));
+        let mut b = Buffers::new(512);
+        let mut row = Vec::new();
+        for frames in [&singles, &grids] {
+            let mut k = 0;
+            let mut next = || {
+                k = (k + 1) % COPIES;
+                &frames[k]
+            };
+            let n = if method == Method::Fit && std::ptr::eq(frames, &grids) {
+                200
+            } else {
+                1000
+            };
+            let f = if std::ptr::eq(frames, &singles) {
+                &f1
+            } else {
+                &f100
+            };
+            let (mut tp, mut tc, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
+            for _ in 0..n {
+                let a = next();
+                let t = Instant::now();
+                black_box(black_box(a).iter().map(|&p| u32::from(p)).sum::<u32>());
+                let p = t.elapsed().as_secs_f64();
+                let img = ImageView::new(next(), 512, 512).unwrap();
+                let t = Instant::now();
+                black_box(b.measure(black_box(&img), f, &cen));
+                let c = t.elapsed().as_secs_f64();
+                tp.push(p);
+                tc.push(c);
+                ratio.push(c / p);
+            }
+            ratio.sort_by(f64::total_cmp);
+            row.push((median_us(tp), median_us(tc), ratio[ratio.len() / 2]));
+        }
+        let [(p1, t1, r1), (p100, t100, r100)] = [row[0], row[1]];
+        println!(
+            "   {:<6} {p1:>9.1} {t1:>8.1} ({r1:.2})                        {p100:>9.1} {t100:>8.1} ({r100:.2})",
+            method.name(),
+        );
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let n_frames = std::env::var("SUNLINE_BENCH_FRAMES")
@@ -331,6 +387,7 @@ fn main() {
         return;
     }
     passes();
+    cold_passes();
     if args.iter().any(|a| a == "--passes") {
         return;
     }
