@@ -397,6 +397,10 @@ impl SpotFinder {
             }
             if y + 1 < h {
                 let (a, b) = (image.row(y), image.row(y + 1));
+                #[cfg(target_arch = "x86_64")]
+                if y + PREFETCH_ROWS + 1 < h {
+                    prefetch_rows(image, y + PREFETCH_ROWS);
+                }
                 // Integer frames: the column sums take every other pair of rows (below).
                 let summed = !P::INTEGER || (y / 2).is_multiple_of(pair_stride);
                 let (lit_a, lit_b) = if summed {
@@ -602,6 +606,31 @@ impl SpotFinder {
             flags,
             rejected,
         })
+    }
+}
+
+/// Rows ahead of the streaming pass whose memory it asks for (see `prefetch_rows`).
+#[cfg(target_arch = "x86_64")]
+const PREFETCH_ROWS: usize = 8;
+
+/// Asks the memory system for rows `y` and `y + 1` of `image`, a hint with no effect on the
+/// results: a frame fresh from the camera (written to memory by DMA, in no cache) otherwise
+/// streams through the pass at the speed of the hardware prefetcher's guesses.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn prefetch_rows<P: Pixel>(image: &ImageView<'_, P>, y: usize) {
+    use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+    for row in [image.row(y), image.row(y + 1)] {
+        let bytes = core::mem::size_of_val(row);
+        let base = row.as_ptr().cast::<i8>();
+        for off in (0..bytes).step_by(64) {
+            // SAFETY: a prefetch reads nothing architecturally and cannot fault; the
+            // address is inside `row`.
+            #[allow(unsafe_code)]
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(base.add(off));
+            }
+        }
     }
 }
 
