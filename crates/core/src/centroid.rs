@@ -1334,6 +1334,9 @@ fn evaluate(
     let a = p[2];
     let n = win.w * win.h;
     let outer = prof.r + prof.b;
+    // `1 / var(model)` of the dark pixels (model 0) and of the plateau's (model `a·inner`),
+    // to the bit what each pixel would compute.
+    let (w_dark, w_plateau) = (1.0 / win.var(0.0), 1.0 / win.var(a * prof.inner[0]));
     // Per segment pixel: model, gradient, zone (`pixel_model`'s, to the bit).
     let mut model = [0.0f64; SEGMENT];
     let mut grad = [[0.0f64; NP]; SEGMENT];
@@ -1359,8 +1362,8 @@ fn evaluate(
             let (nx, ny) = ((ax - 0.5).max(0.0), (ay - 0.5).max(0.0));
             let (fx, fy) = (ax + 0.5, ay + 0.5);
             if win.status[k] != 0.0 || nx * nx + ny * ny >= outer * outer {
+                // (The dark's gradient, zero, is never read.)
                 model[q] = 0.0;
-                grad[q] = [0.0; NP];
                 zone[q] = Zone::Dark;
             } else if fx * fx + fy * fy <= prof.d0 * prof.d0 {
                 let g = prof.inner;
@@ -1407,7 +1410,12 @@ fn evaluate(
             }
             let (m, d) = (model[q], &grad[q]);
             let r = win.raw[k] - m;
-            let wgt = 1.0 / win.var(m);
+            // The dark's and the plateau's weights are constants of the pass.
+            let wgt = match zone[q] {
+                Zone::Dark => w_dark,
+                Zone::Plateau => w_plateau,
+                Zone::Edge => 1.0 / win.var(m),
+            };
             new_weights[k] = wgt;
             if let Some(ow) = old_weights {
                 out.chi2_old_weights += r * r * ow[k];
