@@ -30,8 +30,10 @@
 //!
 //! Hot pixels inside the window (a defect adjacent to the spot, which the finder cannot
 //! separate) are removed for `Com` and `Iwc` by a symmetry test: a pixel far brighter than the
-//! point reflected through the current centre is replaced by that point's value, one pixel at a
-//! time. The test needs a resolved spot (radius above half peak ≥ 1.5 px); on smaller spots
+//! point reflected through the centre (as the centre would be without that pixel's excess,
+//! which pulls it) is replaced by that point's value, one pixel at a time; the replacements are
+//! then read again through the centre they no longer pull, alternating with the centre of mass
+//! until it settles. The test needs a resolved spot (radius above half peak ≥ 1.5 px); on smaller spots
 //! (e.g. 4× binned) it is skipped, and only the fit's residual test remains.
 
 // The 5 × 5 normal equations read best with index loops.
@@ -181,6 +183,9 @@ const NON_FINITE: f64 = 3.0;
 const MIN_RESOLVED_RADIUS_PX: f64 = 1.5;
 /// Most hot pixels removed from one spot's window.
 const MAX_HOT_PIXELS: u32 = 6;
+/// Rounds of [`refill_from_mirror`] and the centre of mass after hot pixels were replaced, at
+/// most (each shrinks the replacement's error by the slope's share of the pull, ~10×).
+const REFILLS: u32 = 8;
 const HOT: f64 = 2.0;
 
 impl Win<'_> {
@@ -375,11 +380,22 @@ impl Centroider {
         }
         if cfg.reject_hot_pixels && resolved {
             for _ in 0..MAX_HOT_PIXELS {
-                if !clean_by_symmetry(&mut win, com.cx, com.cy, t) {
+                if !clean_by_symmetry(&mut win, &com, t) {
                     break;
                 }
                 flags.insert(Flags::HOT_PIXEL);
                 com = centre_of_mass(&win, t);
+            }
+            if flags.contains(Flags::HOT_PIXEL) {
+                // The replacements again, through the centre they no longer pull.
+                for _ in 0..REFILLS {
+                    refill_from_mirror(&mut win, com.cx, com.cy);
+                    let (x, y) = (com.cx, com.cy);
+                    com = centre_of_mass(&win, t);
+                    if math::abs(com.cx - x) + math::abs(com.cy - y) < 1e-5 {
+                        break;
+                    }
+                }
             }
         }
 
@@ -471,6 +487,8 @@ struct Com {
     npix: u32,
     /// Σ e over the whole window (clean values).
     flux_window: f64,
+    /// Σ (e − t) over the pixels above the threshold: the centre's total weight.
+    weight: f64,
     snr: f64,
     /// Pixels above half the peak (spot size).
     n_half: u32,
@@ -523,6 +541,7 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
         sy: math::sqrt(vy) / s,
         npix,
         flux_window: fw,
+        weight: s,
         snr: if v0 > 0.0 { lit / math::sqrt(v0) } else { 0.0 },
         n_half,
         peak,
@@ -564,50 +583,112 @@ fn roundness(win: &Win<'_>, com: &Com, t: f64) -> f64 {
     }
 }
 
+/// Reflection through a centre `(cx, cy)` of the window: pixel `(i, j)` maps to
+/// `(2cx − i, 2cy − j)`. Every pixel's reflection has the same fractional part, so the
+/// bilinear weights are computed once, and the interpolation cell of pixel `(i, j)` starts at
+/// `(ix − i, iy − j)`.
+struct Mirror {
+    ix: usize,
+    iy: usize,
+    fx: f64,
+    fy: f64,
+}
+
+impl Mirror {
+    /// The reflection through `(cx, cy)`; `None` for a centre that is not in the window's
+    /// quadrant (NaN or negative: a caller's bug).
+    fn new(cx: f64, cy: f64) -> Option<Self> {
+        let (bx, by) = (2.0 * cx, 2.0 * cy);
+        if !(bx >= 0.0 && by >= 0.0) {
+            return None;
+        }
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // bx, by ≥ 0
+        let (ix, iy) = (bx as usize, by as usize);
+        Some(Self {
+            ix,
+            iy,
+            fx: bx - ix as f64,
+            fy: by - iy as f64,
+        })
+    }
+
+    /// The clean signal at the reflection of pixel `(i, j)`, bilinearly interpolated, and the
+    /// spread (largest minus smallest) of the pixels it is interpolated from. Outside the
+    /// window (which holds the whole spot and a margin) the reflection sees background: 0, 0.
+    #[inline]
+    fn at(&self, win: &Win<'_>, i: usize, j: usize) -> (f64, f64) {
+        let (w, h) = (win.w, win.h);
+        let rj = self.iy.checked_sub(j).filter(|&r| r < h);
+        let ri = self.ix.checked_sub(i).filter(|&c| c < w);
+        match (rj, ri) {
+            (Some(r), Some(c))
+                if (r + 1 < h || self.fy == 0.0) && (c + 1 < w || self.fx == 0.0) =>
+            {
+                let (r1, c1) = ((r + 1).min(h - 1), (c + 1).min(w - 1));
+                let v = &win.clean;
+                let q = [v[r * w + c], v[r * w + c1], v[r1 * w + c], v[r1 * w + c1]];
+                let (fx, fy) = (self.fx, self.fy);
+                let a = q[0] * (1.0 - fx) + q[1] * fx;
+                let b = q[2] * (1.0 - fx) + q[3] * fx;
+                let spread =
+                    q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
+                (a * (1.0 - fy) + b * fy, spread)
+            }
+            _ => (0.0, 0.0),
+        }
+    }
+}
+
 /// Finds the pixel that is brightest beyond tolerance compared with its reflection through
 /// `(cx, cy)`, and replaces it by the reflection's value. One pixel per call: a hot pixel
 /// pulls the centre, and at a pulled centre the spot's own edge looks asymmetric, so the
 /// worst offender goes first and the centre is recomputed before the next test. Returns
 /// whether a pixel was replaced.
-fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
-    // The reflection of pixel (i, j) is (2cx − i, 2cy − j): every pixel's reflection has the
-    // same fractional part, so the bilinear weights are computed once, and the interpolation
-    // cell of pixel (i, j) starts at (ix − i, iy − j).
-    let (bx, by) = (2.0 * cx, 2.0 * cy);
-    if !(bx >= 0.0 && by >= 0.0) {
-        return false; // the centre is inside the window; NaN or negative is a caller's bug
-    }
-    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // bx, by ≥ 0
-    let (ix, iy) = (bx as usize, by as usize);
-    let (fx, fy) = (bx - ix as f64, by - iy as f64);
+///
+/// The tolerance is the noise (6σ of the difference) plus the interpolation's own error,
+/// taken as 0.35 of the spread of the four pixels it interpolates, or of the larger of the two
+/// values if that is less: large on the spot's steep edge, small on its plateau, where a hot
+/// pixel of a quarter of the plateau moves the centre of mass by 0.05 px and 0.35 of the
+/// plateau let it through.
+fn clean_by_symmetry(win: &mut Win<'_>, com: &Com, t: f64) -> bool {
+    let (cx, cy) = (com.cx, com.cy);
+    let Some(mirror) = Mirror::new(cx, cy) else {
+        return false;
+    };
     let (w, h) = (win.w, win.h);
     let mut worst = (1.0, usize::MAX, 0.0);
     for j in 0..h {
-        // Reflection row: 0 ≤ iy − j + fy ≤ h − 1, else background.
-        let rj = iy.checked_sub(j).filter(|&r| r < h);
         for i in 0..w {
             let k = j * w + i;
             let e = win.raw[k];
             if e <= t || win.status[k] == HOT {
                 continue;
             }
-            // Outside the window (which holds the whole spot and a margin) the reflection
-            // sees background: 0.
-            let er = match (rj, ix.checked_sub(i).filter(|&r| r < w)) {
-                (Some(r), Some(c)) if (r + 1 < h || fy == 0.0) && (c + 1 < w || fx == 0.0) => {
-                    let (r1, c1) = ((r + 1).min(h - 1), (c + 1).min(w - 1));
-                    let v = &win.raw;
-                    let a = v[r * w + c] * (1.0 - fx) + v[r * w + c1] * fx;
-                    let b = v[r1 * w + c] * (1.0 - fx) + v[r1 * w + c1] * fx;
-                    a * (1.0 - fy) + b * fy
+            let (mut er, mut spread) = mirror.at(win, i, j);
+            // The mirror through the centre as it would be with this pixel at its mirror's
+            // value: a hot pixel pulls the centre towards itself, which moves its mirror point
+            // inwards, up the spot's edge, by twice the pull, and hides it (a 1000 DN hot pixel
+            // on the edge was missed so). Two rounds; a pixel that matches its mirror does
+            // not move the centre.
+            for _ in 0..2 {
+                let excess = (e - er).min(e - t);
+                if !(excess > 0.0) || !(com.weight > excess) {
+                    break;
                 }
-                _ => 0.0,
-            };
-            let excess = e - er - 0.35 * e.max(er);
-            if excess <= 0.0 {
-                continue; // within the relative tolerance: no square root needed
+                let k_share = excess / (com.weight - excess);
+                let Some(m) = Mirror::new(
+                    cx - k_share * (i as f64 - cx),
+                    cy - k_share * (j as f64 - cy),
+                ) else {
+                    break;
+                };
+                (er, spread) = m.at(win, i, j);
             }
-            let tol = 6.0 * math::sqrt(win.var(e) + win.var(er)) + 0.35 * e.max(er);
+            let allowance = INTERPOLATION_SHARE * spread.min(e.max(er));
+            if e - er <= allowance {
+                continue; // within the interpolation's tolerance: no square root needed
+            }
+            let tol = 6.0 * math::sqrt(win.var(e) + win.var(er)) + allowance;
             let ratio = (e - er) / tol;
             if ratio > worst.0 {
                 worst = (ratio, k, er);
@@ -620,6 +701,27 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     win.clean[worst.1] = worst.2;
     win.status[worst.1] = HOT;
     true
+}
+
+/// Share of the spread of the four interpolated pixels allowed as the interpolation's error
+/// in [`clean_by_symmetry`].
+const INTERPOLATION_SHARE: f64 = 0.35;
+
+/// Sets each replaced pixel (status `HOT`) to its reflection through `(cx, cy)`. The
+/// replacement made at a centre that the hot pixel had pulled reads the spot's steep edge at
+/// the wrong place (by twice the pull): a 4000 DN hot pixel on the edge left a kilo-DN error
+/// that still moved the centre of mass 0.06 px. Alternated with the centre of mass, this
+/// converges to the replacement through the spot's own centre.
+fn refill_from_mirror(win: &mut Win<'_>, cx: f64, cy: f64) {
+    let Some(mirror) = Mirror::new(cx, cy) else {
+        return;
+    };
+    for k in 0..win.w * win.h {
+        if win.status[k] == HOT {
+            let (v, _) = mirror.at(win, k % win.w, k / win.w);
+            win.clean[k] = v;
+        }
+    }
 }
 
 struct Estimate {
