@@ -33,8 +33,8 @@
 //! point reflected through the centre (as the centre would be without that pixel's excess,
 //! which pulls it) is replaced by that point's value, one pixel at a time; the replacements are
 //! then read again through the centre they no longer pull, alternating with the centre of mass
-//! until it settles. The test needs a resolved spot (radius above half peak ≥ 1.5 px); on smaller spots
-//! (e.g. 4× binned) it is skipped, and only the fit's residual test remains.
+//! until it settles. The test needs a resolved spot (radius above half peak ≥ 1.5 px); on
+//! smaller spots (e.g. 4× binned) it is skipped, and only the fit's residual test remains.
 
 // The 5 × 5 normal equations read best with index loops.
 #![allow(clippy::needless_range_loop)]
