@@ -30,10 +30,9 @@
 //!
 //! Hot pixels inside the window (a defect adjacent to the spot, which the finder cannot
 //! separate) are removed for `Com` and `Iwc` by a symmetry test: a pixel far brighter than the
-//! point reflected through the centre (as the centre would be without that pixel's excess,
-//! which pulls it) is replaced by that point's value, one pixel at a time; the replacements are
-//! then read again through the centre they no longer pull, alternating with the centre of mass
-//! until it settles. The test needs a resolved spot (radius above half peak ≥ 1.5 px); on
+//! point reflected through the current centre is replaced by that point's value, one pixel at a
+//! time; the replacements are then read again through the centre they no longer pull,
+//! alternating with the centre of mass until it settles. The test needs a resolved spot (radius above half peak ≥ 1.5 px); on
 //! smaller spots (e.g. 4× binned) it is skipped, and only the fit's residual test remains.
 
 // The 5 × 5 normal equations read best with index loops.
@@ -380,7 +379,7 @@ impl Centroider {
         }
         if cfg.reject_hot_pixels && resolved {
             for _ in 0..MAX_HOT_PIXELS {
-                if !clean_by_symmetry(&mut win, &com, t) {
+                if !clean_by_symmetry(&mut win, com.cx, com.cy, t) {
                     break;
                 }
                 flags.insert(Flags::HOT_PIXEL);
@@ -487,8 +486,6 @@ struct Com {
     npix: u32,
     /// Σ e over the whole window (clean values).
     flux_window: f64,
-    /// Σ (e − t) over the pixels above the threshold: the centre's total weight.
-    weight: f64,
     snr: f64,
     /// Pixels above half the peak (spot size).
     n_half: u32,
@@ -541,7 +538,6 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
         sy: math::sqrt(vy) / s,
         npix,
         flux_window: fw,
-        weight: s,
         snr: if v0 > 0.0 { lit / math::sqrt(v0) } else { 0.0 },
         n_half,
         peak,
@@ -612,11 +608,10 @@ impl Mirror {
         })
     }
 
-    /// The clean signal at the reflection of pixel `(i, j)`, bilinearly interpolated, and the
-    /// spread (largest minus smallest) of the pixels it is interpolated from. Outside the
-    /// window (which holds the whole spot and a margin) the reflection sees background: 0, 0.
+    /// The clean signal at the reflection of pixel `(i, j)`, bilinearly interpolated. Outside
+    /// the window (which holds the whole spot and a margin) the reflection sees background: 0.
     #[inline]
-    fn at(&self, win: &Win<'_>, i: usize, j: usize) -> (f64, f64) {
+    fn at(&self, win: &Win<'_>, i: usize, j: usize) -> f64 {
         let (w, h) = (win.w, win.h);
         let rj = self.iy.checked_sub(j).filter(|&r| r < h);
         let ri = self.ix.checked_sub(i).filter(|&c| c < w);
@@ -630,11 +625,9 @@ impl Mirror {
                 let (fx, fy) = (self.fx, self.fy);
                 let a = q[0] * (1.0 - fx) + q[1] * fx;
                 let b = q[2] * (1.0 - fx) + q[3] * fx;
-                let spread =
-                    q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
-                (a * (1.0 - fy) + b * fy, spread)
+                a * (1.0 - fy) + b * fy
             }
-            _ => (0.0, 0.0),
+            _ => 0.0,
         }
     }
 }
@@ -645,13 +638,15 @@ impl Mirror {
 /// worst offender goes first and the centre is recomputed before the next test. Returns
 /// whether a pixel was replaced.
 ///
-/// The tolerance is the noise (6σ of the difference) plus the interpolation's own error,
-/// taken as 0.35 of the spread of the four pixels it interpolates, or of the larger of the two
-/// values if that is less: large on the spot's steep edge, small on its plateau, where a hot
-/// pixel of a quarter of the plateau moves the centre of mass by 0.05 px and 0.35 of the
-/// plateau let it through.
-fn clean_by_symmetry(win: &mut Win<'_>, com: &Com, t: f64) -> bool {
-    let (cx, cy) = (com.cx, com.cy);
+/// The tolerance is the noise (6σ of the difference) plus 0.35 of the larger of the two values
+/// for the interpolation's own error. Tried and dropped (2026-12-17): 0.35 of the spread of the
+/// four interpolated pixels instead finds hot pixels on the plateau that this lets through,
+/// but it flagged the peaked spots of the `paper-prototype` twin, whose concave top bilinear
+/// interpolation underestimates by more than that spread (145 of 1350 acquisitions); and the
+/// mirror through the centre as it would be without the pixel's excess (which the pixel pulls)
+/// found hot pixels that the pull hides, but it pushes a spot's own edge pixel opposite a
+/// strong pull into the dark just as well, and replaced those (a hot column 3 px off a spot).
+fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     let Some(mirror) = Mirror::new(cx, cy) else {
         return false;
     };
@@ -664,27 +659,8 @@ fn clean_by_symmetry(win: &mut Win<'_>, com: &Com, t: f64) -> bool {
             if e <= t || win.status[k] == HOT {
                 continue;
             }
-            let (mut er, mut spread) = mirror.at(win, i, j);
-            // The mirror through the centre as it would be with this pixel at its mirror's
-            // value: a hot pixel pulls the centre towards itself, which moves its mirror point
-            // inwards, up the spot's edge, by twice the pull, and hides it (a 1000 DN hot pixel
-            // on the edge was missed so). Two rounds; a pixel that matches its mirror does
-            // not move the centre.
-            for _ in 0..2 {
-                let excess = (e - er).min(e - t);
-                if !(excess > 0.0) || !(com.weight > excess) {
-                    break;
-                }
-                let k_share = excess / (com.weight - excess);
-                let Some(m) = Mirror::new(
-                    cx - k_share * (i as f64 - cx),
-                    cy - k_share * (j as f64 - cy),
-                ) else {
-                    break;
-                };
-                (er, spread) = m.at(win, i, j);
-            }
-            let allowance = INTERPOLATION_SHARE * spread.min(e.max(er));
+            let er = mirror.at(win, i, j);
+            let allowance = INTERPOLATION_SHARE * e.max(er);
             if e - er <= allowance {
                 continue; // within the interpolation's tolerance: no square root needed
             }
@@ -703,8 +679,8 @@ fn clean_by_symmetry(win: &mut Win<'_>, com: &Com, t: f64) -> bool {
     true
 }
 
-/// Share of the spread of the four interpolated pixels allowed as the interpolation's error
-/// in [`clean_by_symmetry`].
+/// Share of the larger of a pixel and its mirror allowed as the interpolation's error in
+/// [`clean_by_symmetry`].
 const INTERPOLATION_SHARE: f64 = 0.35;
 
 /// Sets each replaced pixel (status `HOT`) to its reflection through `(cx, cy)`. The
@@ -718,8 +694,7 @@ fn refill_from_mirror(win: &mut Win<'_>, cx: f64, cy: f64) {
     };
     for k in 0..win.w * win.h {
         if win.status[k] == HOT {
-            let (v, _) = mirror.at(win, k % win.w, k / win.w);
-            win.clean[k] = v;
+            win.clean[k] = mirror.at(win, k % win.w, k / win.w);
         }
     }
 }
