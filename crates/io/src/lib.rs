@@ -139,6 +139,16 @@ pub enum ErrorKind {
         /// Bytes present.
         found: usize,
     },
+    /// A part of the file's structure (a PNG chunk) is corrupt.
+    #[error("{format}: {place}: {problem}")]
+    Corrupt {
+        /// `PNG`.
+        format: &'static str,
+        /// Which part, and where (e.g. `chunk 2 (IDAT) at byte 57`).
+        place: String,
+        /// What is wrong and what was expected.
+        problem: String,
+    },
     /// The PNG decoder's error.
     #[error("PNG: {0}")]
     Png(String),
@@ -191,7 +201,74 @@ pub fn read_image_bytes(path: &Path, bytes: &[u8]) -> Result<Image, IoError> {
     kind.map_err(|k| IoError::new(path, k))
 }
 
+/// Walks a PNG's chunks (after its 8-byte signature) and checks each one's frame: a length
+/// that the file holds, a type of four ASCII letters, the CRC of its type and data. The
+/// decoder would report the same faults, but in its own words (a corrupt chunk type as a Rust
+/// debug dump); this names the chunk, its place and what was expected. Stops at `IEND`.
+fn check_png_chunks(bytes: &[u8]) -> Result<(), ErrorKind> {
+    let corrupt = |place: String, problem: String| ErrorKind::Corrupt {
+        format: "PNG",
+        place,
+        problem,
+    };
+    let mut at = 8;
+    let mut index = 1;
+    while at < bytes.len() {
+        if bytes.len() - at < 12 {
+            return Err(ErrorKind::Truncated {
+                format: "PNG",
+                needed: at + 12,
+                found: bytes.len(),
+            });
+        }
+        let word =
+            |i: usize| u32::from_be_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+        let len = word(at);
+        let kind = &bytes[at + 4..at + 8];
+        if !kind.iter().all(u8::is_ascii_alphabetic) {
+            return Err(corrupt(
+                format!("chunk {index} at byte {at}"),
+                format!("type bytes {kind:02x?}; expected four ASCII letters"),
+            ));
+        }
+        let place = format!(
+            "chunk {index} ({}) at byte {at}",
+            String::from_utf8_lossy(kind)
+        );
+        if len > 0x7fff_ffff {
+            return Err(corrupt(
+                place,
+                format!("length {len}; the format allows at most 2147483647"),
+            ));
+        }
+        let end = at + 12 + len as usize;
+        if end > bytes.len() {
+            return Err(ErrorKind::Truncated {
+                format: "PNG",
+                needed: end,
+                found: bytes.len(),
+            });
+        }
+        let (stored, computed) = (word(end - 4), crc32fast::hash(&bytes[at + 4..end - 4]));
+        if stored != computed {
+            return Err(corrupt(
+                place,
+                format!(
+                    "CRC {stored:#010x} stored, {computed:#010x} computed over its {len} data bytes"
+                ),
+            ));
+        }
+        if kind == b"IEND" {
+            break;
+        }
+        at = end;
+        index += 1;
+    }
+    Ok(())
+}
+
 fn read_png(bytes: &[u8]) -> Result<Image, ErrorKind> {
+    check_png_chunks(bytes)?;
     let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
     dec.set_transformations(png::Transformations::EXPAND);
     let mut reader = dec.read_info().map_err(|e| ErrorKind::Png(e.to_string()))?;
@@ -341,4 +418,73 @@ pub fn open(path: &Path) -> Result<BufReader<File>, IoError> {
     File::open(path)
         .map(BufReader::new)
         .map_err(|e| IoError::new(path, e.into()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn png_bytes(name: &str) -> Vec<u8> {
+        let dir = std::env::temp_dir().join(format!("sunline-io-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.png");
+        let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
+        write_png_u16(&path, 64, 48, &px).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        bytes
+    }
+
+    fn error_of(bytes: &[u8]) -> String {
+        read_image_bytes(Path::new("x.png"), bytes)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string()
+    }
+
+    /// Where the IDAT chunk starts (its length field).
+    fn idat(bytes: &[u8]) -> usize {
+        bytes.windows(4).position(|w| w == b"IDAT").unwrap() - 4
+    }
+
+    #[test]
+    fn a_good_png_reads_back() {
+        let img = read_image_bytes(Path::new("x.png"), &png_bytes("good")).unwrap();
+        assert_eq!((img.width, img.height), (64, 48));
+        let Pixels::U16(px) = img.pixels else {
+            panic!("16-bit")
+        };
+        assert_eq!(px[100], 700);
+    }
+
+    #[test]
+    fn a_corrupt_png_chunk_is_named() {
+        let good = png_bytes("corrupt");
+        let at = idat(&good);
+        // A flipped bit in the compressed data: its CRC.
+        let mut bad = good.clone();
+        bad[at + 10] ^= 0x01;
+        let e = error_of(&bad);
+        assert!(
+            e.starts_with(&format!("x.png: PNG: chunk 2 (IDAT) at byte {at}: CRC 0x")),
+            "{e}"
+        );
+        assert!(e.contains("computed over its"), "{e}");
+        // A flipped bit in a chunk's type.
+        let mut bad = good.clone();
+        bad[at + 6] ^= 0x80;
+        let e = error_of(&bad);
+        assert!(
+            e.contains(&format!("chunk 2 at byte {at}: type bytes"))
+                && e.contains("expected four ASCII letters"),
+            "{e}"
+        );
+        // Cut inside the data: how much was promised.
+        let e = error_of(&good[..at + 20]);
+        assert!(
+            e.starts_with("x.png: PNG data truncated:")
+                && e.ends_with(&format!("{} present", at + 20)),
+            "{e}"
+        );
+    }
 }
