@@ -4,6 +4,8 @@ use std::process::Command;
 
 use serde_json::Value;
 
+use crate::util::RunExt;
+
 #[test]
 fn jitter_costs_more_than_nothing_and_rows_are_named() {
     let json = std::env::temp_dir().join(format!("sunline-budget-{}.json", std::process::id()));
@@ -17,14 +19,9 @@ fn jitter_costs_more_than_nothing_and_rows_are_named() {
             "--json",
         ])
         .arg(&json)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run();
+    let text = out.stdout.as_str();
+    assert!(out.ok(), "{text}\n{}", out.stderr);
     let r: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = r["rows"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["effect"].as_str().unwrap()).collect();
@@ -41,9 +38,8 @@ fn jitter_costs_more_than_nothing_and_rows_are_named() {
     assert!(b["beta0_deg"].as_f64().unwrap().abs() < 0.01, "{b}");
     let bad = Command::new(env!("CARGO_BIN_EXE_sunline"))
         .args(["budget", "--effects", "gremlins"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&bad.stderr);
+        .run();
+    let err = bad.stderr.as_str();
     assert!(
         err.contains("--effects gremlins: expected one of none, misalignment"),
         "{err}"

@@ -2,7 +2,7 @@
 
 use serde_json::Value;
 
-use crate::util::{sunline, tmpdir};
+use crate::util::{Run, RunExt, sunline, tmpdir};
 
 const PLAN: &str = r#"
 [campaign]
@@ -25,14 +25,9 @@ name = "TS"
 points = [[-10.0, 7.0], [-3.0, 12.0], [-14.0, 2.0], [-6.0, 5.0]]
 "#;
 
-fn ok(out: &std::process::Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).to_string()
+fn ok(out: &Run) -> String {
+    assert!(out.ok(), "{}\n{}", out.stdout, out.stderr);
+    out.stdout.clone()
 }
 
 #[test]
@@ -46,8 +41,7 @@ fn calibrations_fit_evaluate_and_the_least_squares_beats_the_nominal_model() {
         .arg(&plan)
         .arg("--db")
         .arg(&db)
-        .output()
-        .unwrap());
+        .run());
     let mut ts_rms = Vec::new();
     for m in ["nominal", "lsq", "lsq-zenith", "extended", "nn3"] {
         let cal = dir.join(format!("{m}.json"));
@@ -65,8 +59,7 @@ fn calibrations_fit_evaluate_and_the_least_squares_beats_the_nominal_model() {
             .arg(&db)
             .arg("--out")
             .arg(&cal)
-            .output()
-            .unwrap());
+            .run());
         assert!(text.starts_with(&format!("{m}: Fe ")), "{text}");
         let file: Value = serde_json::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
         assert_eq!(file["format"], "sunline-calibration");
@@ -77,8 +70,7 @@ fn calibrations_fit_evaluate_and_the_least_squares_beats_the_nominal_model() {
             .arg(&db)
             .arg("--cal")
             .arg(&cal)
-            .output()
-            .unwrap());
+            .run());
         let r: Value = serde_json::from_str(&out).unwrap();
         let sets = r["sets"].as_array().unwrap();
         let names: Vec<&str> = sets.iter().map(|s| s[0].as_str().unwrap()).collect();
@@ -113,8 +105,7 @@ fn calibrations_fit_evaluate_and_the_least_squares_beats_the_nominal_model() {
         .arg(&db)
         .arg("--cal")
         .arg(dir.join("lsq.json"))
-        .output()
-        .unwrap());
+        .run());
     assert!(table.contains("TS     α"), "{table}");
 }
 
@@ -131,10 +122,9 @@ fn bad_method_and_bad_file_are_named() {
             "--out",
         ])
         .arg(dir.join("x.json"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2));
+        .run();
+    let err = out.stderr.as_str();
+    assert_eq!(out.code, Some(2));
     assert!(
         err.contains("--method magic: expected one of nominal, lsq"),
         "{err}"
@@ -148,9 +138,8 @@ fn bad_method_and_bad_file_are_named() {
     let out = sunline()
         .args(["evaluate", "--db", "x.sqlite", "--cal"])
         .arg(&cal)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
+        .run();
+    let err = out.stderr.as_str();
     assert!(err.contains("broken.json: EOF while parsing"), "{err}");
 }
 
@@ -167,9 +156,8 @@ fn codegen_reproduces_the_checked_in_flight_source() {
         .arg(root.join("testdata/cal-nn3.json"))
         .arg("--out")
         .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        .run();
+    assert!(o.ok(), "{}", o.stderr);
     let made = std::fs::read_to_string(&out).unwrap();
     let shipped = std::fs::read_to_string(root.join("testdata/cal-nn3.rs")).unwrap();
     assert_eq!(

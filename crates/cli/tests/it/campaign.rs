@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use sunline_campaign::Store;
 
-use crate::util::{sunline, tmpdir};
+use crate::util::{Run, RunExt, sunline, tmpdir};
 
 /// 1 + 80 pointings × 10 windows.
 const PLAN: &str = r#"
@@ -38,14 +38,13 @@ fn dump(db: &Path) -> Dump {
     out
 }
 
-fn run(plan: &Path, db: &Path) -> std::process::Output {
+fn run(plan: &Path, db: &Path) -> Run {
     sunline()
         .args(["campaign", "run"])
         .arg(plan)
         .arg("--db")
         .arg(db)
-        .output()
-        .unwrap()
+        .run()
 }
 
 /// The issue's test: SIGKILL at arbitrary moments, 20 times; the finished store holds every
@@ -57,11 +56,7 @@ fn killed_twenty_times_the_store_ends_as_an_uninterrupted_run() {
     std::fs::write(&plan, PLAN).unwrap();
     let reference = dir.join("reference.sqlite");
     let out = run(&plan, &reference);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.ok(), "{}", out.stderr);
     let want = dump(&reference);
     assert_eq!(want.len(), 10 * 81);
 
@@ -130,11 +125,7 @@ fn killed_twenty_times_the_store_ends_as_an_uninterrupted_run() {
         "kills did not land across the campaign: {progress:?}"
     );
     let out = run(&plan, &db);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.ok(), "{}", out.stderr);
     let got = dump(&db);
     assert_eq!(got.len(), want.len(), "every acquisition exactly once");
     let mut keys: Vec<(i64, u32)> = got.iter().map(|g| (g.0, g.1)).collect();
@@ -151,10 +142,9 @@ fn killed_twenty_times_the_store_ends_as_an_uninterrupted_run() {
     let st = sunline()
         .args(["campaign", "status", "--db"])
         .arg(&db)
-        .output()
-        .unwrap();
-    assert!(st.status.success());
-    let text = String::from_utf8_lossy(&st.stdout);
+        .run();
+    assert!(st.ok());
+    let text = st.stdout.as_str();
     assert!(text.contains("kill-test"), "{text}");
     assert!(
         text.lines()
@@ -170,9 +160,8 @@ fn killed_twenty_times_the_store_ends_as_an_uninterrupted_run() {
             .arg(db)
             .arg("--csv")
             .arg(&p)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            .run();
+        assert!(o.ok(), "{}", o.stderr);
         std::fs::read_to_string(p).unwrap()
     };
     let (a, b) = (csv(&reference, "a.csv"), csv(&db, "b.csv"));
@@ -204,7 +193,7 @@ fn ctrl_c_stops_cleanly_and_the_run_resumes() {
     let plan = dir.join("plan.toml");
     std::fs::write(&plan, PLAN).unwrap();
     let reference = dir.join("reference.sqlite");
-    assert!(run(&plan, &reference).status.success());
+    assert!(run(&plan, &reference).ok());
     let db = dir.join("interrupted.sqlite");
     let child = sunline()
         .args(["campaign", "run"])
@@ -244,11 +233,7 @@ fn ctrl_c_stops_cleanly_and_the_run_resumes() {
     assert_eq!(p.acquisitions, 10 * p.done, "whole pointings only");
     drop(s);
     let out = run(&plan, &db);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.ok(), "{}", out.stderr);
     assert!(dump(&db) == dump(&reference), "the resumed store differs");
 }
 
@@ -263,8 +248,8 @@ fn a_bad_plan_is_refused_before_anything_is_created() {
     .unwrap();
     let db = dir.join("x.sqlite");
     let out = run(&plan, &db);
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.code, Some(2));
+    let err = out.stderr.as_str();
     assert!(
         err.contains("plan.toml: set[0].grid.beta.step: expected a positive step"),
         "{err}"
@@ -277,7 +262,7 @@ fn a_bad_plan_is_refused_before_anything_is_created() {
     )
     .unwrap();
     let out = run(&plan, &db);
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = out.stderr.as_str();
     assert!(
         err.contains("campaign.sensor: \"nosuch.toml\" is neither a sensor preset"),
         "{err}"

@@ -6,6 +6,8 @@ use std::process::Command;
 use serde_json::Value;
 use sunline_io::{FitsValue, Pixels, write_fits, write_png_u16, write_tiff_u16};
 
+use crate::util::RunExt;
+
 fn sunline() -> Command {
     Command::new(env!("CARGO_BIN_EXE_sunline"))
 }
@@ -22,9 +24,8 @@ fn tmpdir(name: &str) -> PathBuf {
     d
 }
 
-fn json_lines(out: &[u8]) -> Vec<Value> {
-    String::from_utf8_lossy(out)
-        .lines()
+fn json_lines(out: &str) -> Vec<Value> {
+    out.lines()
         .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON: {l}: {e}")))
         .collect()
 }
@@ -53,13 +54,8 @@ fn shipped_frame_and_window_give_the_true_centre() {
         .args(["centroid", "--json"])
         .arg(&frame)
         .arg(&window)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run();
+    assert!(out.ok(), "{}", out.stderr);
     let lines = json_lines(&out.stdout);
     assert_eq!(lines.len(), 2);
     let (tx, ty) = truth(&frame);
@@ -94,9 +90,8 @@ fn grid_frame_has_all_hundred_spots() {
     let out = sunline()
         .args(["centroid", "--json", "--expect", "100"])
         .arg(testdata("grid-frame.fits"))
-        .output()
-        .unwrap();
-    assert!(out.status.success());
+        .run();
+    assert!(out.ok());
     let l = &json_lines(&out.stdout)[0];
     let flags: Vec<&str> = l["flags"]
         .as_array()
@@ -194,13 +189,8 @@ fn every_format_gives_the_same_centre() {
     let out = sunline()
         .args(["centroid", "--json", "--gain", "5"])
         .args(&files)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run();
+    assert!(out.ok(), "{}", out.stderr);
     let lines = json_lines(&out.stdout);
     assert_eq!(lines.len(), files.len());
     let centre = |l: &Value| {
@@ -282,9 +272,8 @@ fn bad_files_are_reported_and_the_rest_measured() {
     let out = sunline()
         .args(["centroid", "--json"])
         .args([&garbage, &bad_bitpix, &good, &short, &missing])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+        .run();
+    assert_eq!(out.code, Some(1));
     let lines = json_lines(&out.stdout);
     assert_eq!(lines.len(), 5);
     let err = |i: usize| {
@@ -302,7 +291,7 @@ fn bad_files_are_reported_and_the_rest_measured() {
     assert_eq!(lines[2]["spots"].as_array().unwrap().len(), 1);
     assert!(err(3).contains("truncated"), "{}", err(3));
     assert!(lines[4]["file"].as_str().unwrap().ends_with("missing.fits"));
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stderr = out.stderr.as_str();
     assert_eq!(
         stderr
             .lines()
@@ -332,10 +321,9 @@ fn text_output_and_flags() {
         .args(["centroid"])
         .arg(&flat)
         .arg(testdata("spot-frame.fits"))
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let text = String::from_utf8_lossy(&out.stdout);
+        .run();
+    assert!(out.ok());
+    let text = out.stdout.as_str();
     assert!(text.contains("0 spots, flags no_spot"), "{text}");
     assert!(text.contains("spot 1: x 261.3"), "{text}");
     std::fs::remove_dir_all(&d).ok();
@@ -347,25 +335,22 @@ fn methods_and_bad_arguments() {
         let out = sunline()
             .args(["centroid", "--json", "--method", m])
             .arg(testdata("spot-frame.fits"))
-            .output()
-            .unwrap();
-        assert!(out.status.success());
+            .run();
+        assert!(out.ok());
         let l = &json_lines(&out.stdout)[0];
         assert_eq!(l["spots"][0]["method"], m);
     }
     let out = sunline()
         .args(["centroid", "--method", "median"])
         .arg(testdata("spot-frame.fits"))
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("expected fit, iwc or com"));
+        .run();
+    assert_eq!(out.code, Some(2));
+    assert!(out.stderr.contains("expected fit, iwc or com"));
     let out = sunline()
         .args(["centroid", "--gain", "-1"])
         .arg(testdata("spot-frame.fits"))
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+        .run();
+    assert_eq!(out.code, Some(2));
 }
 
 #[test]
@@ -436,9 +421,8 @@ fn master_dark_and_flat_correct_the_image() {
             .args(["centroid", "--json"])
             .args(extra)
             .arg(d.join(file))
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            .run();
+        assert!(o.ok(), "{}", o.stderr);
         json_lines(&o.stdout).remove(0)
     };
     let xy = |v: &Value| {
@@ -491,10 +475,9 @@ fn master_dark_and_flat_correct_the_image() {
         .args(["centroid", "--dark"])
         .arg(d.join("small.fits"))
         .arg(d.join("raw.fits"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
+        .run();
+    let err = o.stderr.as_str();
+    assert_eq!(o.code, Some(1), "{err}");
     assert!(
         err.contains("raw.fits") && err.contains("does not cover"),
         "{err}"
@@ -502,9 +485,8 @@ fn master_dark_and_flat_correct_the_image() {
     let o = sunline()
         .args(["centroid", "--flat", "/nonexistent/flat.fits"])
         .arg(d.join("raw.fits"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+        .run();
+    let err = o.stderr.as_str();
+    assert_eq!(o.code, Some(2), "{err}");
     assert!(err.contains("--flat") && err.contains("flat.fits"), "{err}");
 }

@@ -6,7 +6,7 @@ use std::process::{Child, Command, Stdio};
 
 use sunline_campaign::{Status, Store};
 
-use crate::util::{sunline, tmpdir};
+use crate::util::{Run, RunExt, sunline, tmpdir};
 
 /// Starts `sunline -vv stage-emulator … --tcp 127.0.0.1:0` logging to `log`; its address.
 fn start_emulator(log: &Path, extra: &[&str]) -> (Child, String) {
@@ -34,14 +34,13 @@ fn start(log: &Path, args: &[&str]) -> (Child, String) {
 }
 
 /// `sunline campaign run DIR/plan.toml --db DB`.
-fn run_plan(dir: &Path, db: &Path) -> std::process::Output {
+fn run_plan(dir: &Path, db: &Path) -> Run {
     sunline()
         .args(["campaign", "run"])
         .arg(dir.join("plan.toml"))
         .arg("--db")
         .arg(db)
-        .output()
-        .unwrap()
+        .run()
 }
 
 /// The emulator's own answers to `POS? <axis>`, in order, from its wire log.
@@ -103,12 +102,8 @@ fn a_campaign_runs_on_emulated_gcs_controllers_over_tcp() {
     let out = run_plan(&dir, &db);
     let _ = emu.kill();
     let _ = emu.wait();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "{err}\n{}",
-        String::from_utf8_lossy(&out.stdout)
-    );
+    let err = out.stderr.as_str();
+    assert!(out.ok(), "{err}\n{}", out.stdout);
     let store = Store::open(&db).unwrap();
     let rows = store.pointings().unwrap();
     assert_eq!(rows.len(), 7);
@@ -194,8 +189,8 @@ fn a_campaign_runs_on_emulated_mercury_boards_over_a_pty() {
     let out = run_plan(&dir, &db);
     let _ = emu.kill();
     let _ = emu.wait();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    let err = out.stderr.as_str();
+    assert!(out.ok(), "{err}");
     let store = Store::open(&db).unwrap();
     let rows = store.pointings().unwrap();
     assert!(rows.iter().all(|r| r.status == Status::Done), "{rows:?}");
@@ -249,8 +244,8 @@ fn a_facility_file_with_a_mistake_names_the_file_and_the_key() {
     ] {
         std::fs::write(dir.join("lab.toml"), text).unwrap();
         let out = run_plan(&dir, &dir.join("x.sqlite"));
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success());
+        let err = out.stderr.as_str();
+        assert!(!out.ok());
         assert!(
             err.contains("lab.toml") && err.contains(expect),
             "{expect}: {err}"
@@ -290,9 +285,8 @@ fn recorded_frames_replay_through_the_same_pipeline() {
             ])
             .args(["--alpha", &a.to_string(), "--beta", &b.to_string(), "--out"])
             .arg(&out)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            .run();
+        assert!(o.ok(), "{}", o.stderr);
         let mut files: Vec<_> = std::fs::read_dir(&out)
             .unwrap()
             .map(|e| e.unwrap().path())
@@ -338,9 +332,9 @@ points = [[-6.0, 3.0], [-6.0, 4.0]]
     .unwrap();
     let db = dir.join("replay.sqlite");
     let out = run_plan(&dir, &db);
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = out.stderr.as_str();
     // One pointing is not in the recording: it fails, named; the others are measured.
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert_eq!(out.code, Some(1), "{err}");
     let store = Store::open(&db).unwrap();
     let rows = store.pointings().unwrap();
     let failed: Vec<_> = rows.iter().filter(|r| r.status == Status::Failed).collect();
@@ -375,12 +369,8 @@ points = [[-6.0, 3.0], [-6.0, 4.0]]
         .filter(|p| p.extension().is_some_and(|x| x == "fits"))
         .collect();
     files.sort();
-    let o = sunline()
-        .args(["centroid", "--json"])
-        .args(&files)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&o.stdout);
+    let o = sunline().args(["centroid", "--json"]).args(&files).run();
+    let text = o.stdout.as_str();
     let direct: Vec<(f64, f64)> = text
         .lines()
         .map(|l| {

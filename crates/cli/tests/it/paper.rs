@@ -4,6 +4,8 @@ use std::process::Command;
 
 use serde_json::Value;
 
+use crate::util::RunExt;
+
 #[test]
 fn the_paper_in_one_command() {
     let dir = std::env::temp_dir().join(format!("sunline-paper-test-{}", std::process::id()));
@@ -17,14 +19,9 @@ fn the_paper_in_one_command() {
         .arg(&json)
         .arg("--out")
         .arg(dir.join("report"))
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run();
+    let text = out.stdout.as_str();
+    assert!(out.ok(), "{text}\n{}", out.stderr);
     assert!(
         text.contains("Table 4: basic geometrical model (1), nominal parameters"),
         "{text}"

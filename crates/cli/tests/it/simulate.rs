@@ -7,6 +7,8 @@ use serde_json::Value;
 use sunline_core::{FocalPlanePoint, PinholeGeometry, PixelGrid, SunAngles};
 use sunline_sim::SensorFile;
 
+use crate::util::RunExt;
+
 fn sunline() -> Command {
     Command::new(env!("CARGO_BIN_EXE_sunline"))
 }
@@ -61,13 +63,8 @@ fn windows_are_centroided_where_model_2_puts_the_spot() {
     let x0: f64 = card(&files[0], "XORGSUBF").parse().unwrap();
     assert!((0.0..480.0).contains(&x0));
     assert_eq!(card(&files[1], "FRAMENO"), "1");
-    let o = sunline()
-        .arg("centroid")
-        .arg("--json")
-        .args(&files)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = sunline().arg("centroid").arg("--json").args(&files).run();
+    assert!(o.ok(), "{}", o.stderr);
     let g = SensorFile::preset("paper-prototype")
         .unwrap()
         .config
@@ -97,7 +94,7 @@ fn windows_are_centroided_where_model_2_puts_the_spot() {
     let mount_deg = (150e-6f64 * 2f64.sqrt()).to_degrees();
     let tol_y = (0.0086 + mount_deg + 4.0 * 0.0102) * px_per_deg;
     let tol_x = (0.0086 + mount_deg + 4.0 * 0.0030) * px_per_deg;
-    for line in String::from_utf8_lossy(&o.stdout).lines() {
+    for line in o.stdout.lines() {
         let v: Value = serde_json::from_str(line).unwrap();
         let s = &v["spots"][0];
         let (x, y) = (s["x"].as_f64().unwrap(), s["y"].as_f64().unwrap());
@@ -148,10 +145,9 @@ fn bad_sensor_files_and_presets_are_named() {
         .arg(&f)
         .args(["--alpha", "0", "--beta", "0", "--out"])
         .arg(dir.join("out"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+        .run();
+    let err = o.stderr.as_str();
+    assert_eq!(o.code, Some(2), "{err}");
     assert!(
         err.contains("typo.toml") && err.contains("alpha_0_deg"),
         "{err}"
@@ -161,9 +157,8 @@ fn bad_sensor_files_and_presets_are_named() {
             "simulate", "--preset", "paper", "--alpha", "0", "--beta", "0", "--out",
         ])
         .arg(dir.join("out"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
+        .run();
+    let err = o.stderr.as_str();
     assert!(
         err.contains("paper-prototype") && err.contains("star250-design"),
         "{err}"
@@ -189,10 +184,9 @@ fn no_spot_for_the_auto_exposure_is_an_error() {
                 "--out",
             ])
             .arg(dir.join("auto"))
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{err}");
+            .run();
+        let err = o.stderr.as_str();
+        assert_eq!(o.code, Some(2), "{err}");
         assert!(
             err.contains("no spot on the detector") && err.contains("--exposure"),
             "{err}"
@@ -214,14 +208,12 @@ fn no_spot_for_the_auto_exposure_is_an_error() {
             "--out",
         ])
         .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        .run();
+    assert!(o.ok(), "{}", o.stderr);
     let o = sunline()
         .args(["centroid", "--json"])
         .arg(out.join("frame-0000.fits"))
-        .output()
-        .unwrap();
-    let line = String::from_utf8_lossy(&o.stdout);
+        .run();
+    let line = o.stdout.as_str();
     assert!(line.contains("no_spot"), "{line}");
 }

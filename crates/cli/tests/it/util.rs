@@ -1,4 +1,4 @@
-//! What the CLI tests share: the binary and scratch folders.
+//! What the CLI tests share: the binary, its runs, and scratch folders.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -14,4 +14,38 @@ pub fn tmpdir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
+}
+
+/// What a run of the binary left: its exit code and its output as text.
+pub struct Run {
+    /// The exit code (`None`: killed by a signal).
+    pub code: Option<i32>,
+    /// Standard output.
+    pub stdout: String,
+    /// Standard error.
+    pub stderr: String,
+}
+
+impl Run {
+    /// Whether it exited with 0.
+    pub fn ok(&self) -> bool {
+        self.code == Some(0)
+    }
+}
+
+/// [`Command::output`], unwrapped, as a [`Run`].
+pub trait RunExt {
+    /// Runs the command to its end.
+    fn run(&mut self) -> Run;
+}
+
+impl RunExt for Command {
+    fn run(&mut self) -> Run {
+        let o = self.output().expect("the binary runs");
+        Run {
+            code: o.status.code(),
+            stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+            stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
+        }
+    }
 }
