@@ -630,6 +630,52 @@ impl Mirror {
             _ => 0.0,
         }
     }
+
+    /// [`at`](Self::at) and a bound of its interpolation error: 0.35 of the spread of the four
+    /// pixels it interpolates, plus the bilinear rule's own error for the curvature that the
+    /// second differences around them show (`½ f(1 − f)·|Δ²|` per axis, the largest of the
+    /// cell's rows and columns).
+    #[inline]
+    fn at_with_error(&self, win: &Win<'_>, i: usize, j: usize) -> (f64, f64) {
+        let (w, h) = (win.w as isize, win.h as isize);
+        let (Some(r), Some(c)) = (self.iy.checked_sub(j), self.ix.checked_sub(i)) else {
+            return (self.at(win, i, j), 0.0);
+        };
+        let (r, c) = (r as isize, c as isize);
+        if r >= h || c >= w {
+            return (0.0, 0.0);
+        }
+        let g = |y: isize, x: isize| -> f64 {
+            if y < 0 || x < 0 || y >= h || x >= w {
+                0.0
+            } else {
+                win.clean[(y * w + x) as usize]
+            }
+        };
+        let q = [g(r, c), g(r, c + 1), g(r + 1, c), g(r + 1, c + 1)];
+        let spread = q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
+        let d2 = |a: f64, b: f64, cc: f64| math::abs(a - 2.0 * b + cc);
+        let mut dxx = 0.0f64;
+        let mut dyy = 0.0f64;
+        for k in 0..2 {
+            let (y, x) = (r + k, c + k);
+            dxx = dxx.max(d2(g(y, c - 1), g(y, c), g(y, c + 1))).max(d2(
+                g(y, c),
+                g(y, c + 1),
+                g(y, c + 2),
+            ));
+            dyy = dyy.max(d2(g(r - 1, x), g(r, x), g(r + 1, x))).max(d2(
+                g(r, x),
+                g(r + 1, x),
+                g(r + 2, x),
+            ));
+        }
+        let (fx, fy) = (self.fx, self.fy);
+        let err = INTERPOLATION_SHARE * spread
+            + 0.5 * fx * (1.0 - fx) * dxx
+            + 0.5 * fy * (1.0 - fy) * dyy;
+        (self.at(win, i, j), err)
+    }
 }
 
 /// Finds the pixel that is brightest beyond tolerance compared with its reflection through
@@ -638,14 +684,16 @@ impl Mirror {
 /// worst offender goes first and the centre is recomputed before the next test. Returns
 /// whether a pixel was replaced.
 ///
-/// The tolerance is the noise (6σ of the difference) plus 0.35 of the larger of the two values
-/// for the interpolation's own error. Tried and dropped (2026-12-17): 0.35 of the spread of the
-/// four interpolated pixels instead finds hot pixels on the plateau that this lets through,
-/// but it flagged the peaked spots of the `paper-prototype` twin, whose concave top bilinear
-/// interpolation underestimates by more than that spread (145 of 1350 acquisitions); and the
-/// mirror through the centre as it would be without the pixel's excess (which the pixel pulls)
-/// found hot pixels that the pull hides, but it pushes a spot's own edge pixel opposite a
-/// strong pull into the dark just as well, and replaced those (a hot column 3 px off a spot).
+/// The tolerance is the noise (6σ of the difference) plus a bound of the interpolation's own
+/// error ([`Mirror::at_with_error`]: the spread of the interpolated pixels and the curvature
+/// around them), never more than 0.35 of the larger of the two values (the rule before it,
+/// which on the plateau let a hot pixel of half the plateau through). Tried and dropped
+/// (2026-12-17): the spread alone, which flagged the peaked spots of the `paper-prototype` twin
+/// (bilinear interpolation underestimates their concave top by more than the spread: 145 of
+/// 1350 acquisitions); and the mirror through the centre as it would be without the pixel's
+/// excess (which the pixel pulls), which found hot pixels the pull hides but pushed a spot's
+/// own edge opposite a strong pull into the dark just as well, and replaced it (a hot column
+/// 3 px off a spot).
 fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     let Some(mirror) = Mirror::new(cx, cy) else {
         return false;
@@ -659,8 +707,8 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
             if e <= t || win.status[k] == HOT {
                 continue;
             }
-            let er = mirror.at(win, i, j);
-            let allowance = INTERPOLATION_SHARE * e.max(er);
+            let (er, err) = mirror.at_with_error(win, i, j);
+            let allowance = (INTERPOLATION_SHARE * e.max(er)).min(err);
             if e - er <= allowance {
                 continue; // within the interpolation's tolerance: no square root needed
             }
@@ -679,8 +727,8 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     true
 }
 
-/// Share of the larger of a pixel and its mirror allowed as the interpolation's error in
-/// [`clean_by_symmetry`].
+/// Share of the larger of a pixel and its mirror, and of the spread of the interpolated pixels,
+/// allowed as the interpolation's error in [`clean_by_symmetry`].
 const INTERPOLATION_SHARE: f64 = 0.35;
 
 /// Sets each replaced pixel (status `HOT`) to its reflection through `(cx, cy)`. The

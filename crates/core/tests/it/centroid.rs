@@ -597,11 +597,12 @@ fn the_fit_is_unbiased_at_every_sub_pixel_phase() {
 
 /// A hot pixel beside the spot's steep edge pulls the centre of mass towards itself, which
 /// moves its mirror point up the edge: found at that centre, its replacement was read at the
-/// wrong place and kept. On the benchmark's frames with a hot pixel of 900–4000 DN forced
-/// within 5 px of the spot, `com` and `iwc` erred by more than 0.03 px on 157 and 143 of 1000
-/// frames before the replacements were read again at the settled centre (2026-12-17), on 55
-/// and 88 after (on 32 and 33 of these 200 before, 9 and 17 after); and the two frames that
-/// showed it most (1 000 151: 0.060 and 0.044 px before; 1 000 102: 0.053 and 0.033 px).
+/// wrong place and kept; on the plateau, 0.35 of the pixel's value let hot pixels of half the
+/// plateau through. On the benchmark's frames with a hot pixel of 900–4000 DN forced within 5 px
+/// of the spot, `com` and `iwc` erred by more than 0.03 px on 157 and 143 of 1000 frames before
+/// (2026-12-17), on 23 and 34 after (on 32 and 33 of these 200 before, 4 and 6 after); and the
+/// two frames that showed the first most (1 000 151: 0.060 and 0.044 px before; 1 000 102:
+/// 0.053 and 0.033 px).
 #[test]
 fn a_hot_pixel_beside_the_spots_edge_is_found_and_replaced() {
     let det = sunline_sim::DetectorModel::benchmark();
@@ -610,7 +611,7 @@ fn a_hot_pixel_beside_the_spots_edge_is_found_and_replaced() {
         ..FinderConfig::default()
     });
     let mut b = Buffers::new(512);
-    for (method, bound) in [(Method::Com, 13), (Method::Iwc, 22)] {
+    for (method, bound) in [(Method::Com, 8), (Method::Iwc, 10)] {
         let c = Centroider::new(CentroidConfig {
             method,
             gain_e_per_dn: Some(5.0),
