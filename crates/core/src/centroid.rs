@@ -32,8 +32,9 @@
 //! separate) are removed for `Com` and `Iwc` by a symmetry test: a pixel far brighter than the
 //! point reflected through the current centre is replaced by that point's value, one pixel at a
 //! time; the replacements are then read again through the centre they no longer pull,
-//! alternating with the centre of mass until it settles. The test needs a resolved spot (radius above half peak ≥ 1.5 px); on
-//! smaller spots (e.g. 4× binned) it is skipped, and only the fit's residual test remains.
+//! alternating with the centre of mass until it settles. The test needs a resolved spot
+//! (radius above half peak ≥ 1.5 px); on smaller spots (e.g. 4× binned) it is skipped, and only
+//! the fit's residual test remains.
 
 // The 5 × 5 normal equations read best with index loops.
 #![allow(clippy::needless_range_loop)]
@@ -608,43 +609,28 @@ impl Mirror {
         })
     }
 
-    /// The clean signal at the reflection of pixel `(i, j)`, bilinearly interpolated. Outside
-    /// the window (which holds the whole spot and a margin) the reflection sees background: 0.
+    /// The clean signal at the reflection of pixel `(i, j)`, bilinearly interpolated, and a
+    /// bound of that interpolation's error: 0.35 of the spread of the four pixels it
+    /// interpolates, plus the bilinear rule's own error for the curvature that the second
+    /// differences around them show (`½ f(1 − f)·|Δ²|` per axis, the largest over the cell's
+    /// rows and columns). Outside the window (which holds the whole spot and a margin) the
+    /// reflection sees background: 0, with no bound (∞).
     #[inline]
-    fn at(&self, win: &Win<'_>, i: usize, j: usize) -> f64 {
-        let (w, h) = (win.w, win.h);
-        let rj = self.iy.checked_sub(j).filter(|&r| r < h);
-        let ri = self.ix.checked_sub(i).filter(|&c| c < w);
-        match (rj, ri) {
-            (Some(r), Some(c))
-                if (r + 1 < h || self.fy == 0.0) && (c + 1 < w || self.fx == 0.0) =>
-            {
-                let (r1, c1) = ((r + 1).min(h - 1), (c + 1).min(w - 1));
-                let v = &win.clean;
-                let q = [v[r * w + c], v[r * w + c1], v[r1 * w + c], v[r1 * w + c1]];
-                let (fx, fy) = (self.fx, self.fy);
-                let a = q[0] * (1.0 - fx) + q[1] * fx;
-                let b = q[2] * (1.0 - fx) + q[3] * fx;
-                a * (1.0 - fy) + b * fy
-            }
-            _ => 0.0,
-        }
-    }
-
-    /// [`at`](Self::at) and a bound of its interpolation error: 0.35 of the spread of the four
-    /// pixels it interpolates, plus the bilinear rule's own error for the curvature that the
-    /// second differences around them show (`½ f(1 − f)·|Δ²|` per axis, the largest of the
-    /// cell's rows and columns).
-    #[inline]
-    fn at_with_error(&self, win: &Win<'_>, i: usize, j: usize) -> (f64, f64) {
-        let (w, h) = (win.w as isize, win.h as isize);
+    fn at(&self, win: &Win<'_>, i: usize, j: usize) -> (f64, f64) {
+        // Outside: no bound but the caller's own.
+        let outside = (0.0, f64::INFINITY);
         let (Some(r), Some(c)) = (self.iy.checked_sub(j), self.ix.checked_sub(i)) else {
-            return (self.at(win, i, j), 0.0);
+            return outside;
         };
-        let (r, c) = (r as isize, c as isize);
-        if r >= h || c >= w {
-            return (0.0, 0.0);
+        let (w, h) = (win.w, win.h);
+        let (fx, fy) = (self.fx, self.fy);
+        // The whole cell in the window (a neighbour that takes no weight may be outside).
+        if !(r < h && c < w && (r + 1 < h || fy == 0.0) && (c + 1 < w || fx == 0.0)) {
+            return outside;
         }
+        #[allow(clippy::cast_possible_wrap)] // window sides are far below isize::MAX
+        let (r, c, w, h) = (r as isize, c as isize, w as isize, h as isize);
+        #[allow(clippy::cast_sign_loss)] // in the window
         let g = |y: isize, x: isize| -> f64 {
             if y < 0 || x < 0 || y >= h || x >= w {
                 0.0
@@ -653,10 +639,11 @@ impl Mirror {
             }
         };
         let q = [g(r, c), g(r, c + 1), g(r + 1, c), g(r + 1, c + 1)];
+        let a = q[0] * (1.0 - fx) + q[1] * fx;
+        let b = q[2] * (1.0 - fx) + q[3] * fx;
         let spread = q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
         let d2 = |a: f64, b: f64, cc: f64| math::abs(a - 2.0 * b + cc);
-        let mut dxx = 0.0f64;
-        let mut dyy = 0.0f64;
+        let (mut dxx, mut dyy) = (0.0f64, 0.0f64);
         for k in 0..2 {
             let (y, x) = (r + k, c + k);
             dxx = dxx.max(d2(g(y, c - 1), g(y, c), g(y, c + 1))).max(d2(
@@ -670,11 +657,10 @@ impl Mirror {
                 g(r + 2, x),
             ));
         }
-        let (fx, fy) = (self.fx, self.fy);
         let err = INTERPOLATION_SHARE * spread
             + 0.5 * fx * (1.0 - fx) * dxx
             + 0.5 * fy * (1.0 - fy) * dyy;
-        (self.at(win, i, j), err)
+        (a * (1.0 - fy) + b * fy, err)
     }
 }
 
@@ -685,7 +671,7 @@ impl Mirror {
 /// whether a pixel was replaced.
 ///
 /// The tolerance is the noise (6σ of the difference) plus a bound of the interpolation's own
-/// error ([`Mirror::at_with_error`]: the spread of the interpolated pixels and the curvature
+/// error ([`Mirror::at`]: the spread of the interpolated pixels and the curvature
 /// around them), never more than 0.35 of the larger of the two values (the rule before it,
 /// which on the plateau let a hot pixel of half the plateau through). Tried and dropped
 /// (2026-12-17): the spread alone, which flagged the peaked spots of the `paper-prototype` twin
@@ -707,7 +693,7 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
             if e <= t || win.status[k] == HOT {
                 continue;
             }
-            let (er, err) = mirror.at_with_error(win, i, j);
+            let (er, err) = mirror.at(win, i, j);
             let allowance = (INTERPOLATION_SHARE * e.max(er)).min(err);
             if e - er <= allowance {
                 continue; // within the interpolation's tolerance: no square root needed
@@ -742,7 +728,7 @@ fn refill_from_mirror(win: &mut Win<'_>, cx: f64, cy: f64) {
     };
     for k in 0..win.w * win.h {
         if win.status[k] == HOT {
-            win.clean[k] = mirror.at(win, k % win.w, k / win.w);
+            win.clean[k] = mirror.at(win, k % win.w, k / win.w).0;
         }
     }
 }
