@@ -332,39 +332,22 @@ fn cold_passes() {
         let cen = centroider(method);
         let (f1, f100) = (finder(1), finder(100));
         let mut b = Buffers::new(512);
+        let n_grid = if method == Method::Fit { 200 } else { 1000 };
         let mut row = Vec::new();
-        for frames in [&singles, &grids] {
-            let mut k = 0;
-            let mut next = || {
-                k = (k + 1) % COPIES;
-                &frames[k]
+        for (frames, f, n) in [(&singles, &f1, 1000), (&grids, &f100, n_grid)] {
+            // The pass and the case each take the next copy.
+            let k = std::cell::Cell::new(0);
+            let next = || {
+                k.set((k.get() + 1) % COPIES);
+                &frames[k.get()]
             };
-            let n = if method == Method::Fit && std::ptr::eq(frames, &grids) {
-                200
-            } else {
-                1000
+            let pass = || {
+                black_box(black_box(next()).iter().map(|&p| u32::from(p)).sum::<u32>());
             };
-            let f = if std::ptr::eq(frames, &singles) {
-                &f1
-            } else {
-                &f100
-            };
-            let (mut tp, mut tc, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
-            for _ in 0..n {
-                let a = next();
-                let t = Instant::now();
-                black_box(black_box(a).iter().map(|&p| u32::from(p)).sum::<u32>());
-                let p = t.elapsed().as_secs_f64();
+            row.push(paired(n, pass, || {
                 let img = ImageView::new(next(), 512, 512).unwrap();
-                let t = Instant::now();
                 black_box(b.measure(black_box(&img), f, &cen));
-                let c = t.elapsed().as_secs_f64();
-                tp.push(p);
-                tc.push(c);
-                ratio.push(c / p);
-            }
-            ratio.sort_by(f64::total_cmp);
-            row.push((median_us(tp), median_us(tc), ratio[ratio.len() / 2]));
+            }));
         }
         let [(p1, t1, r1), (p100, t100, r100)] = [row[0], row[1]];
         println!(
