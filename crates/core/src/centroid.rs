@@ -14,9 +14,11 @@
 //!   benchmark spot, `examples/phase_bias.rs`) and the RMS error from 1.17 to 1.15 times the
 //!   Cramér–Rao bound.
 //! - [`Method::Iwc`]: iteratively weighted centre of mass (SExtractor's `XWIN`, SEP's
-//!   `winpos`): Gaussian weights of the spot's own size, iterated
-//!   `x ← x + 2·Σ w e (x_i − x) / Σ w e` to a fixed point. No threshold, little noise from
-//!   empty pixels, unbiased for a symmetric spot.
+//!   `winpos`): Gaussian weights `w` of the spot's own size, and the centre where
+//!   `Σ w e (x_i − x) = 0`, found by Newton steps (two passes from the centre of mass, where
+//!   SExtractor's `x ← x + 2·Σ w e (x_i − x) / Σ w e` took eight on the benchmark spot). No
+//!   threshold, little noise from empty pixels, unbiased for a symmetric spot; its σ from the
+//!   same Jacobian.
 //! - [`Method::Fit`]: weighted least-squares fit (Levenberg–Marquardt, weights from the noise
 //!   model at the current model, i.e. approximately maximum likelihood) of the pinhole spot's
 //!   physical profile: the hole's disk (radius `R`) convolved with the sun's disk as the hole
@@ -775,29 +777,62 @@ fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
                 math::exp(-(dx * dx + dy * dy) * inv2s2)
             }
         };
-    let (mut cx, mut cy) = (com.cx, com.cy);
-    let mut converged = false;
-    let mut iterations = 0;
-    let mut norm = 0.0;
-    while iterations < max_iterations {
-        iterations += 1;
-        weights(cx, cy, &mut gx, &mut gy);
-        let (mut s, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    // The centre solves F(c) = Σ w(x − c)·(x − c)·e = 0. Its Jacobian, with ∂w/∂c = w·(x − c)/s²,
+    // is J = −Σ w·e·(1 − (x − c)(x − c)ᵀ/s²): a Newton step `c − J⁻¹F` converges in a few
+    // passes, and the same J carries the noise into the centre's covariance. (SExtractor's
+    // step `2·Σ w·e·(x − c)/Σ w·e` takes J as −Σ w·e/2, which holds for a Gaussian spot of
+    // the window's own width; a flat-topped pinhole spot is not one: its fixed-point
+    // iteration crawls and its σ from that J was 1.29 times the scatter on the benchmark.)
+    let inv_s2 = 2.0 * inv2s2;
+    let sums = |cx: f64, cy: f64, gx: &[f64; IWC_SIDE], gy: &[f64; IWC_SIDE]| {
+        let mut m = IwcSums::default();
         for j in 0..win.h {
             let dy = j as f64 - cy;
             for i in 0..win.w {
                 let dx = i as f64 - cx;
-                let we = weight(i, j, cx, cy, &gx, &gy) * win.clean[j * win.w + i];
-                s += we;
-                sx += we * dx;
-                sy += we * dy;
+                let wt = weight(i, j, cx, cy, gx, gy);
+                let e = win.clean[j * win.w + i];
+                let we = wt * e;
+                m.s += we;
+                m.sx += we * dx;
+                m.sy += we * dy;
+                m.sxx += we * dx * dx;
+                m.sxy += we * dx * dy;
+                m.syy += we * dy * dy;
+                let wwv = wt * wt * win.var(e);
+                m.vxx += wwv * dx * dx;
+                m.vxy += wwv * dx * dy;
+                m.vyy += wwv * dy * dy;
             }
         }
-        if s <= 0.0 {
+        // −J, symmetric.
+        m.jxx = m.s - m.sxx * inv_s2;
+        m.jxy = -m.sxy * inv_s2;
+        m.jyy = m.s - m.syy * inv_s2;
+        m
+    };
+    let (mut cx, mut cy) = (com.cx, com.cy);
+    let mut converged = false;
+    let mut iterations = 0;
+    let mut last = None;
+    while iterations < max_iterations {
+        iterations += 1;
+        weights(cx, cy, &mut gx, &mut gy);
+        let m = sums(cx, cy, &gx, &gy);
+        if !(m.s > 0.0) {
             break;
         }
-        norm = s;
-        let (ddx, ddy) = (2.0 * sx / s, 2.0 * sy / s);
+        let det = m.jxx * m.jyy - m.jxy * m.jxy;
+        let (ddx, ddy) = if m.jxx > 0.1 * m.s && m.jyy > 0.1 * m.s && det > 0.0 {
+            (
+                (m.jyy * m.sx - m.jxy * m.sy) / det,
+                (m.jxx * m.sy - m.jxy * m.sx) / det,
+            )
+        } else {
+            // Far from a centre (or a spot far wider than the window): SExtractor's step.
+            (2.0 * m.sx / m.s, 2.0 * m.sy / m.s)
+        };
+        last = Some(m);
         // Keep the centre inside the window even on a pathological first step.
         cx = (cx + ddx).clamp(0.0, (win.w - 1) as f64);
         cy = (cy + ddy).clamp(0.0, (win.h - 1) as f64);
@@ -807,22 +842,17 @@ fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
             break;
         }
     }
-    weights(cx, cy, &mut gx, &mut gy);
-    let (mut vx, mut vy) = (0.0, 0.0);
-    for j in 0..win.h {
-        let dy = j as f64 - cy;
-        for i in 0..win.w {
-            let dx = i as f64 - cx;
-            let wt = weight(i, j, cx, cy, &gx, &gy);
-            let v = win.var(win.clean[j * win.w + i]);
-            vx += wt * wt * dx * dx * v;
-            vy += wt * wt * dy * dy * v;
+    // The covariance J⁻¹·V·J⁻ᵀ, V = Σ w²·var(e)·(x − c)(x − c)ᵀ, from the sums of the last
+    // step (its centre within 10⁻⁶ px of the result when converged).
+    let (sx, sy) = match last {
+        Some(m) if m.jxx * m.jyy - m.jxy * m.jxy > 0.0 => {
+            let det = m.jxx * m.jyy - m.jxy * m.jxy;
+            let (a, b, d) = (m.jyy / det, -m.jxy / det, m.jxx / det);
+            let var_x = a * a * m.vxx + 2.0 * a * b * m.vxy + b * b * m.vyy;
+            let var_y = b * b * m.vxx + 2.0 * b * d * m.vxy + d * d * m.vyy;
+            (math::sqrt(var_x.max(0.0)), math::sqrt(var_y.max(0.0)))
         }
-    }
-    let (sx, sy) = if norm > 0.0 {
-        (2.0 * math::sqrt(vx) / norm, 2.0 * math::sqrt(vy) / norm)
-    } else {
-        (f64::INFINITY, f64::INFINITY)
+        _ => (f64::INFINITY, f64::INFINITY),
     };
     Estimate {
         cx,
@@ -832,6 +862,23 @@ fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
         iterations,
         converged,
     }
+}
+
+/// The weighted sums of one `iwc` pass about its centre, and −J from them.
+#[derive(Default, Clone, Copy)]
+struct IwcSums {
+    s: f64,
+    sx: f64,
+    sy: f64,
+    sxx: f64,
+    sxy: f64,
+    syy: f64,
+    vxx: f64,
+    vxy: f64,
+    vyy: f64,
+    jxx: f64,
+    jxy: f64,
+    jyy: f64,
 }
 
 struct FitResult {
@@ -1594,6 +1641,8 @@ fn fit(
     let mut lambda = 1e-3;
     let mut iterations = 1;
     let mut masked = 0u32;
+    // The pass at an accepted step wrote its weights into `spare`: the buffers swap roles.
+    let (mut weights, mut spare) = (weights, spare);
     let mut at_p = evaluate(win, &p, None, weights);
     loop {
         if at_p.used <= NP {
@@ -1638,7 +1687,7 @@ fn fit(
                 let gain = at_p.chi2 - at_q.chi2_old_weights;
                 p = q;
                 at_p = at_q;
-                weights[..spare.len()].copy_from_slice(spare);
+                core::mem::swap(&mut weights, &mut spare);
                 lambda = (lambda * 0.1).max(1e-7);
                 accepted = true;
                 // Converged when χ² stopped decreasing.

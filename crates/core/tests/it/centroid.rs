@@ -641,3 +641,48 @@ fn a_hot_pixel_beside_the_spots_edge_is_found_and_replaced() {
         );
     }
 }
+
+/// Each method's 1σ is its own scatter: on 400 benchmark frames (no hot pixel near the spot)
+/// the RMS of the reported σ over the RMS of the error, both axes, is within 10 % of 1 (the
+/// ratio's own 1σ from 800 errors is ~2.5 %). `iwc` reported 1.29 before its σ came from the
+/// Jacobian of its own fixed point (2026-12-17: SExtractor's factor 2 holds for a Gaussian
+/// spot of the window's width, not for a flat-topped one).
+#[test]
+fn every_method_reports_its_own_scatter() {
+    let det = sunline_sim::DetectorModel::benchmark();
+    let finder = SpotFinder::new(FinderConfig {
+        saturation: Some(4095.0),
+        ..FinderConfig::default()
+    });
+    let frames: Vec<_> = (0..420u64)
+        .map(|seed| {
+            let p = sunline_sim::bench::single_position(seed);
+            (p, sunline_sim::bench::frame(&det, seed, &[p], false, false))
+        })
+        .filter(|(_, f)| !f.hot_near)
+        .take(400)
+        .collect();
+    assert_eq!(frames.len(), 400);
+    let mut b = Buffers::new(512);
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let c = Centroider::new(CentroidConfig {
+            method,
+            gain_e_per_dn: Some(5.0),
+            saturation: Some(4095.0),
+            ..CentroidConfig::default()
+        });
+        let (mut err2, mut sig2) = (0.0, 0.0);
+        for ((x, y), f) in &frames {
+            let img = ImageView::new(&f.pixels, 512, 512).unwrap();
+            let r = b.measure(&img, &finder, &c);
+            let s = b.spots(&r)[0];
+            err2 += (s.x - x).powi(2) + (s.y - y).powi(2);
+            sig2 += s.sigma_x.powi(2) + s.sigma_y.powi(2);
+        }
+        let ratio = (sig2 / err2).sqrt();
+        assert!(
+            (0.9..=1.1).contains(&ratio),
+            "{method:?}: reported σ / RMS error = {ratio:.3}"
+        );
+    }
+}
