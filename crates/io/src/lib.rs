@@ -311,7 +311,210 @@ fn read_png(bytes: &[u8]) -> Result<Image, ErrorKind> {
     })
 }
 
+/// Name of a baseline TIFF tag that the image's decoding reads.
+fn tiff_tag_name(tag: u16) -> Option<&'static str> {
+    Some(match tag {
+        256 => "ImageWidth",
+        257 => "ImageLength",
+        258 => "BitsPerSample",
+        259 => "Compression",
+        262 => "PhotometricInterpretation",
+        273 => "StripOffsets",
+        277 => "SamplesPerPixel",
+        278 => "RowsPerStrip",
+        279 => "StripByteCounts",
+        284 => "PlanarConfiguration",
+        317 => "Predictor",
+        322 => "TileWidth",
+        323 => "TileLength",
+        324 => "TileOffsets",
+        325 => "TileByteCounts",
+        339 => "SampleFormat",
+        _ => return None,
+    })
+}
+
+/// Checks a classic TIFF's frame before the decoder reads it: the first image file directory
+/// (IFD) and every entry's out-of-line values inside the file, each strip (or tile) inside the
+/// file, and for uncompressed data strips that hold the image its width, length and sample size
+/// promise. The decoder would report these in its own words (`failed to fill whole buffer`,
+/// `decoder limits exceeded`); this names the directory entry or strip, where it is, and what
+/// was expected.
+// Every offset is checked against the file's length before it becomes an index.
+#[allow(clippy::cast_possible_truncation)]
+fn check_tiff_structure(bytes: &[u8]) -> Result<(), ErrorKind> {
+    let corrupt = |place: String, problem: String| ErrorKind::Corrupt {
+        format: "TIFF",
+        place,
+        problem,
+    };
+    let truncated = |needed: u64| ErrorKind::Truncated {
+        format: "TIFF",
+        needed: usize::try_from(needed).unwrap_or(usize::MAX),
+        found: bytes.len(),
+    };
+    let len = bytes.len() as u64;
+    let big = bytes.starts_with(b"MM");
+    let u16_at = |i: usize| {
+        let b = [bytes[i], bytes[i + 1]];
+        if big {
+            u16::from_be_bytes(b)
+        } else {
+            u16::from_le_bytes(b)
+        }
+    };
+    let u32_at = |i: usize| {
+        let b = [bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]];
+        if big {
+            u32::from_be_bytes(b)
+        } else {
+            u32::from_le_bytes(b)
+        }
+    };
+    if bytes.len() < 8 {
+        return Err(truncated(8));
+    }
+    let ifd = u64::from(u32_at(4));
+    if ifd < 8 {
+        return Err(corrupt(
+            "header".into(),
+            format!("first IFD offset {ifd}; expected one past the 8-byte header"),
+        ));
+    }
+    if ifd + 2 > len {
+        return Err(corrupt(
+            "header".into(),
+            format!(
+                "first IFD at byte {ifd}, beyond the file's end ({len} bytes): the file is truncated or the offset corrupt"
+            ),
+        ));
+    }
+    let at = ifd as usize;
+    let n = u64::from(u16_at(at));
+    if ifd + 2 + 12 * n + 4 > len {
+        return Err(truncated(ifd + 2 + 12 * n + 4));
+    }
+    // (tag, values) of the entries the strip check needs, read as unsigned integers.
+    let mut ints: Vec<(u16, Vec<u64>)> = Vec::new();
+    for k in 0..n as usize {
+        let e = at + 2 + 12 * k;
+        let (tag, kind, count) = (u16_at(e), u16_at(e + 2), u64::from(u32_at(e + 4)));
+        let size: u64 = match kind {
+            1 | 2 | 6 | 7 => 1,
+            3 | 8 => 2,
+            4 | 9 | 11 | 13 => 4,
+            5 | 10 | 12 => 8,
+            // An unknown type: readers skip the entry (TIFF 6.0, section 2).
+            _ => continue,
+        };
+        // Only the tags that make the image are checked: a damaged resolution or software
+        // tag leaves the pixels readable, and the decoder does not read it.
+        let Some(name) = tiff_tag_name(tag) else {
+            continue;
+        };
+        let place = || format!("IFD entry {k} ({name}) at byte {e}");
+        let bytes_of = size * count;
+        let data = if bytes_of <= 4 {
+            e + 8
+        } else {
+            let off = u64::from(u32_at(e + 8));
+            if off + bytes_of > len {
+                return Err(corrupt(
+                    place(),
+                    format!(
+                        "{count} values ({bytes_of} bytes) at byte {off}, beyond the file's end ({len} bytes)"
+                    ),
+                ));
+            }
+            off as usize
+        };
+        if matches!(tag, 256 | 257 | 258 | 259 | 273 | 277 | 279 | 324 | 325)
+            && matches!(kind, 3 | 4)
+        {
+            let v = (0..count as usize)
+                .map(|i| {
+                    if kind == 3 {
+                        u64::from(u16_at(data + 2 * i))
+                    } else {
+                        u64::from(u32_at(data + 4 * i))
+                    }
+                })
+                .collect();
+            ints.push((tag, v));
+        }
+    }
+    let get = |tag: u16| {
+        ints.iter()
+            .find(|(t, _)| *t == tag)
+            .map(|(_, v)| v.as_slice())
+    };
+    let (offsets, counts, what) = match (get(273), get(279), get(324), get(325)) {
+        (Some(o), Some(c), _, _) => (o, c, "strip"),
+        (_, _, Some(o), Some(c)) => (o, c, "tile"),
+        // The decoder names a missing pair itself.
+        _ => return Ok(()),
+    };
+    if offsets.len() != counts.len() {
+        return Err(corrupt(
+            format!("{what} table"),
+            format!(
+                "{} offsets and {} byte counts; expected one of each per {what}",
+                offsets.len(),
+                counts.len()
+            ),
+        ));
+    }
+    let one = |tag: u16, default: u64| get(tag).and_then(|v| v.first().copied()).unwrap_or(default);
+    let uncompressed = one(259, 1) == 1;
+    if what == "tile" || !uncompressed {
+        // The decoder reads each strip or tile whole.
+        for (i, (&off, &count)) in offsets.iter().zip(counts).enumerate() {
+            if off + count > len {
+                return Err(corrupt(
+                    format!("{what} {i} at byte {off}"),
+                    format!("{count} bytes, beyond the file's end ({len} bytes)"),
+                ));
+            }
+        }
+        return Ok(());
+    }
+    // Uncompressed strips: the decoder reads the bytes of each strip's rows (whatever its byte
+    // count says), and the strips must hold the whole image.
+    let (w, h) = (one(256, 0), one(257, 0));
+    let bits = get(258).map_or(1, |v| match v {
+        [] => 1,
+        [b] => b.saturating_mul(one(277, 1)),
+        _ => v.iter().fold(0u64, |a, &b| a.saturating_add(b)),
+    });
+    let row = w.saturating_mul(bits.max(1)).saturating_add(7) / 8;
+    let rows_per_strip = one(278, h).clamp(1, h.max(1));
+    let needed = row.saturating_mul(h);
+    let held: u64 = counts.iter().sum();
+    if needed > held {
+        return Err(corrupt(
+            "strips".into(),
+            format!(
+                "{held} bytes; ImageWidth {w} × ImageLength {h} × {bits} bits per pixel need {needed} (uncompressed)"
+            ),
+        ));
+    }
+    for (i, &off) in offsets.iter().enumerate() {
+        let rows = rows_per_strip.min(h.saturating_sub(i as u64 * rows_per_strip));
+        let bytes_of = rows.saturating_mul(row);
+        if off.saturating_add(bytes_of) > len {
+            return Err(corrupt(
+                format!("strip {i} at byte {off}"),
+                format!(
+                    "its {rows} rows need {bytes_of} bytes, beyond the file's end ({len} bytes)"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn read_tiff(bytes: &[u8]) -> Result<Image, ErrorKind> {
+    check_tiff_structure(bytes)?;
     use tiff::decoder::{Decoder, DecodingResult};
     let terr = |e: tiff::TiffError| ErrorKind::Tiff(e.to_string());
     let mut dec = Decoder::new(std::io::Cursor::new(bytes)).map_err(terr)?;
@@ -486,5 +689,75 @@ mod tests {
                 && e.ends_with(&format!("{} present", at + 20)),
             "{e}"
         );
+    }
+
+    fn tiff_bytes(name: &str) -> Vec<u8> {
+        let dir = std::env::temp_dir().join(format!("sunline-io-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.tiff");
+        let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
+        write_tiff_u16(&path, 64, 48, &px).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        bytes
+    }
+
+    fn tiff_error_of(bytes: &[u8]) -> Result<Image, String> {
+        read_image_bytes(Path::new("x.tiff"), bytes).map_err(|e| e.to_string())
+    }
+
+    /// Where the IFD entry of `tag` starts (little-endian file).
+    fn tiff_entry(bytes: &[u8], tag: u16) -> usize {
+        let ifd = u32::from_le_bytes(bytes[4..8].try_into().unwrap()) as usize;
+        let n = u16::from_le_bytes([bytes[ifd], bytes[ifd + 1]]) as usize;
+        (0..n)
+            .map(|k| ifd + 2 + 12 * k)
+            .find(|&e| u16::from_le_bytes([bytes[e], bytes[e + 1]]) == tag)
+            .unwrap()
+    }
+
+    #[test]
+    fn a_corrupt_tiff_is_named_where_it_is_corrupt() {
+        let good = tiff_bytes("corrupt");
+        let img = tiff_error_of(&good).unwrap();
+        assert_eq!((img.width, img.height), (64, 48));
+        // Cut before its directory (which the writer puts after the pixels).
+        let e = tiff_error_of(&good[..3000]).unwrap_err();
+        assert!(
+            e.starts_with("x.tiff: TIFF: header: first IFD at byte ")
+                && e.contains("beyond the file's end (3000 bytes): the file is truncated"),
+            "{e}"
+        );
+        // The first strip moved past the end of the file.
+        let mut bad = good.clone();
+        let strips = tiff_entry(&bad, 273);
+        let off = u32::from_le_bytes(bad[strips + 8..strips + 12].try_into().unwrap());
+        let first = if u32::from_le_bytes(bad[strips + 4..strips + 8].try_into().unwrap()) == 1 {
+            strips + 8
+        } else {
+            off as usize
+        };
+        bad[first..first + 4]
+            .copy_from_slice(&(u32::try_from(good.len()).unwrap() - 100).to_le_bytes());
+        let e = tiff_error_of(&bad).unwrap_err();
+        assert!(
+            e.contains("TIFF: strip 0 at byte ") && e.contains("beyond the file's end"),
+            "{e}"
+        );
+        // A sample size that the strips cannot hold.
+        let mut bad = good.clone();
+        let bits = tiff_entry(&bad, 258);
+        bad[bits + 8..bits + 10].copy_from_slice(&4000u16.to_le_bytes());
+        let e = tiff_error_of(&bad).unwrap_err();
+        assert!(
+            e.contains("TIFF: strips: 6144 bytes; ImageWidth 64 × ImageLength 48 × 4000 bits"),
+            "{e}"
+        );
+        // A damaged resolution entry leaves the pixels readable: still read.
+        let mut odd = good;
+        let res = tiff_entry(&odd, 282);
+        odd[res + 4..res + 8].copy_from_slice(&0x4000_0000u32.to_le_bytes());
+        let img = tiff_error_of(&odd).unwrap();
+        assert_eq!((img.width, img.height), (64, 48));
     }
 }

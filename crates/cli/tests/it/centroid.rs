@@ -1,27 +1,16 @@
 //! `sunline centroid`: formats, JSON layout, errors, many files.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use serde_json::Value;
 use sunline_io::{FitsValue, Pixels, write_fits, write_png_u16, write_tiff_u16};
 
-use crate::util::RunExt;
-
-fn sunline() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_sunline"))
-}
+use crate::util::{RunExt, sunline, tmpdir};
 
 fn testdata(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../testdata")
         .join(name)
-}
-
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sunline-cli-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn json_lines(out: &str) -> Vec<Value> {
@@ -489,4 +478,96 @@ fn master_dark_and_flat_correct_the_image() {
     let err = o.stderr.as_str();
     assert_eq!(o.code, Some(2), "{err}");
     assert!(err.contains("--flat") && err.contains("flat.fits"), "{err}");
+}
+
+/// The shipped window as FITS, PNG and TIFF, damaged 600 ways (seeded: cut short, bytes
+/// overwritten in the header or anywhere, FITS cards given odd values) in one call: every
+/// file gets exactly one JSON line, a measurement or an error naming it, and nothing panics.
+/// An error is in sunline's words where the structure is at fault, not the decoder's
+/// (`failed to fill whole buffer` was a cut TIFF's).
+#[test]
+fn damaged_files_each_get_a_line_and_nothing_panics() {
+    let d = tmpdir("damaged");
+    let window = sunline_io::read_image(testdata("spot-window.fits")).unwrap();
+    let Pixels::U16(px) = &window.pixels else {
+        panic!("the shipped window is u16")
+    };
+    let (w, h) = (window.width, window.height);
+    write_png_u16(d.join("w.png"), w, h, px).unwrap();
+    write_tiff_u16(d.join("w.tiff"), w, h, px).unwrap();
+    let sources: Vec<(&str, Vec<u8>)> = vec![
+        ("fits", std::fs::read(testdata("spot-window.fits")).unwrap()),
+        ("png", std::fs::read(d.join("w.png")).unwrap()),
+        ("tiff", std::fs::read(d.join("w.tiff")).unwrap()),
+    ];
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move |n: usize| -> usize {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state % n as u64) as usize
+    };
+    let odd_values: [&[u8]; 10] = [
+        b"0",
+        b"-1",
+        b"1e309",
+        b"nan",
+        b"99999999999",
+        b"'abc'",
+        b"T",
+        b"3.5",
+        b"-0",
+        b"",
+    ];
+    let mut files = Vec::new();
+    for k in 0..600 {
+        let (ext, good) = &sources[k % 3];
+        let mut b = good.clone();
+        match next(4) {
+            0 => b.truncate(next(b.len())),
+            1 => {
+                for _ in 0..1 + next(8) {
+                    let at = next(b.len().min(300));
+                    b[at] = next(256) as u8;
+                }
+            }
+            2 if *ext == "fits" => {
+                let card = 80 * next(8);
+                let v = odd_values[next(odd_values.len())];
+                let mut text = b[card..card + 10].to_vec();
+                text.extend(std::iter::repeat_n(b' ', 20 - v.len()));
+                text.extend(v);
+                text.resize(80, b' ');
+                b[card..card + 80].copy_from_slice(&text);
+            }
+            _ => {
+                let at = next(b.len());
+                for i in at..(at + 1 + next(64)).min(b.len()) {
+                    b[i] = next(256) as u8;
+                }
+            }
+        }
+        let path = d.join(format!("m{k:03}.{ext}"));
+        std::fs::write(&path, &b).unwrap();
+        files.push(path);
+    }
+    let out = sunline().args(["centroid", "--json"]).args(&files).run();
+    assert!(matches!(out.code, Some(0 | 1)), "exit {:?}", out.code);
+    assert!(!out.stderr.contains("panicked"), "{}", out.stderr);
+    let lines = json_lines(&out.stdout);
+    assert_eq!(lines.len(), files.len());
+    let mut errors = 0;
+    for (line, path) in lines.iter().zip(&files) {
+        assert_eq!(line["file"].as_str(), path.to_str(), "{line}");
+        if let Some(e) = line["error"].as_str() {
+            errors += 1;
+            assert!(!e.contains("failed to fill whole buffer"), "{path:?}: {e}");
+        } else {
+            assert!(line["spots"].is_array(), "{line}");
+        }
+    }
+    // Most damage is seen; bytes overwritten in the pixels are not (no format has a checksum
+    // of them but PNG's).
+    assert!((200..600).contains(&errors), "{errors} errors");
+    std::fs::remove_dir_all(&d).ok();
 }

@@ -2,15 +2,19 @@
 
 use std::path::PathBuf;
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// The `sunline` binary under test.
 pub fn sunline() -> Command {
     Command::new(env!("CARGO_BIN_EXE_sunline"))
 }
 
-/// An empty scratch folder of this test process named `name`.
+/// An empty scratch folder of this test process named `name`, unique to the call (tests in
+/// different files may pick the same name, and run at the same time).
 pub fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sunline-cli-{}-{name}", std::process::id()));
+    static CALLS: AtomicUsize = AtomicUsize::new(0);
+    let n = CALLS.fetch_add(1, Ordering::Relaxed);
+    let d = std::env::temp_dir().join(format!("sunline-cli-{}-{n}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
