@@ -368,7 +368,96 @@ impl CalFile {
                 ),
             });
         }
+        f.check().map_err(|message| CalFileError {
+            origin: origin.into(),
+            message,
+        })?;
         Ok(f)
+    }
+
+    /// The numbers the evaluation divides by, scales with or compares against must make sense:
+    /// a pitch or focal length of 0 would turn every centroid into an infinite or NaN sun line,
+    /// and a reversed domain box would put every sample outside it.
+    fn check(&self) -> Result<(), String> {
+        let positive = |v: f64, key: &str| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{key}: expected a positive number, found {v}"))
+            }
+        };
+        let finite = |v: f64, key: &str| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{key}: expected a finite number, found {v}"))
+            }
+        };
+        let g = &self.pixel_grid;
+        positive(g.pitch_um, "pixel_grid.pitch_um")?;
+        finite(g.centre_x_px, "pixel_grid.centre_x_px")?;
+        finite(g.centre_y_px, "pixel_grid.centre_y_px")?;
+        let m = &self.model;
+        positive(m.focal_length_mm, "model.focal_length_mm")?;
+        for (v, key) in [
+            (m.alpha0_deg, "model.alpha0_deg"),
+            (m.beta0_deg, "model.beta0_deg"),
+        ] {
+            if !(v.abs() <= 360.0) {
+                return Err(format!("{key}: expected −360 to 360°, found {v}"));
+            }
+        }
+        finite(m.zenith_x_mm, "model.zenith_x_mm")?;
+        finite(m.zenith_y_mm, "model.zenith_y_mm")?;
+        if let Some(sg) = &m.sigma {
+            for (v, key) in [
+                (Some(sg.focal_length_mm), "model.sigma.focal_length_mm"),
+                (Some(sg.alpha0_deg), "model.sigma.alpha0_deg"),
+                (Some(sg.beta0_deg), "model.sigma.beta0_deg"),
+                (sg.zenith_x_mm, "model.sigma.zenith_x_mm"),
+                (sg.zenith_y_mm, "model.sigma.zenith_y_mm"),
+            ] {
+                if let Some(v) = v
+                    && !(v >= 0.0 && v.is_finite())
+                {
+                    return Err(format!("{key}: expected a 1σ ≥ 0, found {v}"));
+                }
+            }
+        }
+        if let Some(c) = &m.correction {
+            finite(c.rotation_deg, "model.correction.rotation_deg")?;
+            finite(c.tilt_x_rad, "model.correction.tilt_x_rad")?;
+            finite(c.tilt_y_rad, "model.correction.tilt_y_rad")?;
+            finite(c.radial, "model.correction.radial")?;
+        }
+        let d = &self.domain;
+        for (b, key) in [
+            (d.alpha_deg, "domain.alpha_deg"),
+            (d.beta_deg, "domain.beta_deg"),
+            (d.x_px, "domain.x_px"),
+            (d.y_px, "domain.y_px"),
+        ] {
+            if !(b[0].is_finite() && b[1].is_finite() && b[0] <= b[1]) {
+                return Err(format!(
+                    "{key}: expected [min, max] with min ≤ max, found [{}, {}]",
+                    b[0], b[1]
+                ));
+            }
+        }
+        if let Some(n) = &self.networks {
+            for (net, which) in [(&n.alpha, "alpha"), (&n.beta, "beta")] {
+                for (values, part) in [(&net.w1, "w1"), (&net.b1, "b1"), (&net.w2, "w2")] {
+                    if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+                        return Err(format!(
+                            "networks.{which}.{part}[{k}]: expected a finite weight, found {}",
+                            values[k]
+                        ));
+                    }
+                }
+                finite(net.b2, &format!("networks.{which}.b2"))?;
+            }
+        }
+        Ok(())
     }
 
     /// The JSON text.

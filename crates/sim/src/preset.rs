@@ -227,6 +227,67 @@ impl SensorFile {
                 Err(err(format!("{key}: expected a positive number, found {v}")))
             }
         };
+        let finite = |v: f64, key: &str| {
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(err(format!("{key}: expected a finite number, found {v}")))
+            }
+        };
+        let non_negative = |v: f64, key: &str| {
+            if v >= 0.0 && v.is_finite() {
+                Ok(v)
+            } else {
+                Err(err(format!("{key}: expected a number ≥ 0, found {v}")))
+            }
+        };
+        // A pointing error (1σ or bound) beyond these is not a laboratory's.
+        let angle_error = |v: f64, key: &str, max: f64, unit: &str| {
+            if (0.0..=max).contains(&v) {
+                Ok(v)
+            } else {
+                Err(err(format!("{key}: expected 0 to {max} {unit}, found {v}")))
+            }
+        };
+        finite(g.focal_length_error_mm, "[geometry] focal_length_error_mm")?;
+        if !(g.focal_length_mm + g.focal_length_error_mm > 0.0) {
+            return Err(err(format!(
+                "[geometry] focal_length_error_mm: expected focal_length_mm + focal_length_error_mm > 0, found {} + {}",
+                g.focal_length_mm, g.focal_length_error_mm
+            )));
+        }
+        for (v, key) in [
+            (g.alpha0_deg, "[geometry] alpha0_deg"),
+            (g.beta0_deg, "[geometry] beta0_deg"),
+            (
+                g.boresight_rotation_deg,
+                "[geometry] boresight_rotation_deg",
+            ),
+            (g.hole_x_mm, "[geometry] hole_x_mm"),
+            (g.hole_y_mm, "[geometry] hole_y_mm"),
+            (
+                g.hole_diameter_error_mm,
+                "[geometry] hole_diameter_error_mm",
+            ),
+        ] {
+            finite(v, key)?;
+        }
+        for (v, key) in [
+            (g.alpha0_deg, "[geometry] alpha0_deg"),
+            (g.beta0_deg, "[geometry] beta0_deg"),
+            (
+                g.boresight_rotation_deg,
+                "[geometry] boresight_rotation_deg",
+            ),
+        ] {
+            if v.abs() > 360.0 {
+                return Err(err(format!("{key}: expected −360 to 360°, found {v}")));
+            }
+        }
+        non_negative(g.mask_thickness_mm, "[geometry] mask_thickness_mm")?;
+        if let Some(p) = g.array_pitch_mm {
+            positive(p, "[geometry] array_pitch_mm")?;
+        }
         let geometry = SensorGeometry {
             focal_length_m: positive(g.focal_length_mm, "[geometry] focal_length_mm")? * mm,
             focal_length_error_m: g.focal_length_error_mm * mm,
@@ -239,12 +300,6 @@ impl SensorFile {
             mask_thickness_m: g.mask_thickness_mm * mm,
             holes,
         };
-        if !(g.mask_thickness_mm >= 0.0) {
-            return Err(err(format!(
-                "[geometry] mask_thickness_mm: expected ≥ 0, found {}",
-                g.mask_thickness_mm
-            )));
-        }
         let s = f.sun.as_ref();
         let mut sun = Sun::laboratory();
         if let Some(d) = s.and_then(|s| s.angular_diameter_deg) {
@@ -312,6 +367,43 @@ impl SensorFile {
             )));
         }
         positive(det.gain_e_per_dn, "[detector] gain_e_per_dn")?;
+        positive(det.full_well_e, "[detector] full_well_e")?;
+        positive(det.linear_limit_e, "[detector] linear_limit_e")?;
+        if det.linear_limit_e > det.full_well_e {
+            return Err(err(format!(
+                "[detector] linear_limit_e: expected at most full_well_e ({}), found {}",
+                det.full_well_e, det.linear_limit_e
+            )));
+        }
+        positive(det.dark_doubling_c, "[detector] dark_doubling_c")?;
+        finite(det.dark_reference_c, "[detector] dark_reference_c")?;
+        finite(det.temperature_c, "[detector] temperature_c")?;
+        for (v, key) in [
+            (det.bias_dn, "[detector] bias_dn"),
+            (det.read_noise_e, "[detector] read_noise_e"),
+            (det.dark_current_e_per_s, "[detector] dark_current_e_per_s"),
+            (det.dsnu, "[detector] dsnu"),
+            (det.prnu, "[detector] prnu"),
+            (det.column_fpn_dn, "[detector] column_fpn_dn"),
+            (det.column_temporal_dn, "[detector] column_temporal_dn"),
+        ] {
+            non_negative(v, key)?;
+        }
+        if u64::from(det.hot_pixels) > u64::from(det.width) * u64::from(det.height) {
+            return Err(err(format!(
+                "[detector] hot_pixels: expected at most the detector's {} pixels, found {}",
+                u64::from(det.width) * u64::from(det.height),
+                det.hot_pixels
+            )));
+        }
+        // The hole's image must fit on the detector (the renderer visits its whole extent).
+        let hole_mm = g.hole_diameter_mm + g.hole_diameter_error_mm;
+        let side_mm = f64::from(det.width.min(det.height)) * det.pitch_m * 1e3;
+        if !(hole_mm > 0.0 && hole_mm < side_mm) {
+            return Err(err(format!(
+                "[geometry] hole_diameter_mm + hole_diameter_error_mm: expected between 0 and the detector's shorter side ({side_mm} mm), found {hole_mm} mm"
+            )));
+        }
         let fac = f.facility.as_ref();
         let stage = match fac.and_then(|f| f.stages.as_deref()).unwrap_or("paper") {
             "paper" => StageConfig::paper(),
@@ -326,18 +418,28 @@ impl SensorFile {
             stage1: stage,
             stage2: stage,
             mount_rad: [0.0; 3],
-            vibration_rad: fac
-                .and_then(|f| f.vibration_deg)
-                .unwrap_or(0.0)
-                .to_radians(),
+            vibration_rad: angle_error(
+                fac.and_then(|f| f.vibration_deg).unwrap_or(0.0),
+                "[facility] vibration_deg",
+                90.0,
+                "°",
+            )?
+            .to_radians(),
         };
         if let Some(j) = fac.and_then(|f| f.stage1_jitter_deg) {
-            facility.stage1.jitter_rad = j.to_radians();
+            facility.stage1.jitter_rad =
+                angle_error(j, "[facility] stage1_jitter_deg", 90.0, "°")?.to_radians();
         }
         if let Some(j) = fac.and_then(|f| f.stage2_jitter_deg) {
-            facility.stage2.jitter_rad = j.to_radians();
+            facility.stage2.jitter_rad =
+                angle_error(j, "[facility] stage2_jitter_deg", 90.0, "°")?.to_radians();
         }
-        let mount_max_rad = fac.and_then(|f| f.mount_max_urad).unwrap_or(0.0) * 1e-6;
+        let mount_max_rad = angle_error(
+            fac.and_then(|f| f.mount_max_urad).unwrap_or(0.0),
+            "[facility] mount_max_urad",
+            1e6,
+            "µrad",
+        )? * 1e-6;
         let mut effects = TwinEffects::default();
         let mut detector_effects = Effects::default();
         if let Some(e) = &f.effects {

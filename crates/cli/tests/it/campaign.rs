@@ -9,11 +9,14 @@ use sunline_campaign::Store;
 use crate::util::{Run, RunExt, sunline, tmpdir};
 
 /// 1 + 80 pointings × 10 windows.
+/// 81 pointings of 30 acquisitions (~0.3 s on a quiet machine): long enough that a loaded
+/// machine cannot finish the campaign between a test's look at the store and its kill (with 10
+/// acquisitions, 6 of 20 kills once found the campaign already done).
 const PLAN: &str = r#"
 [campaign]
 name = "kill-test"
 sensor = "paper-prototype"
-acquisitions = 10
+acquisitions = 30
 [exposure]
 mode = "auto"
 [zenith]
@@ -58,7 +61,7 @@ fn killed_twenty_times_the_store_ends_as_an_uninterrupted_run() {
     let out = run(&plan, &reference);
     assert!(out.ok(), "{}", out.stderr);
     let want = dump(&reference);
-    assert_eq!(want.len(), 10 * 81);
+    assert_eq!(want.len(), 30 * 81);
 
     let db = dir.join("killed.sqlite");
     // Where each kill lands, from a fixed LCG: after 0 or 1 more pointing is stored
@@ -230,7 +233,7 @@ fn ctrl_c_stops_cleanly_and_the_run_resumes() {
     let s = Store::open(&db).unwrap();
     let p = s.progress().unwrap();
     assert!(p.done >= 5 && p.done < 81, "{p:?}");
-    assert_eq!(p.acquisitions, 10 * p.done, "whole pointings only");
+    assert_eq!(p.acquisitions, 30 * p.done, "whole pointings only");
     drop(s);
     let out = run(&plan, &db);
     assert!(out.ok(), "{}", out.stderr);

@@ -262,6 +262,34 @@ fn outside_the_training_domain_is_flagged_and_bad_files_are_named() {
         e.starts_with("y.json: networks.beta: expected w1 of 2·hidden = 6"),
         "{e}"
     );
+    // Numbers the evaluation divides by or compares against are checked as the file is read
+    // (a pitch of 0 made every sun line NaN, silently).
+    let good: serde_json::Value = serde_json::from_str(&cal.to_json()).unwrap();
+    let cases: [(&str, serde_json::Value, &str); 3] = [
+        (
+            "/pixel_grid/pitch_um",
+            0.0.into(),
+            "pixel_grid.pitch_um: expected a positive number, found 0",
+        ),
+        (
+            "/model/focal_length_mm",
+            (-3.0).into(),
+            "model.focal_length_mm: expected a positive number",
+        ),
+        (
+            "/domain/alpha_deg",
+            serde_json::json!([1.0, -1.0]),
+            "domain.alpha_deg: expected [min, max] with min ≤ max",
+        ),
+    ];
+    for (at, value, want) in cases {
+        let mut v = good.clone();
+        *v.pointer_mut(at).unwrap() = value;
+        let e = CalFile::parse(&v.to_string(), "z.json")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("z.json: ") && e.contains(want), "{e}");
+    }
 }
 
 #[test]

@@ -160,6 +160,100 @@ fn sensor_file_errors_name_the_file_and_the_key() {
     assert!(e.contains("paper-prototype"), "{e}");
 }
 
+/// Every number of a sensor file is range-checked: a NaN jitter used to pass silently, and a
+/// hole of 10⁸ mm (or an infinite diameter error) kept the renderer busy for minutes.
+#[test]
+fn out_of_range_values_are_refused_with_their_key() {
+    let good = sunline_sim::PRESETS[0].1;
+    let with_detector = |line: &str| good.replace("[detector]\n", &format!("[detector]\n{line}\n"));
+    let cases: Vec<(String, &str)> = vec![
+        (
+            good.replace("stage1_jitter_deg = 0.0102", "stage1_jitter_deg = nan"),
+            "[facility] stage1_jitter_deg: expected 0 to 90 °, found NaN",
+        ),
+        (
+            good.replace("stage2_jitter_deg = 0.0030", "stage2_jitter_deg = -1.0"),
+            "[facility] stage2_jitter_deg: expected 0 to 90 °",
+        ),
+        (
+            good.replace("vibration_deg = 0.0", "vibration_deg = inf"),
+            "[facility] vibration_deg",
+        ),
+        (
+            good.replace("mount_max_urad = 150.0", "mount_max_urad = -3.0"),
+            "[facility] mount_max_urad: expected 0 to 1000000 µrad",
+        ),
+        (
+            good.replace("hole_diameter_mm = 0.1", "hole_diameter_mm = 99999999"),
+            "[geometry] hole_diameter_mm + hole_diameter_error_mm: expected between 0 and the detector's shorter side",
+        ),
+        (
+            good.replace(
+                "hole_diameter_error_mm = 0.0",
+                "hole_diameter_error_mm = inf",
+            ),
+            "[geometry] hole_diameter_error_mm: expected a finite number, found inf",
+        ),
+        (
+            good.replace(
+                "hole_diameter_error_mm = 0.0",
+                "hole_diameter_error_mm = -0.2",
+            ),
+            "[geometry] hole_diameter_mm + hole_diameter_error_mm",
+        ),
+        (
+            good.replace(
+                "focal_length_error_mm = 0.094",
+                "focal_length_error_mm = -3.5",
+            ),
+            "[geometry] focal_length_error_mm: expected focal_length_mm + focal_length_error_mm > 0",
+        ),
+        (
+            good.replace("alpha0_deg = 1.864", "alpha0_deg = 1e308"),
+            "[geometry] alpha0_deg: expected −360 to 360°",
+        ),
+        (
+            good.replace("mask_thickness_mm = 0.1", "mask_thickness_mm = inf"),
+            "[geometry] mask_thickness_mm: expected a number ≥ 0, found inf",
+        ),
+        (
+            with_detector("read_noise_e = nan"),
+            "[detector] read_noise_e: expected a number ≥ 0, found NaN",
+        ),
+        (with_detector("prnu = -0.01"), "[detector] prnu"),
+        (
+            with_detector("full_well_e = 0.0"),
+            "[detector] full_well_e: expected a positive number",
+        ),
+        (
+            with_detector("linear_limit_e = 1e12"),
+            "[detector] linear_limit_e: expected at most full_well_e",
+        ),
+        (
+            with_detector("hot_pixels = 4000000000"),
+            "[detector] hot_pixels: expected at most the detector's",
+        ),
+        (
+            with_detector("temperature_c = nan"),
+            "[detector] temperature_c: expected a finite number",
+        ),
+    ];
+    for (text, want) in cases {
+        let e = SensorFile::parse(&text, "s.toml")
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("s.toml: ") && e.contains(want),
+            "wanted {want:?}, got {e}"
+        );
+    }
+    // The shipped presets pass.
+    for (name, _) in sunline_sim::PRESETS {
+        SensorFile::preset(name).unwrap();
+    }
+}
+
 /// The thick mask's lens-shaped spots off axis are not round, but they are point-symmetric:
 /// the profile fit must neither take their misfit for hot pixels nor move off their centre.
 #[test]
