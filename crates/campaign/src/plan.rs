@@ -15,6 +15,10 @@ pub const PLAN_PRESETS: [(&str, &str); 1] = [(
 /// The stage or bracket limit every commanded angle must stay within (DESIGN.md: ±60°).
 pub const MAX_ANGLE_DEG: f64 = 60.0;
 
+/// Most frames a plan may ask for at once (a pointing's acquisitions, the darks or the flats):
+/// 30 is the paper's; past this a count is taken for a typo.
+pub const MAX_FRAMES: u32 = 100_000;
+
 /// A mistake in a plan: `file: key: message`.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{file}: {key}: {message}")]
@@ -350,9 +354,14 @@ impl Validator<'_> {
         }
     }
 
-    fn count(&self, key: &str, v: i64, min: i64) -> Result<u32, PlanError> {
-        if v < min || v > i64::from(u32::MAX) {
-            return Err(self.err(key, format!("expected a whole number ≥ {min}, found {v}")));
+    /// A count from `min` to `max` (the upper bounds are sanity limits: a value past them is
+    /// a typo, and would run for days or fill the disk).
+    fn count(&self, key: &str, v: i64, min: i64, max: u32) -> Result<u32, PlanError> {
+        if v < min || v > i64::from(max) {
+            return Err(self.err(
+                key,
+                format!("expected a whole number from {min} to {max}, found {v}"),
+            ));
         }
         u32::try_from(v).map_err(|_| self.err(key, "too large"))
     }
@@ -396,7 +405,7 @@ impl Validator<'_> {
             Some(s) => Some(s.cast_unsigned()),
             None => None,
         };
-        let acquisitions = self.count("campaign.acquisitions", c.acquisitions, 1)?;
+        let acquisitions = self.count("campaign.acquisitions", c.acquisitions, 1, MAX_FRAMES)?;
         let order = match c.order.as_deref() {
             None | Some("raster") => Order::Raster,
             Some("serpentine") => Order::Serpentine,
@@ -410,10 +419,10 @@ impl Validator<'_> {
         let m = raw.motion;
         let motion = Motion {
             settle_s: match m.settle_s {
-                Some(s) if !(s.is_finite() && s >= 0.0) => {
+                Some(s) if !(0.0..=3600.0).contains(&s) => {
                     return Err(self.err(
                         "motion.settle_s",
-                        format!("expected a time ≥ 0 s, found {s}"),
+                        format!("expected a time from 0 to 3600 s, found {s}"),
                     ));
                 }
                 Some(s) => s,
@@ -423,8 +432,16 @@ impl Validator<'_> {
                 .velocity_deg_s
                 .map(|v| self.positive("motion.velocity_deg_s", v))
                 .transpose()?,
-            timeout_s: self.positive("motion.timeout_s", m.timeout_s.unwrap_or(30.0))?,
-            retries: self.count("motion.retries", m.retries.unwrap_or(2), 0)?,
+            timeout_s: match self.positive("motion.timeout_s", m.timeout_s.unwrap_or(30.0))? {
+                t if t > 86_400.0 => {
+                    return Err(self.err(
+                        "motion.timeout_s",
+                        format!("expected a time up to 86400 s (a day), found {t}"),
+                    ));
+                }
+                t => t,
+            },
+            retries: self.count("motion.retries", m.retries.unwrap_or(2), 0, 100)?,
             on_failure: match m.on_failure.as_deref() {
                 None | Some("skip") => OnFailure::Skip,
                 Some("abort") => OnFailure::Abort,
@@ -488,6 +505,7 @@ impl Validator<'_> {
                         "exposure.max_iterations",
                         e.max_iterations.unwrap_or(12),
                         1,
+                        1000,
                     )?,
                 }
             }
@@ -515,8 +533,9 @@ impl Validator<'_> {
                 Readout::FullFrame
             }
             (_, size) => {
-                let size = self.count("window.size", size.unwrap_or(32), 4)?;
-                let search = self.count("window.search", raw.window.search.unwrap_or(96), 0)?;
+                let size = self.count("window.size", size.unwrap_or(32), 4, 16384)?;
+                let search =
+                    self.count("window.search", raw.window.search.unwrap_or(96), 0, 16384)?;
                 if search != 0 && search < size {
                     return Err(self.err(
                         "window.search",
@@ -536,6 +555,7 @@ impl Validator<'_> {
                         "zenith.acquisitions",
                         z.acquisitions.unwrap_or(i64::from(acquisitions)),
                         1,
+                        MAX_FRAMES,
                     )?,
                 ))
             })
@@ -619,9 +639,9 @@ impl Validator<'_> {
                     ));
                 }
                 Ok(Some(CorrectionPlan {
-                    darks: self.count("detector.darks", d.darks.unwrap_or(64), 1)?,
+                    darks: self.count("detector.darks", d.darks.unwrap_or(64), 1, MAX_FRAMES)?,
                     dark_exposures_s: [t[0], t[1]],
-                    flats: self.count("detector.flats", d.flats.unwrap_or(64), 1)?,
+                    flats: self.count("detector.flats", d.flats.unwrap_or(64), 1, MAX_FRAMES)?,
                     flat_fraction: f,
                 }))
             }

@@ -521,9 +521,7 @@ impl Observer for Progress {
             }
             return;
         }
-        if self.quiet {
-            return;
-        }
+        // Quiet means no progress; a failure is still said.
         if status == Status::Failed {
             eprintln!(
                 "campaign: {} {} failed: {}",
@@ -531,6 +529,9 @@ impl Observer for Progress {
                 p.pointing.index,
                 reason.unwrap_or("")
             );
+        }
+        if self.quiet {
+            return;
         }
         if self.last_line.elapsed().as_secs_f64() >= 5.0 || self.done == self.total {
             self.last_line = Instant::now();

@@ -101,11 +101,16 @@ fn mistakes_name_the_file_the_key_and_what_was_expected() {
         "{e}"
     );
     assert!(e.ends_with("found 61°"), "{e}");
-    // A negative count.
+    // A negative count, and one past the sanity limit (a typo that would run for days).
     let e = err(&SMALL.replace("acquisitions = 3", "acquisitions = -3"));
     assert_eq!(
         e,
-        "plan.toml: campaign.acquisitions: expected a whole number ≥ 1, found -3"
+        "plan.toml: campaign.acquisitions: expected a whole number from 1 to 100000, found -3"
+    );
+    let e = err(&SMALL.replace("acquisitions = 3", "acquisitions = 99999999"));
+    assert_eq!(
+        e,
+        "plan.toml: campaign.acquisitions: expected a whole number from 1 to 100000, found 99999999"
     );
     // A step that does not divide the range.
     let e = err(&SMALL.replace("step = 0.5", "step = 0.3"));
@@ -155,7 +160,7 @@ fn mistakes_name_the_file_the_key_and_what_was_expected() {
     );
     assert_eq!(
         det("correction = \"measure\"\ndarks = 0"),
-        "plan.toml: detector.darks: expected a whole number ≥ 1, found 0"
+        "plan.toml: detector.darks: expected a whole number from 1 to 100000, found 0"
     );
     assert_eq!(
         det("correction = \"none\"\nflats = 8"),

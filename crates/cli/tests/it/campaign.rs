@@ -271,3 +271,47 @@ fn a_bad_plan_is_refused_before_anything_is_created() {
         "{err}"
     );
 }
+
+/// `--quiet` drops the progress lines, not the failures: each failed pointing is still named
+/// with its reason, and the exit status says some failed.
+#[test]
+fn quiet_runs_still_name_failed_pointings() {
+    let dir = tmpdir("quiet");
+    let plan = dir.join("plan.toml");
+    // 5000 s is past the twin camera's longest exposure (1000 s): every pointing fails.
+    std::fs::write(
+        &plan,
+        r#"
+[campaign]
+name = "quiet"
+sensor = "paper-prototype"
+acquisitions = 2
+[exposure]
+mode = "fixed"
+exposure_s = 5000.0
+[[set]]
+name = "G"
+points = [[0.0, 0.0], [1.0, 1.0]]
+"#,
+    )
+    .unwrap();
+    let out = sunline()
+        .args(["campaign", "run", "-q"])
+        .arg(&plan)
+        .arg("--db")
+        .arg(dir.join("q.sqlite"))
+        .run();
+    assert_eq!(out.code, Some(1), "{}", out.stderr);
+    let failed: Vec<&str> = out
+        .stderr
+        .lines()
+        .filter(|l| l.contains("failed: camera: setting the exposure"))
+        .collect();
+    assert_eq!(failed.len(), 2, "{}", out.stderr);
+    assert!(
+        !out.stderr.contains("pointings,"),
+        "progress in quiet mode: {}",
+        out.stderr
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
