@@ -43,6 +43,22 @@ impl MeanFrame {
         }
     }
 
+    /// A master frame already averaged (`mean`, DN) as a sum of one: a pixel at or above
+    /// `saturation_dn`, or not a number, counts as saturated (and as full scale).
+    pub fn from_mean(mean: &[f64], saturation_dn: u16) -> Self {
+        let full = f64::from(saturation_dn);
+        let saturated: Vec<bool> = mean.iter().map(|&v| v.is_nan() || v >= full).collect();
+        Self {
+            sum: mean
+                .iter()
+                .map(|&v| if v < full { v } else { full })
+                .collect(),
+            frames: 1,
+            saturated,
+            saturation_dn,
+        }
+    }
+
     /// Adds a frame.
     ///
     /// # Errors

@@ -62,8 +62,8 @@ pub use correction::{CorrectionError, CorrectionSummary, FrameCorrection, Light,
 pub use export::{CSV_COLUMNS, write_csv, write_fits_dir};
 pub use measurements::{measurements, usable};
 pub use plan::{
-    CorrectionPlan, ExposurePolicy, OnFailure, Order, PLAN_PRESETS, Plan, PlanError, PointSet,
-    Pointing, Readout,
+    CorrectionFiles, CorrectionPlan, ExposurePolicy, OnFailure, Order, PLAN_PRESETS, Plan,
+    PlanError, PointSet, Pointing, Readout,
 };
 pub use runner::{Observer, Outcome, Pacing, Quiet, Rig, RunError, Runner, Setup, Summary};
 pub use store::{

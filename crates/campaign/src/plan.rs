@@ -159,6 +159,10 @@ pub struct Plan {
     /// frames are measured, as in the paper).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub correction: Option<CorrectionPlan>,
+    /// The dark and flat correction from master frames on disk (`correction = "files"`);
+    /// exclusive with [`correction`](Self::correction).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub correction_files: Option<CorrectionFiles>,
 }
 
 /// How the detector's dark and flat correction is made ([`crate::correction`]).
@@ -172,6 +176,21 @@ pub struct CorrectionPlan {
     pub flats: u32,
     /// The flats' level, a fraction of the linear limit.
     pub flat_fraction: f64,
+}
+
+/// Master frames that make the dark and flat correction instead of measuring it (for a camera
+/// the campaign cannot shutter or flood, such as a replay of recorded frames): full frames
+/// (FITS, PNG or TIFF; any pixel type: float masters are means), each already averaged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CorrectionFiles {
+    /// The master darks at the two exposures, as the plan names them (relative to its folder).
+    pub dark_files: [String; 2],
+    /// Their exposures, s, increasing.
+    pub dark_exposures_s: [f64; 2],
+    /// The master flat field (not dark-subtracted: the darks' model at its exposure is).
+    pub flat_file: String,
+    /// Its exposure, s.
+    pub flat_exposure_s: f64,
 }
 
 impl Plan {
@@ -256,6 +275,9 @@ struct RawDetector {
     dark_exposures_s: Option<Vec<f64>>,
     flats: Option<i64>,
     flat_fraction: Option<f64>,
+    dark_files: Option<Vec<String>>,
+    flat_file: Option<String>,
+    flat_exposure_s: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -563,11 +585,11 @@ impl Validator<'_> {
         if raw.set.is_empty() && zenith.is_none() {
             return Err(self.err("set", "expected at least one [[set]] of pointings"));
         }
-        let correction = raw
+        let (correction, correction_files) = raw
             .detector
             .map(|d| self.correction(d))
             .transpose()?
-            .flatten();
+            .unwrap_or((None, None));
         let mut sets: Vec<PointSet> = Vec::new();
         for (i, s) in raw.set.into_iter().enumerate() {
             let key = format!("set[{i}]");
@@ -602,35 +624,57 @@ impl Validator<'_> {
             zenith,
             sets,
             correction,
+            correction_files,
         })
     }
 
-    fn correction(&self, d: RawDetector) -> Result<Option<CorrectionPlan>, PlanError> {
+    fn correction(
+        &self,
+        d: RawDetector,
+    ) -> Result<(Option<CorrectionPlan>, Option<CorrectionFiles>), PlanError> {
+        let measure_keys = [
+            (d.darks.is_some(), "darks"),
+            (d.flats.is_some(), "flats"),
+            (d.flat_fraction.is_some(), "flat_fraction"),
+        ];
+        let file_keys = [
+            (d.dark_files.is_some(), "dark_files"),
+            (d.flat_file.is_some(), "flat_file"),
+            (d.flat_exposure_s.is_some(), "flat_exposure_s"),
+        ];
+        let only = |keys: &[(bool, &str)], mode: &str| -> Result<(), PlanError> {
+            match keys.iter().find(|k| k.0) {
+                Some((_, key)) => Err(self.err(
+                    format!("detector.{key}"),
+                    format!("only with correction = \"{mode}\""),
+                )),
+                None => Ok(()),
+            }
+        };
+        let exposures = |t: Vec<f64>| -> Result<[f64; 2], PlanError> {
+            if t.len() != 2 || !(t[0] >= 0.0 && t[1] > t[0] && t[1].is_finite()) {
+                return Err(self.err(
+                    "detector.dark_exposures_s",
+                    format!("expected two increasing exposures, s, the first ≥ 0, found {t:?}"),
+                ));
+            }
+            Ok([t[0], t[1]])
+        };
         match d.correction.as_str() {
             "none" => {
-                for (set, key) in [
-                    (d.darks.is_some(), "darks"),
-                    (d.dark_exposures_s.is_some(), "dark_exposures_s"),
-                    (d.flats.is_some(), "flats"),
-                    (d.flat_fraction.is_some(), "flat_fraction"),
-                ] {
-                    if set {
-                        return Err(self.err(
-                            format!("detector.{key}"),
-                            "only with correction = \"measure\"",
-                        ));
-                    }
-                }
-                Ok(None)
-            }
-            "measure" => {
-                let t = d.dark_exposures_s.unwrap_or_else(|| vec![0.1, 1.0]);
-                if t.len() != 2 || !(t[0] >= 0.0 && t[1] > t[0] && t[1].is_finite()) {
+                if d.dark_exposures_s.is_some() {
                     return Err(self.err(
                         "detector.dark_exposures_s",
-                        format!("expected two increasing exposures, s, the first ≥ 0, found {t:?}"),
+                        "only with correction = \"measure\" or \"files\"",
                     ));
                 }
+                only(&measure_keys, "measure")?;
+                only(&file_keys, "files")?;
+                Ok((None, None))
+            }
+            "measure" => {
+                only(&file_keys, "files")?;
+                let t = exposures(d.dark_exposures_s.unwrap_or_else(|| vec![0.1, 1.0]))?;
                 let f = d.flat_fraction.unwrap_or(0.5);
                 if !(f > 0.0 && f < 1.0) {
                     return Err(self.err(
@@ -638,16 +682,71 @@ impl Validator<'_> {
                         format!("expected a fraction of the linear limit in (0, 1), found {f}"),
                     ));
                 }
-                Ok(Some(CorrectionPlan {
-                    darks: self.count("detector.darks", d.darks.unwrap_or(64), 1, MAX_FRAMES)?,
-                    dark_exposures_s: [t[0], t[1]],
-                    flats: self.count("detector.flats", d.flats.unwrap_or(64), 1, MAX_FRAMES)?,
-                    flat_fraction: f,
-                }))
+                Ok((
+                    Some(CorrectionPlan {
+                        darks: self.count(
+                            "detector.darks",
+                            d.darks.unwrap_or(64),
+                            1,
+                            MAX_FRAMES,
+                        )?,
+                        dark_exposures_s: t,
+                        flats: self.count(
+                            "detector.flats",
+                            d.flats.unwrap_or(64),
+                            1,
+                            MAX_FRAMES,
+                        )?,
+                        flat_fraction: f,
+                    }),
+                    None,
+                ))
+            }
+            "files" => {
+                only(&measure_keys, "measure")?;
+                let missing = |key: &str, what: &str| {
+                    self.err(
+                        format!("detector.{key}"),
+                        format!("missing: expected {what}"),
+                    )
+                };
+                let files = d.dark_files.ok_or_else(|| {
+                    missing("dark_files", "the two master darks' files, [short, long]")
+                })?;
+                let [short, long] = <[String; 2]>::try_from(files).map_err(|f| {
+                    self.err(
+                        "detector.dark_files",
+                        format!(
+                            "expected two master darks, [short, long], found {}",
+                            f.len()
+                        ),
+                    )
+                })?;
+                let t = exposures(d.dark_exposures_s.ok_or_else(|| {
+                    missing("dark_exposures_s", "the master darks' two exposures, s")
+                })?)?;
+                let flat_file = d
+                    .flat_file
+                    .ok_or_else(|| missing("flat_file", "the master flat's file"))?;
+                let flat_exposure_s = self.positive(
+                    "detector.flat_exposure_s",
+                    d.flat_exposure_s.ok_or_else(|| {
+                        missing("flat_exposure_s", "the master flat's exposure, s")
+                    })?,
+                )?;
+                Ok((
+                    None,
+                    Some(CorrectionFiles {
+                        dark_files: [short, long],
+                        dark_exposures_s: t,
+                        flat_file,
+                        flat_exposure_s,
+                    }),
+                ))
             }
             o => Err(self.err(
                 "detector.correction",
-                format!("expected \"none\" or \"measure\", found \"{o}\""),
+                format!("expected \"none\", \"measure\" or \"files\", found \"{o}\""),
             )),
         }
     }

@@ -277,10 +277,13 @@ impl<'a> Runner<'a> {
         B: RotationStage,
         C: Camera,
     {
-        if self.plan.correction.is_some() && self.correction.is_none() {
+        if (self.plan.correction.is_some() || self.plan.correction_files.is_some())
+            && self.correction.is_none()
+        {
             return Err(RunError::Setup(
                 "the plan asks for a dark and flat correction ([detector] correction = \
-                 \"measure\") and none was given: measure it first (Runner::with_correction)"
+                 \"measure\" or \"files\") and none was given: make it first \
+                 (Runner::with_correction)"
                     .into(),
             ));
         }

@@ -118,6 +118,7 @@ fn one(
     plan.acquisitions = acquisitions;
     if raw_frames {
         plan.correction = None;
+        plan.correction_files = None;
     }
     if let Some(z) = &mut plan.zenith {
         z.2 = acquisitions;

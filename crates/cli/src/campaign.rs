@@ -8,8 +8,9 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use sunline_campaign::{
-    CorrectionPlan, FrameCorrection, Light, Observer, Outcome, PLAN_PRESETS, Pacing, Plan,
-    PointingRow, Provenance, Rig, Runner, Setup, Status, Store, write_csv, write_fits_dir,
+    CorrectionFiles, CorrectionPlan, FrameCorrection, Light, MeanFrame, Observer, Outcome,
+    PLAN_PRESETS, Pacing, Plan, PointingRow, Provenance, Rig, Runner, Setup, Status, Store,
+    write_csv, write_fits_dir,
 };
 use sunline_hal::{ErrorType, RotationStage};
 use sunline_lab::facility::{CameraSpec, Facility};
@@ -171,31 +172,96 @@ pub fn measure_correction(
     )?)
 }
 
-/// The store's correction, or one measured on `twin` and stored, if the plan asks for one.
+/// The store's correction, or one made and stored if the plan asks for one: measured on
+/// `twin`, or from the plan's master files (`plan_dir` resolves their names; `saturation_dn` is
+/// the sensor's ADC full scale).
 fn correction_for(
     plan: &Plan,
     store: &mut Store,
     twin: Option<&mut Twin>,
+    files: (Option<&Path>, u16),
     quiet: bool,
 ) -> anyhow::Result<Option<FrameCorrection>> {
-    let Some(cp) = &plan.correction else {
+    if plan.correction.is_none() && plan.correction_files.is_none() {
         return Ok(None);
-    };
+    }
     if let Some(c) = store.correction()? {
         return Ok(Some(c));
     }
-    let Some(twin) = twin else {
-        bail!(
-            "the plan's [detector] correction = \"measure\" needs a shutter and a flat source; \
-             this facility's camera (a replay) has neither"
-        );
+    let c = match (&plan.correction, &plan.correction_files) {
+        (_, Some(m)) => correction_from_files(m, files.0, files.1)?,
+        (Some(cp), None) => {
+            let Some(twin) = twin else {
+                bail!(
+                    "the plan's [detector] correction = \"measure\" needs a shutter and a flat \
+                     source; this facility's camera (a replay) has neither: give master frames \
+                     instead (correction = \"files\", dark_files, flat_file)"
+                );
+            };
+            measure_correction(twin, cp)?
+        }
+        (None, None) => return Ok(None),
     };
-    let c = measure_correction(twin, cp)?;
     store.set_correction(&c)?;
     if !quiet {
         eprintln!("campaign: detector correction from {}", c.summary);
     }
     Ok(Some(c))
+}
+
+/// The correction from master darks at two exposures and a master flat, each a full frame
+/// (any pixel type; float masters are means) named relative to `plan_dir`.
+fn correction_from_files(
+    m: &CorrectionFiles,
+    plan_dir: Option<&Path>,
+    saturation_dn: u16,
+) -> anyhow::Result<FrameCorrection> {
+    let path = |name: &str| plan_dir.map_or_else(|| PathBuf::from(name), |d| d.join(name));
+    let load = |name: &str, key: &str| -> anyhow::Result<(u32, u32, MeanFrame)> {
+        let p = path(name);
+        let img = sunline_io::read_image(&p)
+            .with_context(|| format!("[detector] {key}: the master frame"))?;
+        if img.meta.binning.is_some_and(|k| k != 1) || img.meta.window_origin.is_some() {
+            bail!(
+                "[detector] {key}: {}: a master frame must be the full, unbinned frame",
+                p.display()
+            );
+        }
+        let (w, h) = (u32::try_from(img.width)?, u32::try_from(img.height)?);
+        Ok((
+            w,
+            h,
+            MeanFrame::from_mean(&img.pixels.to_f64(), saturation_dn),
+        ))
+    };
+    let (w, h, short) = load(&m.dark_files[0], "dark_files[0]")?;
+    let mut frames = Vec::new();
+    for (name, key) in [
+        (&m.dark_files[1], "dark_files[1]"),
+        (&m.flat_file, "flat_file"),
+    ] {
+        let (fw, fh, f) = load(name, key)?;
+        if (fw, fh) != (w, h) {
+            bail!(
+                "[detector] {key}: {}: {fw}×{fh}; dark_files[0] is {w}×{h}: expected the same size",
+                path(name).display()
+            );
+        }
+        frames.push(f);
+    }
+    let source = format!(
+        "master files {}, {}, {}",
+        m.dark_files[0], m.dark_files[1], m.flat_file
+    );
+    Ok(FrameCorrection::from_frames(
+        w,
+        h,
+        [&short, &frames[0]],
+        m.dark_exposures_s,
+        &frames[1],
+        m.flat_exposure_s,
+        &source,
+    )?)
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -255,6 +321,7 @@ pub(crate) fn execute(
         cfg.seed = s;
     }
     let setup = setup_for(&cfg);
+    let masters = (plan_dir, cfg.detector.full_scale_dn());
     let pointings = plan.pointings();
     let provenance = Provenance {
         plan_file,
@@ -298,7 +365,13 @@ pub(crate) fn execute(
     let summary = match facility {
         None => {
             let (s1, s2, cam) = Twin::new(cfg).into_devices();
-            let corr = correction_for(plan, &mut store, Some(&mut cam.twin().borrow_mut()), quiet)?;
+            let corr = correction_for(
+                plan,
+                &mut store,
+                Some(&mut cam.twin().borrow_mut()),
+                masters,
+                quiet,
+            )?;
             let mut rig = Rig {
                 alpha: s1,
                 beta: s2,
@@ -315,7 +388,7 @@ pub(crate) fn execute(
                     let (s1, s2, cam) = Recording::open(manifest)
                         .with_context(|| format!("{origin}: [camera]"))?
                         .into_devices();
-                    let corr = correction_for(plan, &mut store, None, quiet)?;
+                    let corr = correction_for(plan, &mut store, None, masters, quiet)?;
                     let mut rig = Rig {
                         alpha: s1,
                         beta: s2,
@@ -327,8 +400,13 @@ pub(crate) fn execute(
                     let (a, b) = f.open_stages().with_context(|| origin.clone())?;
                     let (_, _, cam) = Twin::new(cfg).into_devices();
                     let twin = cam.twin();
-                    let corr =
-                        correction_for(plan, &mut store, Some(&mut twin.borrow_mut()), quiet)?;
+                    let corr = correction_for(
+                        plan,
+                        &mut store,
+                        Some(&mut twin.borrow_mut()),
+                        masters,
+                        quiet,
+                    )?;
                     let mut rig = Rig {
                         alpha: Pointed::new(a, &twin, 0),
                         beta: Pointed::new(b, &twin, 1),

@@ -200,6 +200,7 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     let (mut plan, text, plan_file, _) = load_plan("paper-campaign")?;
     if args.raw_frames {
         plan.correction = None;
+        plan.correction_files = None;
     }
     let (cfg, origin) = match &args.sensor {
         Some(p) => (SensorFile::read(p)?.config, p.display().to_string()),

@@ -148,7 +148,7 @@ fn mistakes_name_the_file_the_key_and_what_was_expected() {
     let det = |body: &str| err(&format!("{SMALL}[detector]\n{body}\n"));
     assert_eq!(
         det("correction = \"flat\""),
-        "plan.toml: detector.correction: expected \"none\" or \"measure\", found \"flat\""
+        "plan.toml: detector.correction: expected \"none\", \"measure\" or \"files\", found \"flat\""
     );
     assert!(
         det("correction = \"measure\"\ndark_exposures_s = [0.5, 0.1]")
@@ -165,6 +165,30 @@ fn mistakes_name_the_file_the_key_and_what_was_expected() {
     assert_eq!(
         det("correction = \"none\"\nflats = 8"),
         "plan.toml: detector.flats: only with correction = \"measure\""
+    );
+    // Master files instead: all four keys, none of the measuring ones.
+    let files = "correction = \"files\"\ndark_files = [\"d0.fits\", \"d1.fits\"]\n\
+                 dark_exposures_s = [0.1, 0.5]\nflat_file = \"f.fits\"\nflat_exposure_s = 0.3";
+    let p = Plan::parse(&format!("{SMALL}[detector]\n{files}\n"), "plan.toml").unwrap();
+    assert_eq!(p.correction, None);
+    let m = p.correction_files.unwrap();
+    assert_eq!(m.dark_files, ["d0.fits".to_string(), "d1.fits".to_string()]);
+    assert_eq!((m.dark_exposures_s, m.flat_exposure_s), ([0.1, 0.5], 0.3));
+    assert_eq!(
+        det(&files.replace("flat_file = \"f.fits\"\n", "")),
+        "plan.toml: detector.flat_file: missing: expected the master flat's file"
+    );
+    assert_eq!(
+        det(&files.replace("[\"d0.fits\", \"d1.fits\"]", "[\"d0.fits\"]")),
+        "plan.toml: detector.dark_files: expected two master darks, [short, long], found 1"
+    );
+    assert_eq!(
+        det(&format!("{files}\ndarks = 8")),
+        "plan.toml: detector.darks: only with correction = \"measure\""
+    );
+    assert_eq!(
+        det("correction = \"measure\"\nflat_file = \"f.fits\""),
+        "plan.toml: detector.flat_file: only with correction = \"files\""
     );
     let p = Plan::parse(
         &format!("{SMALL}[detector]\ncorrection = \"measure\"\n"),

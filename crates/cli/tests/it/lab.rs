@@ -389,3 +389,181 @@ points = [[-6.0, 3.0], [-6.0, 4.0]]
         assert!((replayed[k].1 - exptime(&files[k])).abs() < 1e-15);
     }
 }
+
+/// The mean of the FITS frames in `dir`: (width, height, pixels).
+fn mean_frame(dir: &Path) -> (usize, usize, Vec<f64>) {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "fits"))
+        .collect();
+    files.sort();
+    let mut sum: Vec<f64> = Vec::new();
+    let (mut w, mut h) = (0, 0);
+    for f in &files {
+        let img = sunline_io::read_image(f).unwrap();
+        (w, h) = (img.width, img.height);
+        let v = img.pixels.to_f64();
+        if sum.is_empty() {
+            sum = vec![0.0; v.len()];
+        }
+        for (s, x) in sum.iter_mut().zip(v) {
+            *s += x;
+        }
+    }
+    let n = files.len() as f64;
+    (w, h, sum.into_iter().map(|s| s / n).collect())
+}
+
+/// Recorded frames have no shutter to take darks with: a replay campaign takes the detector's
+/// correction from master frames instead (`correction = "files"`), stores it, and measures
+/// every window on the corrected frame; a master of another size is refused by name.
+#[test]
+fn a_replay_campaign_is_corrected_from_master_files() {
+    use sunline_io::{Pixels, write_fits};
+    let dir = tmpdir("lab-masters");
+    let mut manifest = String::from("file,alpha_deg,beta_deg,exposure_s\n");
+    for (k, (a, b)) in [(0.0, 0.0), (-6.0, 3.0)].iter().enumerate() {
+        let out = dir.join(format!("frames/p{k}"));
+        let o = sunline()
+            .args(["simulate", "--preset", "paper-prototype", "--frames", "2"])
+            .args(["--alpha", &a.to_string(), "--beta", &b.to_string(), "--out"])
+            .arg(&out)
+            .run();
+        assert!(o.ok(), "{}", o.stderr);
+        for f in 0..2 {
+            let p = out.join(format!("frame-{f:04}.fits"));
+            let rel = p.strip_prefix(&dir).unwrap().display().to_string();
+            manifest += &format!("{rel},{a},{b},{}\n", exptime(&p));
+        }
+    }
+    std::fs::write(dir.join("manifest.csv"), manifest).unwrap();
+    std::fs::write(
+        dir.join("replay.toml"),
+        "[camera]\ndriver = \"replay\"\nmanifest = \"manifest.csv\"\n",
+    )
+    .unwrap();
+    // Master darks: the sun at 55°, 55° is cut off by the thick mask; 8 frames averaged.
+    let (mut w, mut h) = (0, 0);
+    let mut dark_long = Vec::new();
+    for t in ["0.1", "0.5"] {
+        let out = dir.join(format!("darks-{t}"));
+        let o = sunline()
+            .args(["simulate", "--preset", "paper-prototype", "--frames", "8"])
+            .args(["--alpha", "55", "--beta", "55", "--exposure", t, "--out"])
+            .arg(&out)
+            .run();
+        assert!(o.ok(), "{}", o.stderr);
+        let m;
+        (w, h, m) = mean_frame(&out);
+        write_fits(
+            dir.join(format!("dark-{t}.fits")),
+            w,
+            h,
+            &Pixels::F64(m.clone()),
+            &[],
+        )
+        .unwrap();
+        dark_long = m;
+    }
+    // A flat 300 DN above the long dark (a uniform source: no PRNU to learn, but the path).
+    let flat: Vec<f64> = dark_long.iter().map(|d| d + 300.0).collect();
+    write_fits(dir.join("flat.fits"), w, h, &Pixels::F64(flat), &[]).unwrap();
+    let plan = |flat_file: &str| {
+        format!(
+            r#"
+[campaign]
+name = "masters"
+sensor = "paper-prototype"
+facility = "replay.toml"
+acquisitions = 2
+[exposure]
+mode = "fixed"
+exposure_s = 0.001
+[detector]
+correction = "files"
+dark_files = ["dark-0.1.fits", "dark-0.5.fits"]
+dark_exposures_s = [0.1, 0.5]
+flat_file = "{flat_file}"
+flat_exposure_s = 0.5
+[zenith]
+alpha_deg = 0.0
+beta_deg = 0.0
+[[set]]
+name = "P"
+points = [[-6.0, 3.0]]
+"#
+        )
+    };
+    std::fs::write(dir.join("plan.toml"), plan("flat.fits")).unwrap();
+    let db = dir.join("masters.sqlite");
+    let out = run_plan(&dir, &db);
+    assert!(out.ok(), "{}", out.stderr);
+    assert!(
+        out.stderr.contains(
+            "detector correction from 1 darks at 0.1 s and 0.5 s, 1 flats at 300 DN (master \
+             files dark-0.1.fits, dark-0.5.fits, flat.fits)"
+        ),
+        "{}",
+        out.stderr
+    );
+    let store = Store::open(&db).unwrap();
+    let c = store.correction().unwrap().expect("stored");
+    assert_eq!((c.width, c.height), (w as u32, h as u32));
+    // The offset at zero exposure is the darks' line through their two means.
+    let k = (h / 2) * w + w / 3;
+    let short = sunline_io::read_image(dir.join("dark-0.1.fits"))
+        .unwrap()
+        .pixels
+        .to_f64();
+    let want = short[k] - (dark_long[k] - short[k]) / 0.4 * 0.1;
+    assert!(
+        (f64::from(c.offset_dn[k]) - want).abs() < 1e-3,
+        "{} vs {want}",
+        c.offset_dn[k]
+    );
+    // Every acquisition measured, on the corrected frame, near its uncorrected centre.
+    let mut spots = Vec::new();
+    store
+        .for_each_acquisition(|_, a| {
+            spots.push(a.measured.spot.unwrap());
+            Ok(())
+        })
+        .unwrap();
+    assert_eq!(spots.len(), 4);
+    let o = sunline()
+        .args(["centroid", "--json"])
+        .arg(dir.join("frames/p1/frame-0000.fits"))
+        .run();
+    let v: serde_json::Value = serde_json::from_str(o.stdout.trim()).unwrap();
+    let (x, y) = (
+        v["spots"][0]["x"].as_f64().unwrap(),
+        v["spots"][0]["y"].as_f64().unwrap(),
+    );
+    let s = spots[2];
+    assert!(
+        (s[0] - x).abs() < 0.05 && (s[1] - y).abs() < 0.05,
+        "{s:?} vs {x} {y}"
+    );
+    drop(store);
+    // A flat of another size: refused, named, before anything is measured.
+    write_fits(
+        dir.join("small.fits"),
+        32,
+        32,
+        &Pixels::F64(vec![500.0; 1024]),
+        &[],
+    )
+    .unwrap();
+    std::fs::write(dir.join("plan.toml"), plan("small.fits")).unwrap();
+    let out = run_plan(&dir, &dir.join("small.sqlite"));
+    assert!(!out.ok());
+    assert!(
+        out.stderr.contains("[detector] flat_file:")
+            && out
+                .stderr
+                .contains("32×32; dark_files[0] is 512×512: expected the same size"),
+        "{}",
+        out.stderr
+    );
+}
