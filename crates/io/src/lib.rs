@@ -627,15 +627,20 @@ pub fn open(path: &Path) -> Result<BufReader<File>, IoError> {
 mod tests {
     use super::*;
 
-    fn png_bytes(name: &str) -> Vec<u8> {
+    /// The 64 × 48 test image as `write` puts it in a file, read back as bytes.
+    fn encoded(name: &str, write: impl Fn(&Path, &[u16]) -> Result<(), IoError>) -> Vec<u8> {
         let dir = std::env::temp_dir().join(format!("sunline-io-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("t.png");
+        let path = dir.join("t.img");
         let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
-        write_png_u16(&path, 64, 48, &px).unwrap();
+        write(&path, &px).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
         bytes
+    }
+
+    fn png_bytes(name: &str) -> Vec<u8> {
+        encoded(name, |p, px| write_png_u16(p, 64, 48, px))
     }
 
     fn error_of(bytes: &[u8]) -> String {
@@ -692,14 +697,7 @@ mod tests {
     }
 
     fn tiff_bytes(name: &str) -> Vec<u8> {
-        let dir = std::env::temp_dir().join(format!("sunline-io-{name}-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("t.tiff");
-        let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
-        write_tiff_u16(&path, 64, 48, &px).unwrap();
-        let bytes = std::fs::read(&path).unwrap();
-        std::fs::remove_dir_all(&dir).unwrap();
-        bytes
+        encoded(name, |p, px| write_tiff_u16(p, 64, 48, px))
     }
 
     fn tiff_error_of(bytes: &[u8]) -> Result<Image, String> {
