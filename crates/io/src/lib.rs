@@ -627,9 +627,13 @@ pub fn open(path: &Path) -> Result<BufReader<File>, IoError> {
 mod tests {
     use super::*;
 
-    /// The 64 × 48 test image as `write` puts it in a file, read back as bytes.
+    /// The 64 × 48 test image as `write` puts it in a file, read back as bytes (in a folder of
+    /// its own: the tests run at once).
     fn encoded(name: &str, write: impl Fn(&Path, &[u16]) -> Result<(), IoError>) -> Vec<u8> {
-        let dir = std::env::temp_dir().join(format!("sunline-io-{name}-{}", std::process::id()));
+        static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir =
+            std::env::temp_dir().join(format!("sunline-io-{name}-{}-{n}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("t.img");
         let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
