@@ -161,17 +161,36 @@ impl Recording {
                         )
                     })
             };
-            let commanded = [num(c_a)?, num(c_b)?];
+            // A stage angle past a full turn, or an exposure past a day, is a broken record.
+            let angle = |c: usize| {
+                let v = num(c)?;
+                if v.abs() <= 360.0 {
+                    Ok(v)
+                } else {
+                    Err(manifest_error(
+                        manifest,
+                        n,
+                        format!(
+                            "{}: expected an angle within ±360°, found {}",
+                            cols[c], f[c]
+                        ),
+                    ))
+                }
+            };
+            let commanded = [angle(c_a)?, angle(c_b)?];
             let readback = match (c_ra, c_rb) {
-                (Some(a), Some(b)) => [num(a)?, num(b)?],
+                (Some(a), Some(b)) => [angle(a)?, angle(b)?],
                 _ => commanded,
             };
             let exposure_s = num(c_t)?;
-            if exposure_s <= 0.0 {
+            if !(exposure_s > 0.0 && exposure_s <= 86_400.0) {
                 return Err(manifest_error(
                     manifest,
                     n,
-                    "exposure_s: expected a positive time",
+                    format!(
+                        "exposure_s: expected a positive time up to 86400 s, found {}",
+                        f[c_t]
+                    ),
                 ));
             }
             let path = dir.join(f[c_file]);

@@ -20,7 +20,15 @@ fn a_bad_manifest_names_the_line_and_the_column() {
         ),
         (
             "file,alpha_deg,beta_deg,exposure_s\nf.fits,0,0,-1\n",
-            "line 2: exposure_s: expected a positive time",
+            "line 2: exposure_s: expected a positive time up to 86400 s, found -1",
+        ),
+        (
+            "file,alpha_deg,beta_deg,exposure_s\nf.fits,0,0,1e300\n",
+            "line 2: exposure_s: expected a positive time up to 86400 s, found 1e300",
+        ),
+        (
+            "file,alpha_deg,beta_deg,exposure_s\nf.fits,0,1e308,0.1\n",
+            "line 2: beta_deg: expected an angle within ±360°, found 1e308",
         ),
         (
             "file,alpha_deg,beta_deg,exposure_s\n\nf.fits,0,0\n",
