@@ -437,6 +437,11 @@ pub fn run(args: &Args) -> anyhow::Result<ExitCode> {
     {
         bail!("--gain {g}: expected a positive number of e-/DN");
     }
+    if let Some(v) = args.saturation
+        && !(v.is_finite() && v > 0.0)
+    {
+        bail!("--saturation {v}: expected a positive level, DN");
+    }
     let correction = Correction::load(args.dark.as_deref(), args.flat.as_deref())?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs.unwrap_or(0))

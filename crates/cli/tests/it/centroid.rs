@@ -340,6 +340,41 @@ fn methods_and_bad_arguments() {
         .arg(testdata("spot-frame.fits"))
         .run();
     assert_eq!(out.code, Some(2));
+    // Numbers that parse but mean nothing: named, nothing measured (a NaN saturation level
+    // used to switch the saturation flag off silently).
+    for (flag, value, want) in [
+        (
+            "--gain",
+            "nan",
+            "--gain NaN: expected a positive number of e-/DN",
+        ),
+        (
+            "--saturation",
+            "nan",
+            "--saturation NaN: expected a positive level, DN",
+        ),
+        (
+            "--saturation",
+            "0",
+            "--saturation 0: expected a positive level, DN",
+        ),
+        (
+            "--threshold",
+            "inf",
+            "--threshold inf: expected a positive number of sigma",
+        ),
+    ] {
+        let out = sunline()
+            .args(["centroid", flag, value])
+            .arg(testdata("spot-frame.fits"))
+            .run();
+        assert!(
+            !out.ok() && out.stdout.is_empty(),
+            "{flag} {value}: {}",
+            out.stdout
+        );
+        assert!(out.stderr.contains(want), "{flag} {value}: {}", out.stderr);
+    }
 }
 
 #[test]
