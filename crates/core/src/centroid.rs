@@ -617,18 +617,25 @@ impl Mirror {
     /// differences around them show (`½ f(1 − f)·|Δ²|` per axis, the largest over the cell's
     /// rows and columns). Outside the window (which holds the whole spot and a margin) the
     /// reflection sees background: 0, with no bound (∞).
+    ///
+    /// The bound (twelve more reads) is computed only if `bound_for(value)` asks for it.
     #[inline]
-    fn at(&self, win: &Win<'_>, i: usize, j: usize) -> (f64, f64) {
+    fn at(
+        &self,
+        win: &Win<'_>,
+        i: usize,
+        j: usize,
+        bound_for: impl FnOnce(f64) -> bool,
+    ) -> (f64, Option<f64>) {
         // Outside: no bound but the caller's own.
-        let outside = (0.0, f64::INFINITY);
         let (Some(r), Some(c)) = (self.iy.checked_sub(j), self.ix.checked_sub(i)) else {
-            return outside;
+            return (0.0, bound_for(0.0).then_some(f64::INFINITY));
         };
         let (w, h) = (win.w, win.h);
         let (fx, fy) = (self.fx, self.fy);
         // The whole cell in the window (a neighbour that takes no weight may be outside).
         if !(r < h && c < w && (r + 1 < h || fy == 0.0) && (c + 1 < w || fx == 0.0)) {
-            return outside;
+            return (0.0, bound_for(0.0).then_some(f64::INFINITY));
         }
         #[allow(clippy::cast_possible_wrap)] // window sides are far below isize::MAX
         let (r, c, w, h) = (r as isize, c as isize, w as isize, h as isize);
@@ -643,6 +650,10 @@ impl Mirror {
         let q = [g(r, c), g(r, c + 1), g(r + 1, c), g(r + 1, c + 1)];
         let a = q[0] * (1.0 - fx) + q[1] * fx;
         let b = q[2] * (1.0 - fx) + q[3] * fx;
+        let value = a * (1.0 - fy) + b * fy;
+        if !bound_for(value) {
+            return (value, None);
+        }
         let spread = q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
         let d2 = |a: f64, b: f64, cc: f64| math::abs(a - 2.0 * b + cc);
         let (mut dxx, mut dyy) = (0.0f64, 0.0f64);
@@ -662,7 +673,7 @@ impl Mirror {
         let err = INTERPOLATION_SHARE * spread
             + 0.5 * fx * (1.0 - fx) * dxx
             + 0.5 * fy * (1.0 - fy) * dyy;
-        (a * (1.0 - fy) + b * fy, err)
+        (value, Some(err))
     }
 }
 
@@ -695,12 +706,19 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
             if e <= t || win.status[k] == HOT {
                 continue;
             }
-            let (er, err) = mirror.at(win, i, j);
+            // A pixel within the noise of its mirror (6σ of the difference) is no candidate
+            // whatever the interpolation's allowance (its ratio below would be ≤ 1): its bound
+            // is not needed.
+            let noise = |er: f64| 6.0 * math::sqrt(win.var(e) + win.var(er));
+            let (er, err) = mirror.at(win, i, j, |er| e - er > 0.0 && e - er > noise(er));
+            let Some(err) = err else {
+                continue;
+            };
             let allowance = (INTERPOLATION_SHARE * e.max(er)).min(err);
             if e - er <= allowance {
-                continue; // within the interpolation's tolerance: no square root needed
+                continue; // within the interpolation's tolerance
             }
-            let tol = 6.0 * math::sqrt(win.var(e) + win.var(er)) + allowance;
+            let tol = noise(er) + allowance;
             let ratio = (e - er) / tol;
             if ratio > worst.0 {
                 worst = (ratio, k, er);
@@ -730,7 +748,7 @@ fn refill_from_mirror(win: &mut Win<'_>, cx: f64, cy: f64) {
     };
     for k in 0..win.w * win.h {
         if win.status[k] == HOT {
-            win.clean[k] = mirror.at(win, k % win.w, k / win.w).0;
+            win.clean[k] = mirror.at(win, k % win.w, k / win.w, |_| false).0;
         }
     }
 }
