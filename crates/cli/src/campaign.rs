@@ -218,21 +218,9 @@ fn correction_from_files(
 ) -> anyhow::Result<FrameCorrection> {
     let path = |name: &str| plan_dir.map_or_else(|| PathBuf::from(name), |d| d.join(name));
     let load = |name: &str, key: &str| -> anyhow::Result<(u32, u32, MeanFrame)> {
-        let p = path(name);
-        let img = sunline_io::read_image(&p)
-            .with_context(|| format!("[detector] {key}: the master frame"))?;
-        if img.meta.binning.is_some_and(|k| k != 1) || img.meta.window_origin.is_some() {
-            bail!(
-                "[detector] {key}: {}: a master frame must be the full, unbinned frame",
-                p.display()
-            );
-        }
-        let (w, h) = (u32::try_from(img.width)?, u32::try_from(img.height)?);
-        Ok((
-            w,
-            h,
-            MeanFrame::from_mean(&img.pixels.to_f64(), saturation_dn),
-        ))
+        let (w, h, v) = crate::centroid::load_master(&path(name), &format!("[detector] {key}:"))?;
+        let (w, h) = (u32::try_from(w)?, u32::try_from(h)?);
+        Ok((w, h, MeanFrame::from_mean(&v, saturation_dn)))
     };
     let (w, h, short) = load(&m.dark_files[0], "dark_files[0]")?;
     let mut frames = Vec::new();

@@ -66,11 +66,13 @@ struct Correction {
     applied: Vec<&'static str>,
 }
 
-fn load_master(path: &Path, what: &str) -> anyhow::Result<(usize, usize, Vec<f64>)> {
-    let img = read_image(path).with_context(|| format!("--{what}"))?;
+/// A master frame (dark or flat) at `path`: (width, height, pixels), which must be the full,
+/// unbinned frame; `label` (the option or plan key) names it in errors.
+pub(crate) fn load_master(path: &Path, label: &str) -> anyhow::Result<(usize, usize, Vec<f64>)> {
+    let img = read_image(path).with_context(|| label.to_string())?;
     if img.meta.binning.is_some_and(|k| k != 1) || img.meta.window_origin.is_some() {
         bail!(
-            "--{what} {}: a master frame must be the full, unbinned frame",
+            "{label} {}: a master frame must be the full, unbinned frame",
             path.display()
         );
     }
@@ -82,8 +84,8 @@ impl Correction {
         if dark.is_none() && flat.is_none() {
             return Ok(None);
         }
-        let d = dark.map(|p| load_master(p, "dark")).transpose()?;
-        let f = flat.map(|p| load_master(p, "flat")).transpose()?;
+        let d = dark.map(|p| load_master(p, "--dark")).transpose()?;
+        let f = flat.map(|p| load_master(p, "--flat")).transpose()?;
         if let (Some((dw, dh, _)), Some((fw, fh, _))) = (&d, &f)
             && (dw, dh) != (fw, fh)
         {
