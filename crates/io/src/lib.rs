@@ -139,10 +139,10 @@ pub enum ErrorKind {
         /// Bytes present.
         found: usize,
     },
-    /// A part of the file's structure (a PNG chunk) is corrupt.
+    /// A part of the file's structure (a PNG chunk, a TIFF directory entry or strip) is corrupt.
     #[error("{format}: {place}: {problem}")]
     Corrupt {
-        /// `PNG`.
+        /// `PNG` or `TIFF`.
         format: &'static str,
         /// Which part, and where (e.g. `chunk 2 (IDAT) at byte 57`).
         place: String,
@@ -335,8 +335,8 @@ fn tiff_tag_name(tag: u16) -> Option<&'static str> {
 }
 
 /// Checks a classic TIFF's frame before the decoder reads it: the first image file directory
-/// (IFD) and every entry's out-of-line values inside the file, each strip (or tile) inside the
-/// file, and for uncompressed data strips that hold the image its width, length and sample size
+/// (IFD) inside the file, the out-of-line values of the entries the decoding reads inside it
+/// too, each strip (or tile) inside the file, and for uncompressed data strips that hold the image its width, length and sample size
 /// promise. The decoder would report these in its own words (`failed to fill whole buffer`,
 /// `decoder limits exceeded`); this names the directory entry or strip, where it is, and what
 /// was expected.
