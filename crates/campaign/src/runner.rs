@@ -255,7 +255,9 @@ impl<'a> Runner<'a> {
 
     fn wait(&self, seconds: f64) {
         if self.pacing == Pacing::RealTime && seconds > 0.0 {
-            std::thread::sleep(std::time::Duration::from_secs_f64(seconds));
+            // (A plan bounds its settle time; a `Plan` built in code may not.)
+            let d = std::time::Duration::try_from_secs_f64(seconds);
+            std::thread::sleep(d.unwrap_or(std::time::Duration::MAX));
         }
     }
 

@@ -248,6 +248,26 @@ fn positive(v: Option<f64>, key: &str, default: f64) -> Result<f64, String> {
     }
 }
 
+/// A time in seconds from 0 (excluded) to `max`: a timeout or a polling period past that is a
+/// typo (and 10³⁰⁸ s made a `Duration` panic).
+fn seconds(v: Option<f64>, key: &str, default: f64, max: f64) -> Result<f64, String> {
+    match v {
+        None => Ok(default),
+        Some(x) if x > 0.0 && x <= max => Ok(x),
+        Some(x) => {
+            // 1e308 as written, not as its 309 digits.
+            let found = if x.abs() >= 1e6 {
+                format!("{x:e}")
+            } else {
+                x.to_string()
+            };
+            Err(format!(
+                "{key}: expected a time in (0, {max}] s, found {found}"
+            ))
+        }
+    }
+}
+
 fn stage(s: StageFile, table: &str) -> Result<StageSpec, String> {
     let link = match (&s.tcp, &s.port) {
         (Some(a), None) => {
@@ -269,7 +289,7 @@ fn stage(s: StageFile, table: &str) -> Result<StageSpec, String> {
             ));
         }
     };
-    let timeout_s = positive(s.timeout_s, &format!("{table} timeout_s"), 1.0)?;
+    let timeout_s = seconds(s.timeout_s, &format!("{table} timeout_s"), 1.0, 3600.0)?;
     let gcs_only = [
         ("axis", s.axis.is_some()),
         ("address", s.address.is_some()),
@@ -309,11 +329,12 @@ fn stage(s: StageFile, table: &str) -> Result<StageSpec, String> {
                 options: GcsOptions {
                     address: s.address,
                     error_check: s.error_check.unwrap_or(true),
-                    poll_s: positive(s.poll_s, &format!("{table} poll_s"), d.poll_s)?,
-                    reference_timeout_s: positive(
+                    poll_s: seconds(s.poll_s, &format!("{table} poll_s"), d.poll_s, 60.0)?,
+                    reference_timeout_s: seconds(
                         s.reference_timeout_s,
                         &format!("{table} reference_timeout_s"),
                         d.reference_timeout_s,
+                        86_400.0,
                     )?,
                 },
             }
@@ -358,11 +379,12 @@ fn stage(s: StageFile, table: &str) -> Result<StageSpec, String> {
                     Some(p) => return Err(format!("{table} pace_s: expected ≥ 0, found {p}")),
                     None => d.pace_s,
                 },
-                poll_s: positive(s.poll_s, &format!("{table} poll_s"), d.poll_s)?,
-                reference_timeout_s: positive(
+                poll_s: seconds(s.poll_s, &format!("{table} poll_s"), d.poll_s, 60.0)?,
+                reference_timeout_s: seconds(
                     s.reference_timeout_s,
                     &format!("{table} reference_timeout_s"),
                     d.reference_timeout_s,
+                    86_400.0,
                 )?,
                 max_velocity_deg_s: positive(
                     s.max_velocity_deg_s,
@@ -443,7 +465,7 @@ impl sunline_hal::RotationStage for LabStage {
 /// [`sunline_hal::ErrorKind::Disconnected`] naming the link if it cannot be opened.
 pub fn open_link(spec: &LinkSpec, timeout_s: f64) -> Result<crate::link::Link, crate::LabError> {
     use crate::link::{Link, SerialPort, TcpPort};
-    let t = std::time::Duration::from_secs_f64(timeout_s);
+    let t = crate::seconds(timeout_s);
     let port: Box<dyn crate::link::Port> = match spec {
         LinkSpec::Tcp(a) => Box::new(
             TcpPort::connect(a, t.max(std::time::Duration::from_secs(2))).map_err(|e| {

@@ -9,7 +9,7 @@
 
 use std::cell::RefCell;
 use std::rc::Rc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use sunline_hal::{ErrorKind, ErrorType, RotationStage};
 
@@ -513,7 +513,7 @@ impl Gcs2Stage {
     }
 
     fn wait(&mut self, timeout_s: f64, what: &str, done: &str) -> Result<(), LabError> {
-        let deadline = Instant::now() + Duration::from_secs_f64(timeout_s.max(0.0));
+        let deadline = Instant::now() + crate::seconds(timeout_s);
         let poll = self.controller.borrow().options.poll_s;
         loop {
             let on = self.controller.borrow_mut().query_flag(done, &self.axis)?;
@@ -531,7 +531,7 @@ impl Gcs2Stage {
                     ),
                 ));
             }
-            std::thread::sleep(Duration::from_secs_f64(poll));
+            std::thread::sleep(crate::seconds(poll));
         }
     }
 }

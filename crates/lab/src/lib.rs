@@ -79,7 +79,21 @@ pub mod link;
 pub mod mercury;
 pub mod replay;
 
+use std::time::Duration;
+
 use sunline_hal::ErrorKind;
+
+/// `s` seconds as a [`Duration`] that cannot panic: negative or NaN is zero, beyond a century a
+/// century (so that `Instant::now() + seconds(s)` cannot overflow either). Timeouts and pauses
+/// come from files and command lines; `Duration::from_secs_f64(1e308)` panics.
+pub fn seconds(s: f64) -> Duration {
+    const CENTURY_S: f64 = 3.2e9;
+    if s > 0.0 {
+        Duration::from_secs_f64(s.min(CENTURY_S))
+    } else {
+        Duration::ZERO
+    }
+}
 
 /// An error of a laboratory device: its kind for the campaign, the controller's code if it
 /// gave one, and a message that names the device, the link and the command.

@@ -9,7 +9,7 @@
 
 use std::cell::RefCell;
 use std::rc::Rc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use sunline_hal::{ErrorKind, ErrorType, RotationStage};
 
@@ -245,7 +245,7 @@ impl MercuryStage {
 
     fn pace(&self) {
         if self.options.pace_s > 0.0 {
-            std::thread::sleep(Duration::from_secs_f64(self.options.pace_s));
+            std::thread::sleep(crate::seconds(self.options.pace_s));
         }
     }
 
@@ -255,7 +255,7 @@ impl MercuryStage {
         what: &str,
         done: impl Fn(&Status) -> bool,
     ) -> Result<Status, LabError> {
-        let deadline = Instant::now() + Duration::from_secs_f64(timeout_s.max(0.0));
+        let deadline = Instant::now() + crate::seconds(timeout_s);
         loop {
             let s = self.status()?;
             if s.motor_off() {
@@ -273,7 +273,7 @@ impl MercuryStage {
                     format!("{}: not {what} after {timeout_s} s", self.describe()),
                 ));
             }
-            std::thread::sleep(Duration::from_secs_f64(self.options.poll_s));
+            std::thread::sleep(crate::seconds(self.options.poll_s));
         }
     }
 }

@@ -278,7 +278,7 @@ impl Port for MemoryPort {
         }
         drop(e);
         if !reply.is_empty() {
-            self.ready_at = Instant::now() + Duration::from_secs_f64(delay);
+            self.ready_at = Instant::now() + crate::seconds(delay);
             self.out.extend(reply);
         }
         Ok(())
@@ -413,7 +413,7 @@ fn serve_stream(
         };
         if !reply.is_empty() {
             if delay > 0.0 {
-                std::thread::sleep(Duration::from_secs_f64(delay));
+                std::thread::sleep(crate::seconds(delay));
             }
             log::debug!("emulator → {}", crate::link::escape(&reply));
             writer.write_all(&reply)?;

@@ -78,6 +78,15 @@ fn mistakes_name_the_file_and_the_key() {
             format!("[stage.axis1]\n{ok_stage}[stage.axis2]\n{ok_stage}[camera]\ndriver = \"replay\"\nmanifest = \"m.csv\"\n"),
             "no stage tables with it",
         ),
+        // A timeout of 1e308 s made the link's Duration panic when it was opened.
+        (
+            format!("[stage.axis1]\n{ok_stage}timeout_s = 1e308\n[stage.axis2]\n{ok_stage}[camera]\ndriver = \"twin\"\n"),
+            "[stage.axis1] timeout_s: expected a time in (0, 3600] s, found 1e308",
+        ),
+        (
+            format!("[stage.axis1]\n{ok_stage}[stage.axis2]\n{ok_stage}poll_s = nan\n[camera]\ndriver = \"twin\"\n"),
+            "[stage.axis2] poll_s: expected a time in (0, 60] s, found NaN",
+        ),
     ] {
         let e = Facility::parse(&text, "lab.toml").unwrap_err().to_string();
         assert!(e.starts_with("lab.toml: ") && e.contains(expect), "{expect}: {e}");
