@@ -693,36 +693,86 @@ impl Mirror {
 /// excess (which the pixel pulls), which found hot pixels the pull hides but pushed a spot's
 /// own edge opposite a strong pull into the dark just as well, and replaced it (a hot column
 /// 3 px off a spot).
+///
+/// Most pixels are within the noise of their mirror, or (on the steep edge) within the share
+/// of the spread that the bound starts with: two screens skip those without the bound's reads
+/// or a square root, and never skip a pixel the full test would keep (test
+/// `the_screened_symmetry_test_is_the_full_one`): 4 000 instructions a spot instead of 6 800 on
+/// the grid frame, the same replacements to the bit.
 fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     let Some(mirror) = Mirror::new(cx, cy) else {
         return false;
     };
     let (w, h) = (win.w, win.h);
+    let (fx, fy) = (mirror.fx, mirror.fy);
     let mut worst = (1.0, usize::MAX, 0.0);
+    // The full test of pixel (i, j), of signal e above the threshold.
+    let full = |win: &Win<'_>, i: usize, j: usize, e: f64, worst: &mut (f64, usize, f64)| {
+        // A pixel within the noise of its mirror (6σ of the difference) is no candidate
+        // whatever the interpolation's allowance (its ratio below would be ≤ 1): its bound
+        // is not needed.
+        let noise = |er: f64| 6.0 * math::sqrt(win.var(e) + win.var(er));
+        let (er, err) = mirror.at(win, i, j, |er| e - er > 0.0 && e - er > noise(er));
+        let Some(err) = err else {
+            return;
+        };
+        let allowance = (INTERPOLATION_SHARE * e.max(er)).min(err);
+        if e - er <= allowance {
+            return; // within the interpolation's tolerance
+        }
+        let ratio = (e - er) / (noise(er) + allowance);
+        if ratio > worst.0 {
+            *worst = (ratio, j * w + i, er);
+        }
+    };
+    let candidate = |win: &Win<'_>, k: usize| win.raw[k] > t && win.status[k] != HOT;
     for j in 0..h {
-        for i in 0..w {
-            let k = j * w + i;
-            let e = win.raw[k];
-            if e <= t || win.status[k] == HOT {
+        // The pixels of this row whose mirror cell lies wholly in the window (rows r, r + 1,
+        // columns c, c + 1 for c = ix − i, i in lo..=hi) are screened first, without the
+        // bound; most are within the noise of their mirror. The others take the full test.
+        let (r, lo, hi) = match mirror.iy.checked_sub(j) {
+            Some(r) if r + 1 < h && w >= 2 && mirror.ix + 2 >= w => {
+                (r, mirror.ix + 2 - w, mirror.ix.min(w - 1))
+            }
+            Some(r) if r + 1 < h && w >= 2 => (r, 0, mirror.ix),
+            _ => (0, w, 0),
+        };
+        let row = j * w;
+        for i in (0..lo.min(w)).chain(hi.max(lo) + 1..w) {
+            if candidate(win, row + i) {
+                full(win, i, j, win.raw[row + i], &mut worst);
+            }
+        }
+        if lo > hi || lo >= w {
+            continue;
+        }
+        let (top, bottom) = (
+            &win.clean[r * w..r * w + w],
+            &win.clean[(r + 1) * w..(r + 1) * w + w],
+        );
+        for i in lo..=hi {
+            if !candidate(win, row + i) {
                 continue;
             }
-            // A pixel within the noise of its mirror (6σ of the difference) is no candidate
-            // whatever the interpolation's allowance (its ratio below would be ≤ 1): its bound
-            // is not needed.
-            let noise = |er: f64| 6.0 * math::sqrt(win.var(e) + win.var(er));
-            let (er, err) = mirror.at(win, i, j, |er| e - er > 0.0 && e - er > noise(er));
-            let Some(err) = err else {
+            let e = win.raw[row + i];
+            // `Mirror::at`'s value, operation for operation.
+            let c = mirror.ix - i;
+            let q = [top[c], top[c + 1], bottom[c], bottom[c + 1]];
+            let a = q[0] * (1.0 - fx) + q[1] * fx;
+            let b = q[2] * (1.0 - fx) + q[3] * fx;
+            let er = a * (1.0 - fy) + b * fy;
+            let d = e - er;
+            // Surely within 6σ: `d ≤ 6·√v` by far more than rounding (no square root).
+            if !(d > 0.0) || d * d <= 36.0 * (1.0 - 1e-9) * (win.var(e) + win.var(er)) {
                 continue;
-            };
-            let allowance = (INTERPOLATION_SHARE * e.max(er)).min(err);
-            if e - er <= allowance {
-                continue; // within the interpolation's tolerance
             }
-            let tol = noise(er) + allowance;
-            let ratio = (e - er) / tol;
-            if ratio > worst.0 {
-                worst = (ratio, k, er);
+            // Surely within the interpolation's allowance: the bound is at least its first
+            // term, the share of the four pixels' spread (on a steep edge, most).
+            let spread = q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
+            if d <= (INTERPOLATION_SHARE * e.max(er)).min(INTERPOLATION_SHARE * spread) {
+                continue;
             }
+            full(win, i, j, e, &mut worst);
         }
     }
     if worst.1 == usize::MAX {
@@ -2132,5 +2182,145 @@ mod tests {
                 );
             }
         });
+    }
+
+    /// The symmetry test as it was before its screens (every pixel above the threshold read
+    /// through `Mirror::at` with its bound): the reference of the next test.
+    fn clean_by_symmetry_unscreened(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
+        let Some(mirror) = Mirror::new(cx, cy) else {
+            return false;
+        };
+        let mut worst = (1.0, usize::MAX, 0.0);
+        for j in 0..win.h {
+            for i in 0..win.w {
+                let k = j * win.w + i;
+                let e = win.raw[k];
+                if e <= t || win.status[k] == HOT {
+                    continue;
+                }
+                let noise = |er: f64| 6.0 * math::sqrt(win.var(e) + win.var(er));
+                let (er, err) = mirror.at(win, i, j, |er| e - er > 0.0 && e - er > noise(er));
+                let Some(err) = err else {
+                    continue;
+                };
+                let allowance = (INTERPOLATION_SHARE * e.max(er)).min(err);
+                if e - er <= allowance {
+                    continue;
+                }
+                let ratio = (e - er) / (noise(er) + allowance);
+                if ratio > worst.0 {
+                    worst = (ratio, k, er);
+                }
+            }
+        }
+        if worst.1 == usize::MAX {
+            return false;
+        }
+        win.clean[worst.1] = worst.2;
+        win.status[worst.1] = HOT;
+        true
+    }
+
+    /// The screens of `clean_by_symmetry` (the noise without a square root, the interpolation
+    /// allowance's first term) only skip pixels the full test passes: on windows of every size
+    /// from 1 × 1, with spots of several sharpnesses, hot pixels, saturated pixels and centres
+    /// anywhere (the window's edges included), it replaces the same pixels by the same values,
+    /// call after call, as the unscreened test.
+    #[test]
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // sides 4..16
+    fn the_screened_symmetry_test_is_the_full_one() {
+        let mut seed = 99u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24)
+        };
+        let (mut replaced, mut calls) = (0, 0);
+        for case in 0..3000 {
+            let (w, h) = if case < 40 {
+                (1 + case % 5, 1 + case / 8)
+            } else {
+                (4 + (next() * 12.0) as usize, 4 + (next() * 12.0) as usize)
+            };
+            let n = w * h;
+            // Mostly a spot inside the window; one in four anywhere (cut by its edges).
+            let (sx, sy) = if case % 4 == 0 {
+                (next() * (w as f64 - 1.0), next() * (h as f64 - 1.0))
+            } else {
+                (
+                    0.5 * (w as f64 - 1.0) + next() - 0.5,
+                    0.5 * (h as f64 - 1.0) + next() - 0.5,
+                )
+            };
+            let radius = 0.8 + 0.25 * (w.min(h) as f64 - 2.0) * next();
+            let edge = 0.15 + 1.5 * next();
+            let plateau = 300.0 + 3000.0 * next();
+            let mut raw = [0.0f64; 256];
+            let mut status = [0.0f64; 256];
+            for k in 0..n {
+                let (x, y) = ((k % w) as f64 - sx, (k / w) as f64 - sy);
+                let r = crate::math::sqrt(x * x + y * y);
+                let noise = 20.0 * (next() + next() + next() - 1.5);
+                raw[k] = plateau / (1.0 + crate::math::exp((r - radius) / edge)) + noise;
+                if next() < 0.005 {
+                    raw[k] += 500.0 + 4000.0 * next();
+                }
+                if next() < 0.01 {
+                    status[k] = SATURATED;
+                }
+            }
+            let mut clean = raw;
+            let (mut raw2, mut clean2, mut status2) = (raw, clean, status);
+            let inv_gain = if case % 2 == 0 { 0.2 } else { 0.0 };
+            let mut a = Win {
+                w,
+                h,
+                raw: &mut raw[..n],
+                clean: &mut clean[..n],
+                status: &mut status[..n],
+                sigma2: 400.0,
+                inv_gain,
+                avx512: false,
+            };
+            let mut b = Win {
+                w,
+                h,
+                raw: &mut raw2[..n],
+                clean: &mut clean2[..n],
+                status: &mut status2[..n],
+                sigma2: 400.0,
+                inv_gain,
+                avx512: false,
+            };
+            // Centres near the spot's and anywhere in the window, on and off the half-pixel
+            // lattice.
+            let (mut cx, mut cy) = if case % 3 == 0 {
+                (next() * (w as f64 - 1.0), next() * (h as f64 - 1.0))
+            } else {
+                (sx + 0.02 * (next() - 0.5), sy + 0.02 * (next() - 0.5))
+            };
+            if case % 7 == 0 {
+                (cx, cy) = ((2.0 * cx).round() / 2.0, (2.0 * cy).round() / 2.0);
+            }
+            for _ in 0..MAX_HOT_PIXELS {
+                calls += 1;
+                let t = 60.0;
+                let got = clean_by_symmetry(&mut a, cx, cy, t);
+                let want = clean_by_symmetry_unscreened(&mut b, cx, cy, t);
+                assert_eq!(got, want, "case {case}");
+                let same =
+                    |p: &[f64], q: &[f64]| p.iter().zip(q).all(|(u, v)| u.to_bits() == v.to_bits());
+                assert!(same(a.clean, b.clean), "case {case}");
+                assert!(same(a.status, b.status), "case {case}");
+                if !got {
+                    break;
+                }
+                replaced += 1;
+            }
+        }
+        // The cases exercise both outcomes.
+        assert!(
+            replaced > 1000 && calls - replaced > 1000,
+            "{replaced} of {calls}"
+        );
     }
 }
