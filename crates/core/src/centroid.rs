@@ -697,7 +697,7 @@ impl Mirror {
 /// Most pixels are within the noise of their mirror, or (on the steep edge) within the share
 /// of the spread that the bound starts with: two screens skip those without the bound's reads
 /// or a square root, and never skip a pixel the full test would keep (test
-/// `the_screened_symmetry_test_is_the_full_one`): 4 000 instructions a spot instead of 6 800 on
+/// `the_screened_symmetry_test_is_the_full_one`): 4 000 instructions a call instead of 8 400 on
 /// the grid frame, the same replacements to the bit.
 fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     let Some(mirror) = Mirror::new(cx, cy) else {
