@@ -5,6 +5,7 @@
 //! was expected.
 
 use serde::{Deserialize, Serialize};
+use sunline_core::Quoted;
 
 /// The campaign plans shipped in `presets/`: (name, TOML).
 pub const PLAN_PRESETS: [(&str, &str); 1] = [(
@@ -390,7 +391,10 @@ impl Validator<'_> {
 
     fn positive(&self, key: &str, v: f64) -> Result<f64, PlanError> {
         if !(v.is_finite() && v > 0.0) {
-            return Err(self.err(key, format!("expected a positive number, found {v}")));
+            return Err(self.err(
+                key,
+                format!("expected a positive number, found {}", Quoted(v)),
+            ));
         }
         Ok(v)
     }
@@ -401,7 +405,8 @@ impl Validator<'_> {
                 key,
                 format!(
                     "expected an angle within ±{MAX_ANGLE_DEG}° (the stage and bracket limit), \
-                     found {v}°"
+                     found {}°",
+                    Quoted(v)
                 ),
             ));
         }
@@ -444,7 +449,7 @@ impl Validator<'_> {
                 Some(s) if !(0.0..=3600.0).contains(&s) => {
                     return Err(self.err(
                         "motion.settle_s",
-                        format!("expected a time from 0 to 3600 s, found {s}"),
+                        format!("expected a time from 0 to 3600 s, found {}", Quoted(s)),
                     ));
                 }
                 Some(s) => s,
@@ -458,7 +463,7 @@ impl Validator<'_> {
                 t if t > 86_400.0 => {
                     return Err(self.err(
                         "motion.timeout_s",
-                        format!("expected a time up to 86400 s (a day), found {t}"),
+                        format!("expected a time up to 86400 s (a day), found {}", Quoted(t)),
                     ));
                 }
                 t => t,
@@ -509,14 +514,20 @@ impl Validator<'_> {
                 if !(f > 0.0 && f <= 1.0) {
                     return Err(self.err(
                         "exposure.peak_fraction",
-                        format!("expected a fraction of the linear limit in (0, 1], found {f}"),
+                        format!(
+                            "expected a fraction of the linear limit in (0, 1], found {}",
+                            Quoted(f)
+                        ),
                     ));
                 }
                 let tol = e.tolerance.unwrap_or(0.02);
                 if !(tol > 0.0 && tol < 0.5) {
                     return Err(self.err(
                         "exposure.tolerance",
-                        format!("expected a relative tolerance in (0, 0.5), found {tol}"),
+                        format!(
+                            "expected a relative tolerance in (0, 0.5), found {}",
+                            Quoted(tol)
+                        ),
                     ));
                 }
                 ExposurePolicy::Auto {
@@ -679,7 +690,10 @@ impl Validator<'_> {
                 if !(f > 0.0 && f < 1.0) {
                     return Err(self.err(
                         "detector.flat_fraction",
-                        format!("expected a fraction of the linear limit in (0, 1), found {f}"),
+                        format!(
+                            "expected a fraction of the linear limit in (0, 1), found {}",
+                            Quoted(f)
+                        ),
                     ));
                 }
                 Ok((
@@ -757,13 +771,17 @@ impl Validator<'_> {
         if !(r.step.is_finite() && r.step > 0.0) {
             return Err(self.err(
                 format!("{key}.step"),
-                format!("expected a positive step, °, found {}", r.step),
+                format!("expected a positive step, °, found {}", Quoted(r.step)),
             ));
         }
         if r.to < r.from {
             return Err(self.err(
                 format!("{key}.to"),
-                format!("expected to ≥ from ({}), found {}", r.from, r.to),
+                format!(
+                    "expected to ≥ from ({}), found {}",
+                    Quoted(r.from),
+                    Quoted(r.to)
+                ),
             ));
         }
         let n = (r.to - r.from) / r.step;

@@ -99,6 +99,7 @@ mod flags;
 pub mod frames;
 pub mod image;
 pub mod model;
+mod quoted;
 
 pub use calibration::{
     Calibration, Correction, Domain, Measurement, Mlp, NetworkInput, Networks, Scale,
@@ -113,6 +114,7 @@ pub use image::{Binning, ImageError, ImageView, Pixel, Placement};
 pub use model::{FocalPlanePoint, PinholeGeometry, PixelGrid, ZenithModel};
 #[cfg(feature = "alloc")]
 pub use owned::FrameMeasurer;
+pub use quoted::Quoted;
 
 /// Summary of one frame measured by [`measure_frame`].
 #[derive(Debug, Clone, Copy, PartialEq)]

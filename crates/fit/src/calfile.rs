@@ -22,8 +22,8 @@
 
 use serde::{Deserialize, Serialize};
 use sunline_core::{
-    Calibration, Correction, Domain, FocalPlanePoint, NetworkInput, Networks, PixelGrid, Scale,
-    SunAngles, ZenithModel,
+    Calibration, Correction, Domain, FocalPlanePoint, NetworkInput, Networks, PixelGrid, Quoted,
+    Scale, SunAngles, ZenithModel,
 };
 
 use crate::mlp::{Net, TrainConfig, Trained, train};
@@ -383,14 +383,20 @@ impl CalFile {
             if v > 0.0 && v.is_finite() {
                 Ok(())
             } else {
-                Err(format!("{key}: expected a positive number, found {v}"))
+                Err(format!(
+                    "{key}: expected a positive number, found {}",
+                    Quoted(v)
+                ))
             }
         };
         let finite = |v: f64, key: &str| {
             if v.is_finite() {
                 Ok(())
             } else {
-                Err(format!("{key}: expected a finite number, found {v}"))
+                Err(format!(
+                    "{key}: expected a finite number, found {}",
+                    Quoted(v)
+                ))
             }
         };
         let g = &self.pixel_grid;
@@ -404,7 +410,7 @@ impl CalFile {
             (m.beta0_deg, "model.beta0_deg"),
         ] {
             if !(v.abs() <= 360.0) {
-                return Err(format!("{key}: expected −360 to 360°, found {v}"));
+                return Err(format!("{key}: expected −360 to 360°, found {}", Quoted(v)));
             }
         }
         finite(m.zenith_x_mm, "model.zenith_x_mm")?;
@@ -420,7 +426,7 @@ impl CalFile {
                 if let Some(v) = v
                     && !(v >= 0.0 && v.is_finite())
                 {
-                    return Err(format!("{key}: expected a 1σ ≥ 0, found {v}"));
+                    return Err(format!("{key}: expected a 1σ ≥ 0, found {}", Quoted(v)));
                 }
             }
         }
@@ -440,7 +446,8 @@ impl CalFile {
             if !(b[0].is_finite() && b[1].is_finite() && b[0] <= b[1]) {
                 return Err(format!(
                     "{key}: expected [min, max] with min ≤ max, found [{}, {}]",
-                    b[0], b[1]
+                    Quoted(b[0]),
+                    Quoted(b[1])
                 ));
             }
         }

@@ -3,6 +3,7 @@
 //! table and the key.
 
 use serde::Deserialize;
+use sunline_core::Quoted;
 
 use crate::detector::{DetectorConfig, Effects};
 use crate::facility::{Facility, StageConfig};
@@ -224,21 +225,30 @@ impl SensorFile {
             if v > 0.0 && v.is_finite() {
                 Ok(v)
             } else {
-                Err(err(format!("{key}: expected a positive number, found {v}")))
+                Err(err(format!(
+                    "{key}: expected a positive number, found {}",
+                    Quoted(v)
+                )))
             }
         };
         let finite = |v: f64, key: &str| {
             if v.is_finite() {
                 Ok(v)
             } else {
-                Err(err(format!("{key}: expected a finite number, found {v}")))
+                Err(err(format!(
+                    "{key}: expected a finite number, found {}",
+                    Quoted(v)
+                )))
             }
         };
         let non_negative = |v: f64, key: &str| {
             if v >= 0.0 && v.is_finite() {
                 Ok(v)
             } else {
-                Err(err(format!("{key}: expected a number ≥ 0, found {v}")))
+                Err(err(format!(
+                    "{key}: expected a number ≥ 0, found {}",
+                    Quoted(v)
+                )))
             }
         };
         // A pointing error (1σ or bound) beyond these is not a laboratory's.
@@ -246,14 +256,18 @@ impl SensorFile {
             if (0.0..=max).contains(&v) {
                 Ok(v)
             } else {
-                Err(err(format!("{key}: expected 0 to {max} {unit}, found {v}")))
+                Err(err(format!(
+                    "{key}: expected 0 to {max} {unit}, found {}",
+                    Quoted(v)
+                )))
             }
         };
         finite(g.focal_length_error_mm, "[geometry] focal_length_error_mm")?;
         if !(g.focal_length_mm + g.focal_length_error_mm > 0.0) {
             return Err(err(format!(
                 "[geometry] focal_length_error_mm: expected focal_length_mm + focal_length_error_mm > 0, found {} + {}",
-                g.focal_length_mm, g.focal_length_error_mm
+                Quoted(g.focal_length_mm),
+                Quoted(g.focal_length_error_mm)
             )));
         }
         for (v, key) in [
@@ -281,7 +295,10 @@ impl SensorFile {
             ),
         ] {
             if v.abs() > 360.0 {
-                return Err(err(format!("{key}: expected −360 to 360°, found {v}")));
+                return Err(err(format!(
+                    "{key}: expected −360 to 360°, found {}",
+                    Quoted(v)
+                )));
             }
         }
         non_negative(g.mask_thickness_mm, "[geometry] mask_thickness_mm")?;
@@ -308,7 +325,8 @@ impl SensorFile {
         if let Some(u) = s.and_then(|s| s.limb_darkening) {
             if !(0.0..=1.0).contains(&u) {
                 return Err(err(format!(
-                    "[sun] limb_darkening: expected 0 to 1, found {u}"
+                    "[sun] limb_darkening: expected 0 to 1, found {}",
+                    Quoted(u)
                 )));
             }
             sun.limb_darkening = u;
@@ -372,7 +390,8 @@ impl SensorFile {
         if det.linear_limit_e > det.full_well_e {
             return Err(err(format!(
                 "[detector] linear_limit_e: expected at most full_well_e ({}), found {}",
-                det.full_well_e, det.linear_limit_e
+                Quoted(det.full_well_e),
+                Quoted(det.linear_limit_e)
             )));
         }
         positive(det.dark_doubling_c, "[detector] dark_doubling_c")?;
@@ -401,7 +420,9 @@ impl SensorFile {
         let side_mm = f64::from(det.width.min(det.height)) * det.pitch_m * 1e3;
         if !(hole_mm > 0.0 && hole_mm < side_mm) {
             return Err(err(format!(
-                "[geometry] hole_diameter_mm + hole_diameter_error_mm: expected between 0 and the detector's shorter side ({side_mm} mm), found {hole_mm} mm"
+                "[geometry] hole_diameter_mm + hole_diameter_error_mm: expected between 0 and the detector's shorter side ({} mm), found {} mm",
+                Quoted(side_mm),
+                Quoted(hole_mm)
             )));
         }
         let fac = f.facility.as_ref();

@@ -101,6 +101,9 @@ fn mistakes_name_the_file_the_key_and_what_was_expected() {
         "{e}"
     );
     assert!(e.ends_with("found 61°"), "{e}");
+    // A huge number is quoted as written, not as 309 digits.
+    let e = err(&SMALL.replace("to = 1.0, step = 1.0", "to = 1e308, step = 1.0"));
+    assert!(e.ends_with("found 1e308°"), "{e}");
     // A negative count, and one past the sanity limit (a typo that would run for days).
     let e = err(&SMALL.replace("acquisitions = 3", "acquisitions = -3"));
     assert_eq!(

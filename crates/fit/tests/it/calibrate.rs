@@ -265,7 +265,12 @@ fn outside_the_training_domain_is_flagged_and_bad_files_are_named() {
     // Numbers the evaluation divides by or compares against are checked as the file is read
     // (a pitch of 0 made every sun line NaN, silently).
     let good: serde_json::Value = serde_json::from_str(&cal.to_json()).unwrap();
-    let cases: [(&str, serde_json::Value, &str); 3] = [
+    let cases: [(&str, serde_json::Value, &str); 4] = [
+        (
+            "/model/focal_length_mm",
+            (-1e300).into(),
+            "model.focal_length_mm: expected a positive number, found -1e300",
+        ),
         (
             "/pixel_grid/pitch_um",
             0.0.into(),

@@ -185,7 +185,7 @@ fn out_of_range_values_are_refused_with_their_key() {
         ),
         (
             good.replace("hole_diameter_mm = 0.1", "hole_diameter_mm = 99999999"),
-            "[geometry] hole_diameter_mm + hole_diameter_error_mm: expected between 0 and the detector's shorter side",
+            "[geometry] hole_diameter_mm + hole_diameter_error_mm: expected between 0 and the detector's shorter side (12.8 mm), found 99999999 mm",
         ),
         (
             good.replace(
@@ -210,7 +210,8 @@ fn out_of_range_values_are_refused_with_their_key() {
         ),
         (
             good.replace("alpha0_deg = 1.864", "alpha0_deg = 1e308"),
-            "[geometry] alpha0_deg: expected −360 to 360°",
+            // Quoted as written, not as 309 digits.
+            "[geometry] alpha0_deg: expected −360 to 360°, found 1e308",
         ),
         (
             good.replace("mask_thickness_mm = 0.1", "mask_thickness_mm = inf"),
@@ -244,7 +245,7 @@ fn out_of_range_values_are_refused_with_their_key() {
             .unwrap_err()
             .to_string();
         assert!(
-            e.starts_with("s.toml: ") && e.contains(want),
+            e.starts_with("s.toml: ") && e.contains(want) && e.len() < 200,
             "wanted {want:?}, got {e}"
         );
     }
