@@ -730,6 +730,7 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
         // The pixels of this row whose mirror cell lies wholly in the window (rows r, r + 1,
         // columns c, c + 1 for c = ix − i, i in lo..=hi) are screened first, without the
         // bound; most are within the noise of their mirror. The others take the full test.
+        // (In raster order, as the unscreened test: of two equal ratios the first is kept.)
         let (r, lo, hi) = match mirror.iy.checked_sub(j) {
             Some(r) if r + 1 < h && w >= 2 && mirror.ix + 2 >= w => {
                 (r, mirror.ix + 2 - w, mirror.ix.min(w - 1))
@@ -738,39 +739,39 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
             _ => (0, w, 0),
         };
         let row = j * w;
-        for i in (0..lo.min(w)).chain(hi.max(lo) + 1..w) {
-            if candidate(win, row + i) {
-                full(win, i, j, win.raw[row + i], &mut worst);
-            }
-        }
-        if lo > hi || lo >= w {
-            continue;
-        }
-        let (top, bottom) = (
-            &win.clean[r * w..r * w + w],
-            &win.clean[(r + 1) * w..(r + 1) * w + w],
-        );
-        for i in lo..=hi {
+        // The mirror rows (empty when no pixel of the row is screened).
+        let (top, bottom) = if lo <= hi {
+            (
+                &win.clean[r * w..r * w + w],
+                &win.clean[(r + 1) * w..(r + 1) * w + w],
+            )
+        } else {
+            (&win.clean[..0], &win.clean[..0])
+        };
+        for i in 0..w {
             if !candidate(win, row + i) {
                 continue;
             }
             let e = win.raw[row + i];
-            // `Mirror::at`'s value, operation for operation.
-            let c = mirror.ix - i;
-            let q = [top[c], top[c + 1], bottom[c], bottom[c + 1]];
-            let a = q[0] * (1.0 - fx) + q[1] * fx;
-            let b = q[2] * (1.0 - fx) + q[3] * fx;
-            let er = a * (1.0 - fy) + b * fy;
-            let d = e - er;
-            // Surely within 6σ: `d ≤ 6·√v` by far more than rounding (no square root).
-            if !(d > 0.0) || d * d <= 36.0 * (1.0 - 1e-9) * (win.var(e) + win.var(er)) {
-                continue;
-            }
-            // Surely within the interpolation's allowance: the bound is at least its first
-            // term, the share of the four pixels' spread (on a steep edge, most).
-            let spread = q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
-            if d <= (INTERPOLATION_SHARE * e.max(er)).min(INTERPOLATION_SHARE * spread) {
-                continue;
+            if lo <= i && i <= hi {
+                // `Mirror::at`'s value, operation for operation.
+                let c = mirror.ix - i;
+                let q = [top[c], top[c + 1], bottom[c], bottom[c + 1]];
+                let a = q[0] * (1.0 - fx) + q[1] * fx;
+                let b = q[2] * (1.0 - fx) + q[3] * fx;
+                let er = a * (1.0 - fy) + b * fy;
+                let d = e - er;
+                // Surely within 6σ: `d ≤ 6·√v` by far more than rounding (no square root).
+                if !(d > 0.0) || d * d <= 36.0 * (1.0 - 1e-9) * (win.var(e) + win.var(er)) {
+                    continue;
+                }
+                // Surely within the interpolation's allowance: the bound is at least its first
+                // term, the share of the four pixels' spread (on a steep edge, most).
+                let spread =
+                    q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
+                if d <= (INTERPOLATION_SHARE * e.max(er)).min(INTERPOLATION_SHARE * spread) {
+                    continue;
+                }
             }
             full(win, i, j, e, &mut worst);
         }
@@ -2263,6 +2264,14 @@ mod tests {
                 raw[k] = plateau / (1.0 + crate::math::exp((r - radius) / edge)) + noise;
                 if next() < 0.005 {
                     raw[k] += 500.0 + 4000.0 * next();
+                }
+                if case % 5 == 0 {
+                    // Whole DN and hot pixels of one value: equal ratios, where the order of
+                    // the visit decides.
+                    raw[k] = raw[k].round();
+                    if next() < 0.02 {
+                        raw[k] = 4000.0;
+                    }
                 }
                 if next() < 0.01 {
                     status[k] = SATURATED;
