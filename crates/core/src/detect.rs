@@ -615,11 +615,15 @@ const PREFETCH_ROWS: usize = 8;
 
 /// Asks the memory system for rows `y` and `y + 1` of `image`, a hint with no effect on the
 /// results: a frame fresh from the camera (written to memory by DMA, in no cache) otherwise
-/// streams through the pass at the speed of the hardware prefetcher's guesses.
+/// streams through the pass at the speed of the hardware prefetcher's guesses. Into L2
+/// (`T1`), not L1 (`T0`): on Zen 4 the `T0` hints held L1's miss buffers and stalled the pass
+/// (perf put 15 % of the finder's samples on the prefetch instructions); find on a frame in
+/// no cache 80–89 → 38–45 µs median against a streaming sum of 25–40 µs, with no change in
+/// cache. The distance (4 to 32 rows) mattered little either way.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn prefetch_rows<P: Pixel>(image: &ImageView<'_, P>, y: usize) {
-    use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+    use core::arch::x86_64::{_MM_HINT_T1, _mm_prefetch};
     for row in [image.row(y), image.row(y + 1)] {
         let bytes = core::mem::size_of_val(row);
         let base = row.as_ptr().cast::<i8>();
@@ -628,7 +632,7 @@ fn prefetch_rows<P: Pixel>(image: &ImageView<'_, P>, y: usize) {
             // address is inside `row`.
             #[allow(unsafe_code)]
             unsafe {
-                _mm_prefetch::<_MM_HINT_T0>(base.add(off));
+                _mm_prefetch::<_MM_HINT_T1>(base.add(off));
             }
         }
     }
