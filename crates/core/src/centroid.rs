@@ -305,6 +305,12 @@ impl Centroider {
         }
         let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);
         let n = w * h;
+        // The window cut short of its margin on some side, by the view's border or the work
+        // memory: the spot may be cut there too.
+        let cut = x0 + m > det.x_min as usize
+            || x1 < det.x_max as usize + m
+            || y0 + m > det.y_min as usize
+            || y1 < det.y_max as usize + m;
         if n > cap {
             // Not even one pixel of work memory: report the peak pixel, flagged.
             let (fx, fy) = image
@@ -380,7 +386,10 @@ impl Centroider {
         if !resolved {
             flags.insert(Flags::UNRESOLVED);
         }
-        if cfg.reject_hot_pixels && resolved {
+        // Nor does it work on a spot cut by a border: the centre it mirrors through is not the
+        // spot's, and what lies beyond the border is unknown. It took such a spot's own pixels
+        // for hot ones (their mirrors, across the biased centre, dimmer) and replaced them.
+        if cfg.reject_hot_pixels && resolved && !cut {
             for _ in 0..MAX_HOT_PIXELS {
                 if !clean_by_symmetry(&mut win, com.cx, com.cy, t) {
                     break;

@@ -374,6 +374,54 @@ fn spot_at_the_frame_edge_and_window_edge() {
     );
 }
 
+/// A spot cut by the frame's or a window's border is not point-symmetric in its window, about
+/// any centre: the symmetry test must not take its lit pixels for hot ones (it replaced those
+/// beside the border, whose mirrors across the inward-biased centre are dimmer, and said
+/// `hot_pixel`). Every method; the spot stays flagged at the edge.
+#[test]
+fn a_spot_cut_by_the_border_has_no_hot_pixels() {
+    for (x, y) in [
+        (0.6, 50.0),
+        (95.3, 47.2),
+        (40.2, 0.4),
+        (60.7, 95.5),
+        (1.4, 1.1),
+    ] {
+        let img = frame(96, 96, BG, &[(x, y, FLUX)], 1.0, 7);
+        let d = to_type(&img, |v| v.round() as u16);
+        let view = ImageView::new(&d, 96, 96).unwrap();
+        for method in [Method::Com, Method::Iwc, Method::Fit] {
+            let mut b = Buffers::new(96);
+            let r = b.measure(&view, &SpotFinder::default(), &centroider(method));
+            let s = b.spots(&r)[0];
+            assert!(s.flags.contains(Flags::FRAME_EDGE), "{x} {y}: {}", s.flags);
+            assert!(
+                !s.flags.contains(Flags::HOT_PIXEL),
+                "{x} {y} {}: {}",
+                method.name(),
+                s.flags
+            );
+        }
+    }
+    // The same cut by a window's border (the frame goes on beyond it).
+    let img = frame(96, 96, BG, &[(40.0, 50.0, FLUX)], 1.0, 8);
+    let d = to_type(&img, |v| v.round() as u16);
+    let view = ImageView::new(&d, 96, 96).unwrap();
+    let win = view.window(39, 30, 30, 30).unwrap();
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let mut b = Buffers::new(30);
+        let r = b.measure(&win, &SpotFinder::default(), &centroider(method));
+        let s = b.spots(&r)[0];
+        assert!(s.flags.contains(Flags::WINDOW_EDGE), "{}", s.flags);
+        assert!(
+            !s.flags.contains(Flags::HOT_PIXEL),
+            "{}: {}",
+            method.name(),
+            s.flags
+        );
+    }
+}
+
 #[test]
 fn faint_spot_is_low_snr() {
     let c = Centroider::new(CentroidConfig {
