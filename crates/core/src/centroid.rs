@@ -35,8 +35,9 @@
 //! point reflected through the current centre is replaced by that point's value, one pixel at a
 //! time; the replacements are then read again through the centre they no longer pull,
 //! alternating with the centre of mass until it settles. The test needs a resolved spot
-//! (radius above half peak ≥ 1.5 px); on smaller spots (e.g. 4× binned) it is skipped, and only
-//! the fit's residual test remains.
+//! (radius above half peak ≥ 1.5 px) and a whole one: on smaller spots (e.g. 4× binned), and on
+//! a spot whose window is cut short of its margin by the frame's or a window's border, it is
+//! skipped, and only the fit's residual test remains.
 
 // The 5 × 5 normal equations read best with index loops.
 #![allow(clippy::needless_range_loop)]
