@@ -39,7 +39,12 @@ flags! {
     LOW_SNR = 7, "low_snr";
     /// Spot: isolated hot pixels inside the spot's window were found and left out.
     HOT_PIXEL = 8, "hot_pixel";
-    /// Spot: the profile fit failed; the value is the iteratively weighted centroid.
+    /// Spot: the profile fit was asked for but not used: it failed (the value is the
+    /// iteratively weighted centroid's), or the spot is too small for it ([`Flags::UNRESOLVED`])
+    /// or not round (a thick mask's lens-shaped aperture off axis, or two spots blended into
+    /// one region), and the value is the centre of mass. [`Centroid::method`] says which.
+    ///
+    /// [`Centroid::method`]: crate::Centroid::method
     FIT_FALLBACK = 9, "fit_fallback";
     /// Spot: the iteration stopped at its limit before converging.
     NOT_CONVERGED = 10, "not_converged";
