@@ -7,7 +7,9 @@
 //!
 //! Prints, per method: RMS error per axis against the Cramér–Rao bound (computed for each
 //! frame's spot position, flux unknown), the ratio, the largest error on any frame (hot pixels
-//! included), and the median time of detection + centroid. Then criterion's timings.
+//! included), and the median time of detection + centroid; then the speeds in µs and in passes,
+//! in cache and in none, and each target of issue 2 marked met or not met. Then criterion's
+//! timings.
 //!
 //! `cargo bench -p sunline-core --bench centroid` (all); `-- --accuracy` (accuracy only,
 //! `SUNLINE_BENCH_FRAMES=N` frames, default 2000); `-- --passes` (accuracy and the speeds in
@@ -132,6 +134,7 @@ fn accuracy(n_frames: usize) {
         "missed",
         "med_us"
     );
+    let mut judged = Vec::new();
     for method in [Method::Com, Method::Iwc, Method::Fit] {
         let c = centroider(method);
         let f = finder(1);
@@ -186,6 +189,19 @@ fn accuracy(n_frames: usize) {
             (sig / n as f64).sqrt() / rx,
             missed,
             median_us(times)
+        );
+        judged.push((method, rx / crb_x, ry / crb_y, max_clean.max(max_hot)));
+    }
+    println!(
+        "   Targets: RMS per axis ≤ 1.15 × CRB (frames without a hot pixel near the spot), no error above 0.05 px"
+    );
+    for (method, x, y, worst) in judged {
+        let mark = |ok: bool| if ok { "met" } else { "not met" };
+        println!(
+            "   {:<5} RMS: {} ({x:.3}, {y:.3})   worst error: {} ({worst:.4} px)",
+            method.name(),
+            mark(x <= 1.15 && y <= 1.15),
+            mark(worst <= 0.05)
         );
     }
 
@@ -281,7 +297,7 @@ fn paired(n: usize, mut pass: impl FnMut(), mut f: impl FnMut()) -> (f64, f64, f
 /// issue's targets were set on a machine whose pass took ~37 µs (55 µs ≈ 1.49 passes for one
 /// spot, 150 µs ≈ 4.05 for the grid), and machines differ by more than the margins. Each case
 /// alternates with the pass (`paired`).
-fn passes() {
+fn passes() -> Vec<Row> {
     let single = make_frame(42, &[(200.3, 301.7)], false, false);
     let grid = make_frame(43, &grid_positions(43), false, false);
     let pass = || {
@@ -298,6 +314,7 @@ fn passes() {
     println!(
         "   method   one spot: pass µs, µs, passes (target 1.49)   10 × 10 grid: pass µs, µs, passes (target 4.05)"
     );
+    let mut rows = Vec::new();
     for method in [Method::Com, Method::Iwc, Method::Fit] {
         let cen = centroider(method);
         let (f1, f100) = (finder(1), finder(100));
@@ -315,19 +332,54 @@ fn passes() {
             "   {:<6} {p1:>9.1} {t1:>8.1} ({r1:.2})                        {p100:>9.1} {t100:>8.1} ({r100:.2})",
             method.name(),
         );
+        rows.push(Row {
+            method,
+            cold: false,
+            one: (t1, r1),
+            grid: (t100, r100),
+        });
+    }
+    rows
+}
+
+/// One method's speeds in one cache state: (median µs, median passes) for one spot and the
+/// grid.
+struct Row {
+    method: Method,
+    cold: bool,
+    one: (f64, f64),
+    grid: (f64, f64),
+}
+
+/// The issue's targets against the rows: one spot in 55 µs (1.49 passes), the grid in 150 µs
+/// (4.05 passes).
+fn verdict(rows: &[Row]) {
+    println!("== Targets: one spot ≤ 55 µs (≤ 1.49 passes), 10 × 10 grid ≤ 150 µs (≤ 4.05 passes)");
+    let mark = |ok: bool| if ok { "met" } else { "not met" };
+    for r in rows {
+        println!(
+            "   {:<4} {:<8}  one spot: {:>7} in µs, {:>7} in passes   grid: {:>7} in µs, {:>7} in passes",
+            r.method.name(),
+            if r.cold { "no cache" } else { "cache" },
+            mark(r.one.0 <= 55.0),
+            mark(r.one.1 <= 1.49),
+            mark(r.grid.0 <= 150.0),
+            mark(r.grid.1 <= 4.05),
+        );
     }
 }
 
 /// The same on frames that are in no cache, as a camera's frames arrive (written to memory by
 /// DMA): 96 copies of each frame (48 MB, beyond a 32 MB L3), visited in turn, the pass over
 /// one copy alternating with the case on the next.
-fn cold_passes() {
+fn cold_passes() -> Vec<Row> {
     const COPIES: usize = 96;
     let single = make_frame(42, &[(200.3, 301.7)], false, false);
     let grid = make_frame(43, &grid_positions(43), false, false);
     let singles: Vec<Vec<u16>> = (0..COPIES).map(|_| single.pixels.clone()).collect();
     let grids: Vec<Vec<u16>> = (0..COPIES).map(|_| grid.pixels.clone()).collect();
     println!("== The same on frames in no cache ({COPIES} copies visited in turn)");
+    let mut rows = Vec::new();
     for method in [Method::Com, Method::Iwc, Method::Fit] {
         let cen = centroider(method);
         let (f1, f100) = (finder(1), finder(100));
@@ -354,7 +406,14 @@ fn cold_passes() {
             "   {:<6} {p1:>9.1} {t1:>8.1} ({r1:.2})                        {p100:>9.1} {t100:>8.1} ({r100:.2})",
             method.name(),
         );
+        rows.push(Row {
+            method,
+            cold: true,
+            one: (t1, r1),
+            grid: (t100, r100),
+        });
     }
+    rows
 }
 
 fn main() {
@@ -369,8 +428,9 @@ fn main() {
     if args.iter().any(|a| a == "--accuracy") {
         return;
     }
-    passes();
-    cold_passes();
+    let mut rows = passes();
+    rows.extend(cold_passes());
+    verdict(&rows);
     if args.iter().any(|a| a == "--passes") {
         return;
     }
