@@ -20,7 +20,8 @@ pub fn usable(spots: u32, frame: u32, spot: u32) -> bool {
         | Flags::LOW_SNR.bits()
         | Flags::NOT_CONVERGED.bits()
         | Flags::TRUNCATED.bits()
-        | Flags::NON_FINITE.bits();
+        | Flags::NON_FINITE.bits()
+        | Flags::BLENDED.bits();
     spots == 1 && frame & bad_frame == 0 && spot & bad_spot == 0
 }
 

@@ -387,10 +387,16 @@ impl Centroider {
         if !resolved {
             flags.insert(Flags::UNRESOLVED);
         }
+        // Two spots in one region: neither the symmetry test (which would take the second
+        // spot's pixels for hot ones) nor the one-spot profile applies.
+        let blended = resolved && second_peak(&win, peak);
+        if blended {
+            flags.insert(Flags::BLENDED);
+        }
         // Nor does it work on a spot cut by a border: the centre it mirrors through is not the
         // spot's, and what lies beyond the border is unknown. It took such a spot's own pixels
         // for hot ones (their mirrors, across the biased centre, dimmer) and replaced them.
-        if cfg.reject_hot_pixels && resolved && !cut {
+        if cfg.reject_hot_pixels && resolved && !cut && !blended {
             for _ in 0..MAX_HOT_PIXELS {
                 if !clean_by_symmetry(&mut win, com.cx, com.cy, t) {
                     break;
@@ -428,7 +434,7 @@ impl Centroider {
                 let r = run_iwc(&mut flags, &win);
                 (cx, cy, sx, sy, iterations) = (r.cx, r.cy, r.sx, r.sy, r.iterations);
             }
-            Method::Fit if !resolved => {
+            Method::Fit if !resolved || blended => {
                 // Four free shape parameters on a handful of lit pixels are not determined; the
                 // centre of mass is the least biased estimate of such a spot.
                 method = Method::Com;
@@ -489,6 +495,91 @@ impl Centroider {
             iterations,
         }
     }
+}
+
+/// Whether the window holds a second spot: beside the brightest resolved pixel (three of its
+/// four neighbours above half its value; a hot pixel or a hot column's segment has at most
+/// two), a resolved local maximum (no neighbour higher: a plateau of whole DN has ties) of at
+/// least a fifth of it, two or more pixels away and beyond a valley (the lowest pixel on the
+/// straight line between the two below 0.6 of the lower one, by more than 6σ of the noise). A single spot, round, lens-shaped or saturated, is
+/// convex: the line between two of its points stays on it, and noise on its plateau makes no
+/// valley. Peaks are looked for off the window's border (which is the margin around the
+/// region, or where a border of the view cut it). `peak` is the window's highest value.
+fn second_peak(win: &Win<'_>, peak: f64) -> bool {
+    let (w, h) = (win.w, win.h);
+    if w < 3 || h < 3 {
+        return false;
+    }
+    let e = &*win.raw;
+    // For a pixel `k` off the border, of value `v`.
+    let resolved = |k: usize, v: f64| {
+        let half = 0.5 * v;
+        u32::from(e[k - 1] > half)
+            + u32::from(e[k + 1] > half)
+            + u32::from(e[k - w] > half)
+            + u32::from(e[k + w] > half)
+            >= 3
+    };
+    let local = |k: usize, v: f64| {
+        e[k - 1] <= v
+            && e[k + 1] <= v
+            && e[k - w] <= v
+            && e[k + w] <= v
+            && e[k - w - 1] <= v
+            && e[k - w + 1] <= v
+            && e[k + w - 1] <= v
+            && e[k + w + 1] <= v
+    };
+    // The brightest pixel off the border, if resolved (no hot pixel above the spot): else
+    // the brightest resolved one.
+    let inner = |j: usize| &e[j * w + 1..j * w + w - 1];
+    // (`peak` is one of the values: the first equal to it, to the bit.)
+    let at_peak = e.iter().position(|v| v.to_bits() == peak.to_bits());
+    let (mut k1, mut p1) = (at_peak.unwrap_or(0), peak);
+    let off_border = |k: usize| (1..w - 1).contains(&(k % w)) && (1..h - 1).contains(&(k / w));
+    if !(p1 > 0.0 && off_border(k1) && resolved(k1, p1)) {
+        (k1, p1) = (usize::MAX, 0.0);
+        for j in 1..h - 1 {
+            for (i, &v) in inner(j).iter().enumerate() {
+                let k = j * w + 1 + i;
+                if v > p1 && resolved(k, v) {
+                    (k1, p1) = (k, v);
+                }
+            }
+        }
+        if k1 == usize::MAX {
+            return false;
+        }
+    }
+    let (i1, j1) = (k1 % w, k1 / w);
+    let floor = 0.2 * p1;
+    for j in 1..h - 1 {
+        for (i, &v) in (1..).zip(inner(j)) {
+            if !(v >= floor) {
+                continue;
+            }
+            let k = j * w + i;
+            let apart = i.abs_diff(i1).max(j.abs_diff(j1));
+            if apart < 2 || !local(k, v) || !resolved(k, v) {
+                continue;
+            }
+            // The lowest pixel on the line between the peaks (nearest pixels, half-pixel steps).
+            let steps = 2 * apart;
+            let mut dip = f64::INFINITY;
+            for s in 1..steps {
+                let f = s as f64 / steps as f64;
+                let x = i1 as f64 + f * (i as f64 - i1 as f64);
+                let y = j1 as f64 + f * (j as f64 - j1 as f64);
+                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in the window
+                let (x, y) = (math::floor(x + 0.5) as usize, math::floor(y + 0.5) as usize);
+                dip = dip.min(e[y * w + x]);
+            }
+            if dip < 0.6 * v && v - dip > 6.0 * math::sqrt(win.var(v) + win.var(dip)) {
+                return true;
+            }
+        }
+    }
+    false
 }
 
 struct Com {

@@ -422,6 +422,86 @@ fn a_spot_cut_by_the_border_has_no_hot_pixels() {
     }
 }
 
+/// Two spots touching, one region: flagged `blended` (their centre of light is neither spot's),
+/// never measured as one spot with the second's pixels taken for hot ones; a single spot with a
+/// hot pixel beside it, a saturated one or a lens-shaped one is not blended.
+#[test]
+fn two_touching_spots_are_flagged_blended() {
+    let finder = SpotFinder::new(FinderConfig {
+        saturation: Some(60_000.0),
+        ..FinderConfig::default()
+    });
+    let mut one_region = 0;
+    for (k, sep) in [5.5, 6.0, 6.5, 7.0, 8.0].into_iter().enumerate() {
+        for ratio in [1.0, 0.5, 0.3] {
+            let spots = [(40.3, 47.6, FLUX), (40.3 + sep, 48.1, FLUX * ratio)];
+            let img = frame(96, 96, BG, &spots, 1.0, 20 + k as u64);
+            let d = to_type(&img, |v| v.round() as u16);
+            let view = ImageView::new(&d, 96, 96).unwrap();
+            for method in [Method::Com, Method::Iwc, Method::Fit] {
+                let mut b = Buffers::new(96);
+                let r = b.measure(&view, &finder, &centroider(method));
+                let got = b.spots(&r);
+                if got.len() == 2 {
+                    assert!(r.flags.contains(Flags::MULTIPLE_SPOTS), "{}", r.flags);
+                    continue;
+                }
+                assert_eq!(got.len(), 1, "{sep} {ratio}");
+                one_region += 1;
+                let f = got[0].flags;
+                assert!(
+                    f.contains(Flags::BLENDED) && !f.contains(Flags::HOT_PIXEL),
+                    "{sep} px, ratio {ratio}, {}: {f}",
+                    method.name()
+                );
+                assert_eq!(
+                    got[0].method,
+                    if method == Method::Iwc {
+                        Method::Iwc
+                    } else {
+                        Method::Com
+                    }
+                );
+            }
+        }
+    }
+    assert!(one_region >= 15, "{one_region} cases of one region");
+    // Not blended: a hot pixel 3 px off a spot, a saturated spot, a lens-shaped spot.
+    let mut img = frame(96, 96, BG, &[(40.3, 47.6, FLUX)], 1.0, 40);
+    img[47 * 96 + 43] += 3000.0;
+    let saturated = frame(96, 96, BG, &[(50.7, 40.2, 6.0 * FLUX)], 1.0, 41);
+    let lens = frame(
+        96,
+        96,
+        BG,
+        &[(50.7, 40.2, FLUX), (51.3, 40.4, FLUX)],
+        1.0,
+        42,
+    );
+    for (what, img, sat) in [
+        ("hot pixel", img, None),
+        ("saturated", saturated, Some(4095.0)),
+        ("lens", lens, None),
+    ] {
+        let d = to_type(&img, |v| v.min(4095.0).round() as u16);
+        let view = ImageView::new(&d, 96, 96).unwrap();
+        let c = Centroider::new(CentroidConfig {
+            saturation: sat,
+            gain_e_per_dn: Some(5.0),
+            ..CentroidConfig::default()
+        });
+        let mut b = Buffers::new(96);
+        let r = b.measure(&view, &SpotFinder::default(), &c);
+        let got = b.spots(&r);
+        assert_eq!(got.len(), 1, "{what}");
+        assert!(
+            !got[0].flags.contains(Flags::BLENDED),
+            "{what}: {}",
+            got[0].flags
+        );
+    }
+}
+
 #[test]
 fn faint_spot_is_low_snr() {
     let c = Centroider::new(CentroidConfig {
