@@ -389,10 +389,8 @@ impl Centroider {
         }
         // Two spots in one region: neither the symmetry test (which would take the second
         // spot's pixels for hot ones) nor the one-spot profile applies.
-        let blended = resolved && second_peak(&win, peak);
-        if blended {
-            flags.insert(Flags::BLENDED);
-        }
+        let mut blended = resolved && second_peak(&win, peak);
+
         // Nor does it work on a spot cut by a border: the centre it mirrors through is not the
         // spot's, and what lies beyond the border is unknown. It took such a spot's own pixels
         // for hot ones (their mirrors, across the biased centre, dimmer) and replaced them.
@@ -404,7 +402,20 @@ impl Centroider {
                 flags.insert(Flags::HOT_PIXEL);
                 com = centre_of_mass(&win, t);
             }
-            if flags.contains(Flags::HOT_PIXEL) {
+            if flags.contains(Flags::HOT_PIXEL) && replaced_a_patch(&win) {
+                // Not hot pixels: a second spot overlapping this one (no valley between them),
+                // whose near side the test took, pixel by pixel. Undone: the value is the
+                // centre of mass of their light, flagged.
+                flags.set(Flags::HOT_PIXEL, false);
+                blended = true;
+                win.clean.copy_from_slice(win.raw);
+                for st in win.status.iter_mut() {
+                    if *st == HOT {
+                        *st = 0.0;
+                    }
+                }
+                com = centre_of_mass(&win, t);
+            } else if flags.contains(Flags::HOT_PIXEL) {
                 // The replacements again, through the centre they no longer pull.
                 for _ in 0..REFILLS {
                     refill_from_mirror(&mut win, com.cx, com.cy);
@@ -417,6 +428,9 @@ impl Centroider {
             }
         }
 
+        if blended {
+            flags.insert(Flags::BLENDED);
+        }
         let mut method = cfg.method;
         let mut iterations = 0;
         let (mut cx, mut cy, mut sx, mut sy) = (com.cx, com.cy, com.sx, com.sy);
@@ -495,6 +509,15 @@ impl Centroider {
             iterations,
         }
     }
+}
+
+/// Whether the symmetry test's replacements form a patch rather than hot pixels: three or more,
+/// two of them side by side in a row. Hot pixels are single, and a hot column's segment is one
+/// column wide; a second spot overlapping the first is wider, and the test takes its near side.
+fn replaced_a_patch(win: &Win<'_>) -> bool {
+    let hot = |k: usize| win.status[k] == HOT;
+    let n = (0..win.w * win.h).filter(|&k| hot(k)).count();
+    n >= 3 && (0..win.w * win.h).any(|k| k % win.w + 1 < win.w && hot(k) && hot(k + 1))
 }
 
 /// Whether the window holds a second spot: beside the brightest resolved pixel (three of its

@@ -64,9 +64,10 @@ flags! {
     /// (`fit` leaves them out of its model; `com` and `iwc` count them as background, which
     /// biases a spot that one of its own pixels is missing from).
     NON_FINITE = 15, "non_finite";
-    /// Spot: its region holds a second resolved peak beyond a valley (two spots touching: a
-    /// ghost, a reflection, another hole's spot), measured as one; the value is the centre of
-    /// mass of their light together, which is neither spot's.
+    /// Spot: two spots touching (a ghost, a reflection, another hole's spot) in one region,
+    /// measured as one: a second resolved peak beyond a valley, or a patch of pixels brighter
+    /// than their mirrors that hot pixels do not make. The value is the centre of mass of their
+    /// light together, which is neither spot's.
     BLENDED = 16, "blended";
 }
 

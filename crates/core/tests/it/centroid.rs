@@ -432,8 +432,11 @@ fn two_touching_spots_are_flagged_blended() {
         ..FinderConfig::default()
     });
     let mut one_region = 0;
-    for (k, sep) in [5.5, 6.0, 6.5, 7.0, 8.0].into_iter().enumerate() {
-        for ratio in [1.0, 0.5, 0.3] {
+    for (k, sep) in [5.0, 5.5, 6.0, 6.5, 7.0, 8.0].into_iter().enumerate() {
+        // (Closer, 3–4.5 px, with the plateaus overlapping, some pairs are told and some are
+        // taken for a spot with hot pixels, or, of equal spots, for one elongated spot: the
+        // README says so.)
+        for ratio in [1.0, 0.7, 0.5, 0.3, 0.2] {
             let spots = [(40.3, 47.6, FLUX), (40.3 + sep, 48.1, FLUX * ratio)];
             let img = frame(96, 96, BG, &spots, 1.0, 20 + k as u64);
             let d = to_type(&img, |v| v.round() as u16);
@@ -465,7 +468,8 @@ fn two_touching_spots_are_flagged_blended() {
             }
         }
     }
-    assert!(one_region >= 15, "{one_region} cases of one region");
+    // (60 here: 7 and 8 px apart the finder separates the two.)
+    assert!(one_region >= 45, "{one_region} cases of one region");
     // Not blended: a hot pixel 3 px off a spot, a saturated spot, a lens-shaped spot.
     let mut img = frame(96, 96, BG, &[(40.3, 47.6, FLUX)], 1.0, 40);
     img[47 * 96 + 43] += 3000.0;
