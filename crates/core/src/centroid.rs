@@ -391,9 +391,9 @@ impl Centroider {
         // spot's pixels for hot ones) nor the one-spot profile applies.
         let mut blended = resolved && second_peak(&win, peak);
 
-        // Nor does it work on a spot cut by a border: the centre it mirrors through is not the
-        // spot's, and what lies beyond the border is unknown. It took such a spot's own pixels
-        // for hot ones (their mirrors, across the biased centre, dimmer) and replaced them.
+        // The symmetry test needs a whole spot too: on one cut by a border the centre it mirrors
+        // through is not the spot's, and what lies beyond the border is unknown. It took such
+        // a spot's own pixels for hot ones (their mirrors, across the biased centre, dimmer).
         if cfg.reject_hot_pixels && resolved && !cut && !blended {
             for _ in 0..MAX_HOT_PIXELS {
                 if !clean_by_symmetry(&mut win, com.cx, com.cy, t) {
