@@ -328,16 +328,12 @@ fn passes() -> Vec<Row> {
             paired(if method == Method::Fit { 200 } else { 1000 }, pass, || {
                 black_box(b.measure(black_box(&img100), &f100, &cen));
             });
-        println!(
-            "   {:<6} {p1:>9.1} {t1:>8.1} ({r1:.2})                        {p100:>9.1} {t100:>8.1} ({r100:.2})",
-            method.name(),
-        );
-        rows.push(Row {
+        rows.push(Row::printed(
             method,
-            cold: false,
-            one: (t1, r1),
-            grid: (t100, r100),
-        });
+            false,
+            (p1, t1, r1),
+            (p100, t100, r100),
+        ));
     }
     rows
 }
@@ -349,6 +345,23 @@ struct Row {
     cold: bool,
     one: (f64, f64),
     grid: (f64, f64),
+}
+
+impl Row {
+    /// The row from `paired`'s (pass µs, µs, passes) for one spot and the grid, printed.
+    fn printed(method: Method, cold: bool, one: (f64, f64, f64), grid: (f64, f64, f64)) -> Self {
+        let ((p1, t1, r1), (p100, t100, r100)) = (one, grid);
+        println!(
+            "   {:<6} {p1:>9.1} {t1:>8.1} ({r1:.2})                        {p100:>9.1} {t100:>8.1} ({r100:.2})",
+            method.name(),
+        );
+        Self {
+            method,
+            cold,
+            one: (t1, r1),
+            grid: (t100, r100),
+        }
+    }
 }
 
 /// The targets against the rows: one spot in 55 µs (1.49 passes), the grid in 150 µs
@@ -402,16 +415,7 @@ fn cold_passes() -> Vec<Row> {
             }));
         }
         let [(p1, t1, r1), (p100, t100, r100)] = [row[0], row[1]];
-        println!(
-            "   {:<6} {p1:>9.1} {t1:>8.1} ({r1:.2})                        {p100:>9.1} {t100:>8.1} ({r100:.2})",
-            method.name(),
-        );
-        rows.push(Row {
-            method,
-            cold: true,
-            one: (t1, r1),
-            grid: (t100, r100),
-        });
+        rows.push(Row::printed(method, true, (p1, t1, r1), (p100, t100, r100)));
     }
     rows
 }
