@@ -524,10 +524,11 @@ fn replaced_a_patch(win: &Win<'_>) -> bool {
 /// four neighbours above half its value; a hot pixel or a hot column's segment has at most
 /// two), a resolved local maximum (no neighbour higher: a plateau of whole DN has ties) of at
 /// least a fifth of it, two or more pixels away and beyond a valley (the lowest pixel on the
-/// straight line between the two below 0.6 of the lower one, by more than 6σ of the noise). A single spot, round, lens-shaped or saturated, is
-/// convex: the line between two of its points stays on it, and noise on its plateau makes no
-/// valley. Peaks are looked for off the window's border (which is the margin around the
-/// region, or where a border of the view cut it). `peak` is the window's highest value.
+/// straight line between the two below 0.6 of the lower one, by more than 6σ of the noise).
+/// A single spot, round, lens-shaped or saturated, is convex: the line between two of its
+/// points stays on it, and noise on its plateau makes no valley. Peaks are looked for off the
+/// window's border (which is the margin around the region, or where a border of the view cut
+/// it). `peak` is the window's highest value.
 fn second_peak(win: &Win<'_>, peak: f64) -> bool {
     let (w, h) = (win.w, win.h);
     if w < 3 || h < 3 {
