@@ -409,9 +409,11 @@ impl Centroider {
                 flags.set(Flags::HOT_PIXEL, false);
                 blended = true;
                 win.clean.copy_from_slice(win.raw);
-                for st in win.status.iter_mut() {
+                for (k, st) in win.status.iter_mut().enumerate() {
                     if *st == HOT {
-                        *st = 0.0;
+                        // Its status before (a replaced pixel was finite: above the threshold).
+                        let v = image.row(y0 + k / w)[x0 + k % w].to_f64();
+                        *st = if v >= saturation { SATURATED } else { 0.0 };
                     }
                 }
                 com = centre_of_mass(&win, t);
