@@ -58,16 +58,20 @@ fn killed_twenty_times_the_store_ends_as_an_uninterrupted_run() {
     let plan = dir.join("plan.toml");
     std::fs::write(&plan, PLAN).unwrap();
     let reference = dir.join("reference.sqlite");
+    let t_reference = std::time::Instant::now();
     let out = run(&plan, &reference);
+    let per_pointing = t_reference.elapsed() / 81;
     assert!(out.ok(), "{}", out.stderr);
     let want = dump(&reference);
     assert_eq!(want.len(), 30 * 81);
 
     let db = dir.join("killed.sqlite");
     // Where each kill lands, from a fixed LCG: after 0 or 1 more pointing is stored
-    // (watched through the store, as `campaign status` would), then 0–15 ms later, so that
-    // kills fall at arbitrary moments: in start-up, in the store's creation, inside a
-    // pointing's acquisitions, inside its commit.
+    // (watched through the store, as `campaign status` would), then 0–15 sixteenths of a
+    // pointing's time later (the reference run's pace: in milliseconds, a faster build or
+    // machine finished the campaign before the twentieth kill), so that kills fall at
+    // arbitrary moments: in start-up, in the store's creation, inside a pointing's
+    // acquisitions, inside its commit.
     let mut x: u64 = 2004;
     let mut next = || {
         x = x
@@ -85,7 +89,8 @@ fn killed_twenty_times_the_store_ends_as_an_uninterrupted_run() {
     let mut progress = Vec::new();
     for _ in 0..20 {
         let target = done(&db) + next() % 2;
-        let extra = Duration::from_millis(next() % 16);
+        #[allow(clippy::cast_possible_truncation)] // 0..16
+        let extra = per_pointing * (next() % 16) as u32 / 16;
         let mut child = sunline()
             .args(["campaign", "run", "-q"])
             .arg(&plan)
