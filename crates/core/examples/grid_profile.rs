@@ -1,5 +1,5 @@
-//! Measures the shipped 10 × 10 grid frame once with `com` (for instruction-level profiling:
-//! `valgrind --tool=callgrind target/release/examples/grid_profile`).
+//! Measures the shipped 10 × 10 grid frame 20 times with `com` or `fit`, for profiling:
+//! `valgrind --tool=callgrind target/release/examples/grid_profile [com|fit] [frames]`.
 use sunline_core::*;
 
 fn main() {
@@ -19,7 +19,8 @@ fn main() {
         saturation: Some(4095.0),
         ..Default::default()
     });
-    let method = match std::env::args().nth(1).as_deref() {
+    let args: Vec<String> = std::env::args().collect();
+    let method = match args.get(1).map(String::as_str) {
         Some("fit") => Method::Fit,
         _ => Method::Com,
     };
@@ -31,7 +32,10 @@ fn main() {
     });
     let mut m = FrameMeasurer::new();
     let mut n = 0;
-    for _ in 0..20 {
+    let frames: usize = args
+        .get(2)
+        .map_or(20, |a| a.parse().expect("frames: a count"));
+    for _ in 0..frames {
         n += m.measure(&img, &f, &c).expect("usable").spots;
     }
     println!("{n} spots");
