@@ -1805,16 +1805,17 @@ fn evaluate(
             if r > 0.0 && z2 > 64.0 && r > 0.1 * p[2] && z2 > out.worst.0 {
                 out.worst = (z2, k);
             }
-            // Only the parameters the pixel depends on (most pixels are dark or plateau).
-            let first = match zone[q] {
-                Zone::Dark => continue,
-                Zone::Plateau => 2,
-                Zone::Edge => 0,
-            };
-            for a in first..NP {
+            // A dark pixel's gradient is zero. The plateau's is zero for `x` and `y`, and is
+            // summed whole all the same: a sum plus `0.0` is the sum, to the bit, and loops of
+            // fixed length unroll, where the bounds by zone were a mispredicted branch at each
+            // zone's border.
+            if zone[q] == Zone::Dark {
+                continue;
+            }
+            for a in 0..NP {
                 let da = d[a] * wgt;
                 out.jtr[a] += da * r;
-                for b in first..=a {
+                for b in 0..=a {
                     out.jtj[a][b] += da * d[b];
                 }
             }
@@ -1938,15 +1939,15 @@ fn fit(
     if !(p[0] >= 0.0 && p[1] >= 0.0 && p[0] <= (win.w - 1) as f64 && p[1] <= (win.h - 1) as f64) {
         return None;
     }
-    let inv = invert_spd(&at_p.jtj)?;
+    let [vx, vy] = leading_variances(&at_p.jtj)?;
     // The model's total flux: the plateau times the hole's area, π·R² (the sun's disk spreads
     // the light, it does not add any: the profile is normalised by the sun disk's area).
     let flux = p[2] * core::f64::consts::PI * p[3] * p[3];
     Some(FitResult {
         cx: p[0],
         cy: p[1],
-        sx: math::sqrt(inv[0][0]),
-        sy: math::sqrt(inv[1][1]),
+        sx: math::sqrt(vx),
+        sy: math::sqrt(vy),
         flux,
         iterations,
         masked,
@@ -2051,18 +2052,25 @@ fn solve_factored(l: &[[f64; NP]; NP], b: &[f64; NP]) -> [f64; NP] {
     x
 }
 
-fn invert_spd(a: &[[f64; NP]; NP]) -> Option<[[f64; NP]; NP]> {
+/// The first two diagonal entries of `a⁻¹` (the centre's variances), `a` symmetric positive
+/// definite: with `a = L Lᵀ`, `(a⁻¹)ᵢᵢ = |L⁻¹ eᵢ|²`, two forward substitutions instead of the
+/// whole inverse.
+fn leading_variances(a: &[[f64; NP]; NP]) -> Option<[f64; 2]> {
     let l = cholesky(a)?;
-    let mut inv = [[0.0; NP]; NP];
-    for c in 0..NP {
-        let mut e = [0.0; NP];
-        e[c] = 1.0;
-        let x = solve_factored(&l, &e);
-        for r in 0..NP {
-            inv[r][c] = x[r];
+    let mut out = [0.0; 2];
+    for (c, v) in out.iter_mut().enumerate() {
+        // z = L⁻¹ e_c: zero above row c.
+        let mut z = [0.0; NP];
+        for i in c..NP {
+            let mut s = if i == c { 1.0 } else { 0.0 };
+            for k in c..i {
+                s -= l[i][k] * z[k];
+            }
+            z[i] = s / l[i][i];
         }
+        *v = z.iter().map(|v| v * v).sum();
     }
-    Some(inv)
+    Some(out)
 }
 
 #[cfg(test)]
@@ -2335,6 +2343,45 @@ mod tests {
                 );
             }
         });
+    }
+
+    #[test]
+    fn the_leading_variances_are_the_inverses_diagonal() {
+        let mut seed = 99u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24) - 0.5
+        };
+        for case in 0..200 {
+            // A = B Bᵀ + εI, scaled by rows and columns as a fit's normal equations are.
+            let b: [[f64; NP]; NP] = core::array::from_fn(|_| core::array::from_fn(|_| next()));
+            let scale = [0.01, 0.1, 1.0, 10.0, 100.0];
+            let a: [[f64; NP]; NP] = core::array::from_fn(|i| {
+                core::array::from_fn(|j| {
+                    let bb: f64 = (0..NP).map(|k| b[i][k] * b[j][k]).sum();
+                    (bb + if i == j { 1e-3 } else { 0.0 }) * scale[i] * scale[j]
+                })
+            });
+            let l = cholesky(&a).expect("positive definite");
+            let got = leading_variances(&a).expect("positive definite");
+            for (c, &v) in got.iter().enumerate() {
+                let mut e = [0.0; NP];
+                e[c] = 1.0;
+                let want = solve_factored(&l, &e)[c];
+                assert!(
+                    (v - want).abs() <= 1e-9 * want.abs(),
+                    "case {case}, entry {c}: {v} against {want}"
+                );
+            }
+        }
+        let not_definite = [
+            [1.0, 2.0, 0.0, 0.0, 0.0],
+            [2.0, 1.0, 0.0, 0.0, 0.0],
+            [0.0; NP],
+            [0.0; NP],
+            [0.0; NP],
+        ];
+        assert!(leading_variances(&not_definite).is_none());
     }
 
     /// The fit's one-step rule against fits iterated to their minimum, on noisy windows of the
