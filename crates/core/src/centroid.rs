@@ -26,7 +26,10 @@
 //!   `R` and `b`. A pinhole sun spot is a flat-topped disk whose position is carried by its edge;
 //!   the fit uses the edge as a Cramér–Rao-efficient estimator does, leaves saturated pixels out
 //!   (so it still measures a saturated spot, which stays flagged) and rejects pixels whose
-//!   residual is far beyond the noise (hot pixels). If it fails it falls back to `Iwc` and
+//!   residual is far beyond the noise (hot pixels). From the centre of mass one Gauss–Newton
+//!   step usually suffices: a small first step is taken as the last, without another pass
+//!   over the window (a one-step estimator, 3·10⁻⁵ px RMS from the iterated minimum on the
+//!   benchmark spot); larger ones are iterated. If it fails it falls back to `Iwc` and
 //!   says so ([`Flags::FIT_FALLBACK`]); on an unresolved spot ([`Flags::UNRESOLVED`]) it does
 //!   not try, and reports `Com`.
 //!
