@@ -1093,31 +1093,37 @@ struct FitResult {
 
 const NP: usize = 5; // x, y, A (plateau level, DN), R (hole image radius, px), b (sun radius, px)
 
-/// A step whose centre part is below this (px), and each of whose shape parts is below
-/// [`LAST_SHAPE_STEP`] of its value, is the fit's last: taken without another pass over the
-/// window. Le Cam's one-step estimator: from a start within the noise of the minimum (the
-/// centre of mass, ~1.15 × the Cramér–Rao bound away), one Gauss–Newton step lands within
-/// ~(step)² of it. On the 2000 benchmark frames the one-step centres are 3.1·10⁻⁵ px RMS from
-/// the converged ones (1.4 % of the bound: 0.02 % of variance added) and 1.5·10⁻⁴ px at most;
-/// 93 % of the spots take one pass (their σ, from that pass, within 1.3 % of the converged
-/// ones'). A larger step (a start pulled by a hot pixel, a shape far from the first guess)
-/// is evaluated and iterated to the minimum as before.
+/// A step whose centre part is below this (px), whose plateau part is below
+/// [`LAST_LEVEL_STEP`] of the plateau and whose radii's parts are below [`LAST_RADIUS_STEP_PX`],
+/// is the fit's last: taken without another pass over the window. Le Cam's one-step estimator:
+/// from a start within the noise of the minimum (the centre of mass, ~1.15 × the Cramér–Rao
+/// bound away), one Gauss–Newton step lands within ~(step)² of it. On the 2000 benchmark frames
+/// the one-step centres are 3.1·10⁻⁵ px RMS from the converged ones (1.4 % of the bound: 0.02 %
+/// of variance added) and 1.8·10⁻⁴ px at most; 95 % of the spots take one pass (their σ, from
+/// that pass, within 1.3 % of the converged ones'). A larger step (a start pulled by a hot
+/// pixel, a shape far from the first guess) is evaluated and iterated, until one is this small.
 const LAST_STEP_PX: f64 = 0.01;
 /// See [`LAST_STEP_PX`].
-const LAST_SHAPE_STEP: f64 = 0.03;
+const LAST_LEVEL_STEP: f64 = 0.03;
+/// See [`LAST_STEP_PX`]. In pixels, not a share of the radii: what a shape error leaves in the
+/// centre after one step is set by the pixels, and 3 % of a 4 px hole left 0.25 σ where this
+/// leaves 0.03 σ (test `the_one_step_fit_is_the_converged_one_within_the_noise`).
+const LAST_RADIUS_STEP_PX: f64 = 0.02;
 
-/// When a fit's step is its last: its centre part below `step_px`, each shape part below
-/// `shape` of its value.
+/// When a fit's step is its last: its centre part below `step_px`, its plateau part below
+/// `level` of the plateau, its radii's parts below `radius_px`.
 #[derive(Clone, Copy)]
 struct LastStep {
     step_px: f64,
-    shape: f64,
+    level: f64,
+    radius_px: f64,
 }
 
 /// The fit's rule (see [`LAST_STEP_PX`]).
 const ONE_STEP: LastStep = LastStep {
     step_px: LAST_STEP_PX,
-    shape: LAST_SHAPE_STEP,
+    level: LAST_LEVEL_STEP,
+    radius_px: LAST_RADIUS_STEP_PX,
 };
 
 /// Intervals of the profile table across the spot's edge.
@@ -1895,7 +1901,9 @@ fn fit(
                 continue;
             }
             let step = delta[0] * delta[0] + delta[1] * delta[1];
-            let shape_small = (2..NP).all(|a| math::abs(delta[a]) < last.shape * p[a]);
+            let shape_small = math::abs(delta[2]) < last.level * p[2]
+                && math::abs(delta[3]) < last.radius_px
+                && math::abs(delta[4]) < last.radius_px;
             if step < last.step_px * last.step_px && shape_small {
                 // A step this small is the last Gauss–Newton step (what the next would correct
                 // is of order its square): take it without another pass over the window, and
@@ -2387,73 +2395,88 @@ mod tests {
         assert!(leading_variances(&not_definite).is_none());
     }
 
-    /// The fit's one-step rule against fits iterated to their minimum, on noisy windows of the
-    /// benchmark's spot (a 2 px hole under a 0.56 px sun, plateau 3300 DN, gain 5 e⁻/DN, read
-    /// noise 4 DN) at random sub-pixel phases: the rule must take one pass for most of them,
-    /// and stay far inside the noise.
+    /// The fit's one-step rule against fits iterated to their minimum, on noisy windows at
+    /// random sub-pixel phases (gain 5 e⁻/DN, read noise 4 DN): the benchmark's spot (a 2 px
+    /// hole under a 0.56 px sun, plateau 3300 DN), where the rule must take one pass for most
+    /// windows, and spots unlike the first guess (a small hole, a large one, a blurred edge, a
+    /// faint spot), where it may iterate. Everywhere the one-step centre must stay far inside
+    /// the noise of the iterated one.
     #[test]
     fn the_one_step_fit_is_the_converged_one_within_the_noise() {
-        const W: usize = 11;
+        const W: usize = 15;
         const N: usize = W * W;
         let mut seed = 2004u32;
         let mut next = || {
             seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
             f64::from(seed >> 8) / f64::from(1u32 << 24)
         };
-        let truth = Profile::new(2.0, 0.56);
-        let (mut sum2, mut worst, mut sigma2, mut one_pass) = (0.0, 0.0f64, 0.0, 0);
-        let cases = 300u32;
-        for _ in 0..cases {
-            let (sx, sy) = (5.0 + next() - 0.5, 5.0 + next() - 0.5);
-            let p_true = [sx, sy, 3300.0, 2.0, 0.56];
-            let mut raw = [0.0f64; N];
-            for (k, v) in raw.iter_mut().enumerate() {
-                let mut g = [0.0; NP];
-                let (m, _) = pixel_model(&p_true, &truth, (k % W) as f64, (k / W) as f64, &mut g);
-                // Unit-variance noise (twelve uniforms), scaled to the pixel's.
-                let z: f64 = (0..12).map(|_| next()).sum::<f64>() - 6.0;
-                *v = m + z * crate::math::sqrt(m * 0.2 + 16.0);
-            }
-            let run = |last: LastStep| {
-                let (mut r, mut c, mut st) = (raw, raw, [0.0f64; N]);
-                let (mut w1, mut w2) = ([0.0f64; N], [0.0f64; N]);
-                let mut win = Win {
-                    w: W,
-                    h: W,
-                    raw: &mut r,
-                    clean: &mut c,
-                    status: &mut st,
-                    sigma2: 16.0,
-                    inv_gain: 0.2,
-                    avx512: false,
+        // (hole radius, sun radius, plateau DN, least share in one pass)
+        for (r, b, a, one_share) in [
+            (2.0, 0.56, 3300.0, 0.8),
+            (1.4, 0.4, 3300.0, 0.0),
+            (4.0, 0.56, 2000.0, 0.0),
+            (2.0, 1.2, 3000.0, 0.0),
+            (2.0, 0.56, 300.0, 0.0),
+        ] {
+            let truth = Profile::new(r, b);
+            let (mut sum2, mut worst, mut sigma2, mut one_pass) = (0.0, 0.0f64, 0.0, 0);
+            let cases = 200u32;
+            for _ in 0..cases {
+                let (sx, sy) = (7.0 + next() - 0.5, 7.0 + next() - 0.5);
+                let p_true = [sx, sy, a, r, b];
+                let mut raw = [0.0f64; N];
+                for (k, v) in raw.iter_mut().enumerate() {
+                    let mut g = [0.0; NP];
+                    let (m, _) =
+                        pixel_model(&p_true, &truth, (k % W) as f64, (k / W) as f64, &mut g);
+                    // Unit-variance noise (twelve uniforms), scaled to the pixel's.
+                    let z: f64 = (0..12).map(|_| next()).sum::<f64>() - 6.0;
+                    *v = m + z * crate::math::sqrt(m * 0.2 + 16.0);
+                }
+                let run = |last: LastStep| {
+                    let (mut r, mut c, mut st) = (raw, raw, [0.0f64; N]);
+                    let (mut w1, mut w2) = ([0.0f64; N], [0.0f64; N]);
+                    let mut win = Win {
+                        w: W,
+                        h: W,
+                        raw: &mut r,
+                        clean: &mut c,
+                        status: &mut st,
+                        sigma2: 16.0,
+                        inv_gain: 0.2,
+                        avx512: false,
+                    };
+                    let com = centre_of_mass(&win, 12.0);
+                    fit(&mut win, &mut w1, &mut w2, &com, 30, 0.56, last).expect("a fit")
                 };
-                let com = centre_of_mass(&win, 12.0);
-                fit(&mut win, &mut w1, &mut w2, &com, 30, 0.56, last).expect("a fit")
-            };
-            let one = run(ONE_STEP);
-            let full = run(LastStep {
-                step_px: 1e-7,
-                shape: 1e-7,
-            });
-            let d2 = (one.cx - full.cx).powi(2) + (one.cy - full.cy).powi(2);
-            sum2 += d2;
-            worst = worst.max(crate::math::sqrt(d2));
-            sigma2 += full.sx * full.sx;
-            one_pass += u32::from(one.iterations == 1);
+                let one = run(ONE_STEP);
+                let full = run(LastStep {
+                    step_px: 1e-7,
+                    level: 1e-7,
+                    radius_px: 1e-7,
+                });
+                let d2 = (one.cx - full.cx).powi(2) + (one.cy - full.cy).powi(2);
+                sum2 += d2;
+                worst = worst.max(crate::math::sqrt(d2));
+                sigma2 += full.sx * full.sx;
+                one_pass += u32::from(one.iterations == 1);
+            }
+            let (rms, sigma) = (
+                crate::math::sqrt(sum2 / f64::from(cases)),
+                crate::math::sqrt(sigma2 / f64::from(cases)),
+            );
+            assert!(
+                f64::from(one_pass) >= one_share * f64::from(cases),
+                "R {r}, b {b}, A {a}: {one_pass} of {cases} in one pass"
+            );
+            // Measured: 198 of 200 in one pass for the benchmark's spot, none for the others
+            // (their shapes are far from the first guess); RMS 0.002–0.021 σ, worst
+            // 0.009–0.114 σ.
+            assert!(
+                rms < 0.04 * sigma && worst < 0.15 * sigma,
+                "R {r}, b {b}, A {a}: RMS {rms:.2e}, worst {worst:.2e}, σ {sigma:.2e}"
+            );
         }
-        let (rms, sigma) = (
-            crate::math::sqrt(sum2 / f64::from(cases)),
-            crate::math::sqrt(sigma2 / f64::from(cases)),
-        );
-        assert!(
-            one_pass * 10 >= cases * 8,
-            "{one_pass} of {cases} in one pass"
-        );
-        // Measured: 295 of 300 in one pass; 4.2·10⁻⁵ px RMS (1.9 % of σ), 1.7·10⁻⁴ at worst.
-        assert!(
-            rms < 0.04 * sigma && worst < 0.15 * sigma,
-            "RMS {rms:.2e}, worst {worst:.2e}, σ {sigma:.2e}"
-        );
     }
 
     /// The symmetry test as it was before its screens (every pixel above the threshold read
