@@ -2469,9 +2469,10 @@ mod tests {
                 f64::from(one_pass) >= one_share * f64::from(cases),
                 "R {r}, b {b}, A {a}: {one_pass} of {cases} in one pass"
             );
-            // Measured: 198 of 200 in one pass for the benchmark's spot, none for the others
-            // (their shapes are far from the first guess); RMS 0.002–0.021 σ, worst
-            // 0.009–0.114 σ.
+            // Measured: 198 of 200 in one pass for the benchmark's spot, 28 for the faint one,
+            // none for the others (their first steps change the shape more than the rule
+            // takes: the start's plateau is the brightest pixel, and its radius follows from
+            // it); RMS 0.002–0.021 σ, worst 0.009–0.114 σ.
             assert!(
                 rms < 0.04 * sigma && worst < 0.15 * sigma,
                 "R {r}, b {b}, A {a}: RMS {rms:.2e}, worst {worst:.2e}, σ {sigma:.2e}"
