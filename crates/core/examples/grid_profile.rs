@@ -1,4 +1,5 @@
-//! Measures the shipped 10 × 10 grid frame 20 times with `com` or `fit`, for profiling:
+//! Measures the shipped 10 × 10 grid frame with `com` or `fit` (20 times unless told), for
+//! profiling:
 //! `valgrind --tool=callgrind target/release/examples/grid_profile [com|fit] [frames]`.
 use sunline_core::*;
 
