@@ -380,6 +380,21 @@ fn spot_at_the_frame_edge_and_window_edge() {
 /// `hot_pixel`). Every method; the spot stays flagged at the edge.
 #[test]
 fn a_spot_cut_by_the_border_has_no_hot_pixels() {
+    // Every method on `view`: one spot, flagged `edge`, and no pixel of it taken for hot.
+    let check = |view: &ImageView<'_, u16>, edge: Flags, what: &str| {
+        for method in [Method::Com, Method::Iwc, Method::Fit] {
+            let mut b = Buffers::new(view.width());
+            let r = b.measure(view, &SpotFinder::default(), &centroider(method));
+            let s = b.spots(&r)[0];
+            assert!(s.flags.contains(edge), "{what}: {}", s.flags);
+            assert!(
+                !s.flags.contains(Flags::HOT_PIXEL),
+                "{what} {}: {}",
+                method.name(),
+                s.flags
+            );
+        }
+    };
     for (x, y) in [
         (0.6, 50.0),
         (95.3, 47.2),
@@ -390,36 +405,17 @@ fn a_spot_cut_by_the_border_has_no_hot_pixels() {
         let img = frame(96, 96, BG, &[(x, y, FLUX)], 1.0, 7);
         let d = to_type(&img, |v| v.round() as u16);
         let view = ImageView::new(&d, 96, 96).unwrap();
-        for method in [Method::Com, Method::Iwc, Method::Fit] {
-            let mut b = Buffers::new(96);
-            let r = b.measure(&view, &SpotFinder::default(), &centroider(method));
-            let s = b.spots(&r)[0];
-            assert!(s.flags.contains(Flags::FRAME_EDGE), "{x} {y}: {}", s.flags);
-            assert!(
-                !s.flags.contains(Flags::HOT_PIXEL),
-                "{x} {y} {}: {}",
-                method.name(),
-                s.flags
-            );
-        }
+        check(&view, Flags::FRAME_EDGE, &format!("{x} {y}"));
     }
     // The same cut by a window's border (the frame goes on beyond it).
     let img = frame(96, 96, BG, &[(40.0, 50.0, FLUX)], 1.0, 8);
     let d = to_type(&img, |v| v.round() as u16);
     let view = ImageView::new(&d, 96, 96).unwrap();
-    let win = view.window(39, 30, 30, 30).unwrap();
-    for method in [Method::Com, Method::Iwc, Method::Fit] {
-        let mut b = Buffers::new(30);
-        let r = b.measure(&win, &SpotFinder::default(), &centroider(method));
-        let s = b.spots(&r)[0];
-        assert!(s.flags.contains(Flags::WINDOW_EDGE), "{}", s.flags);
-        assert!(
-            !s.flags.contains(Flags::HOT_PIXEL),
-            "{}: {}",
-            method.name(),
-            s.flags
-        );
-    }
+    check(
+        &view.window(39, 30, 30, 30).unwrap(),
+        Flags::WINDOW_EDGE,
+        "window",
+    );
 }
 
 /// Two spots touching, one region: flagged `blended` (their centre of light is neither spot's),
