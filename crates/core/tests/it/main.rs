@@ -9,5 +9,6 @@
 )]
 
 mod centroid;
+mod fuzz;
 mod model;
 mod util;
