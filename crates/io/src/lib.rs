@@ -205,7 +205,8 @@ pub fn read_image_bytes(path: &Path, bytes: &[u8]) -> Result<Image, IoError> {
 /// that the file holds, a type of four ASCII letters, the CRC of its type and data. The
 /// decoder would report the same faults, but in its own words (a corrupt chunk type as a Rust
 /// debug dump); this names the chunk, its place and what was expected. Stops at `IEND`.
-fn check_png_chunks(bytes: &[u8]) -> Result<(), ErrorKind> {
+/// Checks every chunk's length and CRC; returns the bytes of compressed image data (IDAT).
+fn check_png_chunks(bytes: &[u8]) -> Result<usize, ErrorKind> {
     let corrupt = |place: String, problem: String| ErrorKind::Corrupt {
         format: "PNG",
         place,
@@ -213,6 +214,7 @@ fn check_png_chunks(bytes: &[u8]) -> Result<(), ErrorKind> {
     };
     let mut at = 8;
     let mut index = 1;
+    let mut compressed = 0usize;
     while at < bytes.len() {
         if bytes.len() - at < 12 {
             return Err(ErrorKind::Truncated {
@@ -258,23 +260,43 @@ fn check_png_chunks(bytes: &[u8]) -> Result<(), ErrorKind> {
                 ),
             ));
         }
+        if kind == b"IDAT" {
+            compressed += len as usize;
+        }
         if kind == b"IEND" {
             break;
         }
         at = end;
         index += 1;
     }
-    Ok(())
+    Ok(compressed)
 }
 
+/// Deflate's largest expansion: a 258-byte run in under two bits, 1032 to 1.
+const DEFLATE_MAX_RATIO: usize = 1032;
+
 fn read_png(bytes: &[u8]) -> Result<Image, ErrorKind> {
-    check_png_chunks(bytes)?;
+    let compressed = check_png_chunks(bytes)?;
     let mut dec = png::Decoder::new(std::io::Cursor::new(bytes));
     dec.set_transformations(png::Transformations::EXPAND);
     let mut reader = dec.read_info().map_err(|e| ErrorKind::Png(e.to_string()))?;
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| ErrorKind::Png("image too large".into()))?;
+    // Allocate only what the file's compressed data can fill: a damaged IHDR asked for 30 GB
+    // (found by the readers' fuzz test).
+    let most = compressed.saturating_mul(DEFLATE_MAX_RATIO);
+    if size > most {
+        let (w, h) = (reader.info().width, reader.info().height);
+        return Err(header(
+            "PNG",
+            "IHDR width × height",
+            format!(
+                "{w} × {h} ({size} bytes decoded); the file's {compressed} bytes of image \
+                 data hold at most {most} (deflate expands at most {DEFLATE_MAX_RATIO}×)"
+            ),
+        ));
+    }
     let mut buf = vec![0u8; size];
     let info = reader
         .next_frame(&mut buf)
@@ -696,6 +718,23 @@ mod tests {
         assert!(
             e.starts_with("x.png: PNG data truncated:")
                 && e.ends_with(&format!("{} present", at + 20)),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_png_header_larger_than_its_data_is_refused_before_allocating() {
+        let mut bad = png_bytes("huge");
+        // IHDR is the first chunk: length, type, then width and height at bytes 16 and 20.
+        bad[16..20].copy_from_slice(&60_000u32.to_be_bytes());
+        bad[20..24].copy_from_slice(&50_000u32.to_be_bytes());
+        let crc = crc32fast::hash(&bad[12..29]);
+        bad[29..33].copy_from_slice(&crc.to_be_bytes());
+        let e = error_of(&bad);
+        assert!(
+            e.starts_with(
+                "x.png: PNG header: IHDR width × height: 60000 × 50000 (6000000000 bytes decoded)"
+            ) && e.contains("bytes of image data hold at most"),
             "{e}"
         );
     }
