@@ -1,4 +1,5 @@
-//! FITS primary HDU: reader and writer (FITS Standard 4.0, §3–5).
+//! FITS images: reader (the primary HDU or the first IMAGE extension) and writer (a primary
+//! HDU); FITS Standard 4.0, §3–5, §7.1.
 
 use std::io::Write;
 use std::path::Path;
@@ -243,9 +244,65 @@ fn parse_header(bytes: &[u8]) -> Result<Header, ErrorKind> {
     })
 }
 
+/// The keywords that describe an HDU's own data, which an extension never inherits from the
+/// primary header.
+const STRUCTURAL: &[&str] = &[
+    "SIMPLE", "XTENSION", "BITPIX", "NAXIS", "EXTEND", "PCOUNT", "GCOUNT", "BZERO", "BSCALE",
+    "BLANK", "END",
+];
+
+/// `e` with its field named in HDU `hdu` (`"extension 2"`): an error in an extension's
+/// header must say which header.
+fn in_hdu(e: ErrorKind, hdu: &str) -> ErrorKind {
+    match e {
+        ErrorKind::Header {
+            format,
+            field,
+            problem,
+        } => ErrorKind::Header {
+            format,
+            field: format!("{hdu} {field}"),
+            problem,
+        },
+        other => other,
+    }
+}
+
+/// Bytes of an HDU's data (FITS 4.0 §4.4.1.1: |BITPIX|/8 · GCOUNT · (PCOUNT + NAXIS1 ⋯
+/// NAXISn); none when NAXIS = 0), before its padding to a whole block.
+fn data_len(h: &Header) -> Result<usize, ErrorKind> {
+    let size = |k: &str, default: Option<i64>| -> Result<usize, ErrorKind> {
+        let v = match default {
+            Some(d) => h.int(k)?.unwrap_or(d),
+            None => h.required_int(k)?,
+        };
+        usize::try_from(v).map_err(|_| header("FITS", k, format!("value {v}: expected a size ≥ 0")))
+    };
+    let naxis = size("NAXIS", None)?;
+    if naxis == 0 {
+        return Ok(0);
+    }
+    let bitpix = h.required_int("BITPIX")?;
+    let too_large = || header("FITS", "NAXIS1", "data too large");
+    let mut n = 1usize;
+    for i in 1..=naxis {
+        n = n
+            .checked_mul(size(&format!("NAXIS{i}"), None)?)
+            .ok_or_else(too_large)?;
+    }
+    n.checked_add(size("PCOUNT", Some(0))?)
+        .and_then(|n| n.checked_mul(size("GCOUNT", Some(1)).ok()?))
+        .and_then(|n| n.checked_mul((bitpix.unsigned_abs() / 8) as usize))
+        .ok_or_else(too_large)
+}
+
+/// Reads the image of a FITS file: the primary HDU's, or, where the primary HDU holds no data
+/// (`NAXIS = 0`, as astropy's `ImageHDU` and many cameras write it), the first IMAGE
+/// extension's, with the primary header's keywords (gain, window, …) where the extension does
+/// not give them.
 pub(crate) fn read(bytes: &[u8]) -> Result<Image, ErrorKind> {
-    let h = parse_header(bytes)?;
-    match h.get("SIMPLE") {
+    let primary = parse_header(bytes)?;
+    match primary.get("SIMPLE") {
         Some("T") => {}
         v => {
             return Err(header(
@@ -255,6 +312,59 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Image, ErrorKind> {
             ));
         }
     }
+    if primary.required_int("NAXIS")? != 0 {
+        return image(&primary, bytes.get(primary.len..).unwrap_or(&[]), &primary);
+    }
+    let mut at = primary.len;
+    let mut k = 0;
+    while at < bytes.len() {
+        k += 1;
+        let hdu = format!("extension {k}");
+        let h = parse_header(&bytes[at..]).map_err(|e| in_hdu(e, &hdu))?;
+        let data = at + h.len;
+        match h.get("XTENSION") {
+            Some("IMAGE") => {
+                return image(&h, bytes.get(data..).unwrap_or(&[]), &primary)
+                    .map_err(|e| in_hdu(e, &hdu));
+            }
+            Some("BINTABLE") if h.get("ZIMAGE") == Some("T") => {
+                return Err(header(
+                    "FITS",
+                    &format!("{hdu} ZIMAGE"),
+                    "a tile-compressed image, which sunline does not read: decompress it \
+                     first (funpack, or astropy)",
+                ));
+            }
+            Some(_) => {}
+            None => {
+                return Err(header(
+                    "FITS",
+                    &format!("{hdu} XTENSION"),
+                    "missing: expected an extension's header after the last HDU's data",
+                ));
+            }
+        }
+        let len = data_len(&h).map_err(|e| in_hdu(e, &hdu))?;
+        at = len
+            .div_ceil(BLOCK)
+            .checked_mul(BLOCK)
+            .and_then(|l| l.checked_add(data))
+            .ok_or_else(|| header("FITS", &format!("{hdu} NAXIS1"), "data too large"))?;
+    }
+    Err(header(
+        "FITS",
+        "NAXIS",
+        format!(
+            "value 0 (no data in the primary HDU) and no IMAGE extension after it \
+             ({k} extension{}): expected a 2-D image",
+            if k == 1 { "" } else { "s" }
+        ),
+    ))
+}
+
+/// The 2-D image of the HDU with header `h` and data from `data` on; `primary` gives the
+/// keywords an extension does not.
+fn image(h: &Header, data: &[u8], primary: &Header) -> Result<Image, ErrorKind> {
     let bitpix = h.required_int("BITPIX")?;
     if ![8, 16, 32, -32, -64].contains(&bitpix) {
         return Err(header(
@@ -278,7 +388,10 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Image, ErrorKind> {
             return Err(header(
                 "FITS",
                 "NAXIS",
-                format!("value {naxis}: expected a 2-D image (NAXIS = 2)"),
+                format!(
+                    "value {naxis}: expected a 2-D image (NAXIS = 2, or 3 with NAXIS3 = 1); \
+                     a cube of frames must be split into files"
+                ),
             ));
         }
     };
@@ -304,7 +417,6 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Image, ErrorKind> {
         .checked_mul(ht)
         .and_then(|n| n.checked_mul(bpp))
         .ok_or_else(|| header("FITS", "NAXIS1", "image too large"))?;
-    let data = bytes.get(h.len..).unwrap_or(&[]);
     if data.len() < needed {
         return Err(ErrorKind::Truncated {
             format: "FITS",
@@ -383,7 +495,19 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Image, ErrorKind> {
                 .collect(),
         ),
     };
-    let meta = metadata(&h)?;
+    let meta = if core::ptr::eq(h, primary) {
+        metadata(h)?
+    } else {
+        // The extension's keywords, then the primary header's that it lacks (not those that
+        // describe the primary's own data).
+        let mut cards = h.cards.clone();
+        for (k, v) in &primary.cards {
+            if !STRUCTURAL.contains(&k.as_str()) && !k.starts_with("NAXIS") && h.get(k).is_none() {
+                cards.push((k.clone(), v.clone()));
+            }
+        }
+        metadata(&Header { cards, len: h.len })?
+    };
     Ok(Image {
         width: w,
         height: ht,
@@ -582,5 +706,135 @@ mod tests {
         let e = crate::read_image_bytes(&p, &b).unwrap_err().to_string();
         assert!(e.contains("NAXIS1") && e.contains("too large"), "{e}");
         std::fs::remove_file(&p).ok();
+    }
+
+    /// A header block from `(keyword, value)` cards, values as FITS writes them.
+    fn block(cards: &[(&str, &str)]) -> Vec<u8> {
+        let mut h: String = cards
+            .iter()
+            .map(|(k, v)| format!("{:<80}", format!("{k:<8}= {v:>20}")))
+            .collect();
+        h.push_str(&format!("{:<80}", "END"));
+        while !h.len().is_multiple_of(BLOCK) {
+            h.push(' ');
+        }
+        h.into_bytes()
+    }
+
+    fn padded(mut data: Vec<u8>) -> Vec<u8> {
+        while !data.len().is_multiple_of(BLOCK) {
+            data.push(0);
+        }
+        data
+    }
+
+    /// A file as astropy writes `HDUList([PrimaryHDU(), BinTableHDU(...), ImageHDU(u16)])`:
+    /// no data in the primary HDU, a table, then the image.
+    fn multi_extension(primary_extra: &[(&str, &str)], image_extra: &[(&str, &str)]) -> Vec<u8> {
+        let mut primary = vec![
+            ("SIMPLE", "T"),
+            ("BITPIX", "8"),
+            ("NAXIS", "0"),
+            ("EXTEND", "T"),
+        ];
+        primary.extend_from_slice(primary_extra);
+        let mut out = block(&primary);
+        // A binary table of 3 rows of 4 bytes, with a 6-byte heap.
+        out.extend(block(&[
+            ("XTENSION", "'BINTABLE'"),
+            ("BITPIX", "8"),
+            ("NAXIS", "2"),
+            ("NAXIS1", "4"),
+            ("NAXIS2", "3"),
+            ("PCOUNT", "6"),
+            ("GCOUNT", "1"),
+            ("TFIELDS", "1"),
+        ]));
+        out.extend(padded(vec![7; 18]));
+        let mut image = vec![
+            ("XTENSION", "'IMAGE   '"),
+            ("BITPIX", "16"),
+            ("NAXIS", "2"),
+            ("NAXIS1", "3"),
+            ("NAXIS2", "2"),
+            ("PCOUNT", "0"),
+            ("GCOUNT", "1"),
+            ("BZERO", "32768"),
+        ];
+        image.extend_from_slice(image_extra);
+        out.extend(block(&image));
+        let px: Vec<u8> = [0u16, 1, 2, 1000, 40000, 65535]
+            .iter()
+            .flat_map(|p| (p ^ 0x8000).to_be_bytes())
+            .collect();
+        out.extend(padded(px));
+        out
+    }
+
+    #[test]
+    fn the_image_of_a_multi_extension_file_is_read_with_the_primary_keywords() {
+        let p = Path::new("mef.fits");
+        let bytes = multi_extension(
+            &[
+                ("GAIN", "5.0"),
+                ("XORGSUBF", "10"),
+                ("YORGSUBF", "20"),
+                ("BZERO", "7"),
+            ],
+            &[],
+        );
+        let img = crate::read_image_bytes(p, &bytes).unwrap();
+        assert_eq!((img.width, img.height), (3, 2));
+        // The extension's own BZERO, not the primary's.
+        assert_eq!(img.pixels, Pixels::U16(vec![0, 1, 2, 1000, 40000, 65535]));
+        assert_eq!(img.meta.gain_e_per_dn, Some(5.0));
+        assert_eq!(img.meta.window_origin, Some((10, 20)));
+        // The extension's keywords win over the primary's.
+        let bytes = multi_extension(&[("GAIN", "5.0")], &[("GAIN", "2.5")]);
+        let img = crate::read_image_bytes(p, &bytes).unwrap();
+        assert_eq!(img.meta.gain_e_per_dn, Some(2.5));
+    }
+
+    #[test]
+    fn a_multi_extension_file_without_an_image_says_so() {
+        let p = Path::new("mef.fits");
+        let good = multi_extension(&[], &[]);
+        // Only the primary HDU and the table.
+        let table_end = 3 * BLOCK;
+        let e = crate::read_image_bytes(p, &good[..table_end])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("mef.fits: FITS header: NAXIS: value 0 (no data in the primary HDU) and no IMAGE extension after it (1 extension)"),
+            "{e}"
+        );
+        // A tile-compressed image is named, not read as a table.
+        let s = String::from_utf8_lossy(&good).to_string();
+        let mut compressed = good.clone();
+        let at = s.find("TFIELDS").unwrap();
+        compressed[at..at + 30].copy_from_slice(format!("{:<8}= {:>20}", "ZIMAGE", "T").as_bytes());
+        let e = crate::read_image_bytes(p, &compressed)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("extension 1 ZIMAGE: a tile-compressed image"),
+            "{e}"
+        );
+        // A fault in the image extension's header names the extension.
+        let mut bad = good.clone();
+        let at = s.rfind("NAXIS1").unwrap();
+        bad[at..at + 8].copy_from_slice(b"NAXISX  ");
+        let e = crate::read_image_bytes(p, &bad).unwrap_err().to_string();
+        assert!(e.contains("extension 2 NAXIS1: missing"), "{e}");
+        // An extension cut short.
+        let e = crate::read_image_bytes(p, &good[..good.len() - BLOCK])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("truncated"), "{e}");
+        // Something that is not an extension after the primary HDU.
+        let mut junk = good[..BLOCK].to_vec();
+        junk.extend(block(&[("SIMPLE", "T")]));
+        let e = crate::read_image_bytes(p, &junk).unwrap_err().to_string();
+        assert!(e.contains("extension 1 XTENSION: missing"), "{e}");
     }
 }

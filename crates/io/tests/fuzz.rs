@@ -1,5 +1,5 @@
 //! The image readers against mutated files (proptest; cargo-fuzz needs a nightly toolchain):
-//! FITS of every pixel type, 16-bit PNG and TIFF, with bytes overwritten (often by the
+//! FITS of every pixel type (and one with its image in an extension), 16-bit PNG and TIFF, with bytes overwritten (often by the
 //! characters FITS headers are made of), removed, inserted, and cut short; a PNG's CRCs made
 //! right again half the time, so that the edits reach its decoder. Whatever the bytes,
 //! no panic and no allocation the file cannot back; an error names the file; an image read
@@ -71,6 +71,21 @@ fn templates() -> Vec<(&'static str, Vec<u8>)> {
             ),
         ),
     ];
+    // The same image as the extension of a file whose primary HDU holds no data.
+    let mut mef: Vec<u8> = format!(
+        "{:<80}{:<80}{:<80}{:<80}{:<80}",
+        "SIMPLE  =                    T",
+        "BITPIX  =                    8",
+        "NAXIS   =                    0",
+        "GAIN    =                  5.0",
+        "END"
+    )
+    .into_bytes();
+    mef.resize(2880, b' ');
+    let mut ext = t[0].1.clone();
+    ext[..30].copy_from_slice(b"XTENSION= 'IMAGE   '          ");
+    mef.extend(ext);
+    t.push(("mef.fits", mef));
     let png = dir.join("t.png");
     write_png_u16(&png, w, h, &px).unwrap();
     t.push(("t.png", std::fs::read(&png).unwrap()));
@@ -157,6 +172,10 @@ fn fix_png_crcs(v: &mut [u8]) {
 #[test]
 fn mutated_files_are_read_or_refused_by_name() {
     let templates = templates();
+    for (name, bytes) in &templates {
+        let img = read_image_bytes(Path::new(name), bytes).unwrap();
+        assert_eq!((img.width, img.height), (7, 5), "{name}");
+    }
     let n = templates.len();
     let strategy = (
         0..n,
