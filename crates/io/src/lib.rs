@@ -572,6 +572,33 @@ fn read_tiff(bytes: &[u8]) -> Result<Image, ErrorKind> {
             found: pixels.len(),
         });
     }
+    // A second full-resolution page is a stack of frames: measuring the first alone would drop
+    // the rest without a word (a reduced-resolution page, a preview, is not a frame).
+    let mut page = 1;
+    while dec.more_images() {
+        page += 1;
+        let unreadable = |e: tiff::TiffError| {
+            header(
+                "TIFF",
+                &format!("page {page}"),
+                format!("its directory cannot be read ({e}): a stack cut short, or damaged"),
+            )
+        };
+        dec.next_image().map_err(unreadable)?;
+        let reduced = dec
+            .find_tag(tiff::tags::Tag::NewSubfileType)
+            .map_err(unreadable)?
+            .and_then(|v| v.into_u32().ok())
+            .is_some_and(|t| t & 1 == 1);
+        if !reduced {
+            return Err(header(
+                "TIFF",
+                &format!("page {page}"),
+                "a second full-resolution image (a stack of frames); expected one image a \
+                 file: split the stack into files",
+            ));
+        }
+    }
     Ok(Image {
         width: w,
         height: h,
@@ -755,6 +782,55 @@ mod tests {
             .map(|k| ifd + 2 + 12 * k)
             .find(|&e| u16::from_le_bytes([bytes[e], bytes[e + 1]]) == tag)
             .unwrap()
+    }
+
+    /// A two-page 64 × 48 TIFF, the second page marked reduced-resolution (a preview) or not.
+    fn two_page_tiff(second_is_preview: bool) -> Vec<u8> {
+        use tiff::encoder::{TiffEncoder, colortype::Gray16};
+        let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
+        let mut out = std::io::Cursor::new(Vec::new());
+        let mut enc = TiffEncoder::new(&mut out).unwrap();
+        enc.write_image::<Gray16>(64, 48, &px).unwrap();
+        let mut page = enc.new_image::<Gray16>(32, 24).unwrap();
+        if second_is_preview {
+            page.encoder()
+                .write_tag(tiff::tags::Tag::NewSubfileType, 1u32)
+                .unwrap();
+        }
+        page.write_data(&px[..32 * 24]).unwrap();
+        out.into_inner()
+    }
+
+    #[test]
+    fn compressed_tiffs_read_back() {
+        use tiff::encoder::{Compression, DeflateLevel, TiffEncoder, colortype::Gray16};
+        let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
+        for (name, c) in [
+            ("LZW", Compression::Lzw),
+            ("deflate", Compression::Deflate(DeflateLevel::Best)),
+            ("PackBits", Compression::Packbits),
+        ] {
+            let mut out = std::io::Cursor::new(Vec::new());
+            TiffEncoder::new(&mut out)
+                .unwrap()
+                .with_compression(c)
+                .write_image::<Gray16>(64, 48, &px)
+                .unwrap();
+            let img = tiff_error_of(&out.into_inner()).unwrap();
+            assert_eq!(img.pixels, Pixels::U16(px.clone()), "{name}");
+        }
+    }
+
+    #[test]
+    fn a_tiff_stack_is_refused_and_a_preview_page_ignored() {
+        let e = tiff_error_of(&two_page_tiff(false)).unwrap_err();
+        assert_eq!(
+            e,
+            "x.tiff: TIFF header: page 2: a second full-resolution image (a stack of frames); \
+             expected one image a file: split the stack into files"
+        );
+        let img = tiff_error_of(&two_page_tiff(true)).unwrap();
+        assert_eq!((img.width, img.height), (64, 48));
     }
 
     #[test]

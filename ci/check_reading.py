@@ -1,11 +1,13 @@
-"""The other direction of check_fits.py: astropy writes FITS files the way users' cameras and
-scripts do, and `sunline centroid` must read them and find the spot where it is. Each file
-holds the same 64 x 64 frame (a flat-topped spot centred at (31.5 + dx, 27.5 + dy) on a
-background of 100): a primary-HDU image in each pixel type astropy writes (unsigned and signed
-16-bit, 32-bit integer, float32, float64, scaled 8-bit), and a multi-extension file (an empty
-primary HDU carrying the window corner and the gain, a table, then the image as an
-ImageHDU). A tile-compressed image must be refused by name, not misread.
-Usage: python3 ci/check_read_astropy.py SUNLINE_BINARY WORKDIR"""
+"""The other direction of check_fits.py: astropy and tifffile write image files the way users'
+cameras and scripts do, and `sunline centroid` must read them and find the spot where it is.
+Each file holds the same 64 x 64 frame (a flat-topped spot centred at (31.5 + dx, 27.5 + dy)
+on a background of 100). FITS: a primary-HDU image in each pixel type astropy writes
+(unsigned and signed 16-bit, 32-bit integer, float32, float64, scaled 8-bit), and a
+multi-extension file (an empty primary HDU carrying the window corner and the gain, a table,
+then the image as an ImageHDU). TIFF: 8 and 16-bit, float32, deflate-compressed with a
+predictor, tiled, big-endian. Refused by name, not misread: a tile-compressed FITS image and
+a TIFF stack of two frames.
+Usage: python3 ci/check_reading.py SUNLINE_BINARY WORKDIR"""
 import json
 import subprocess
 import sys
@@ -13,6 +15,7 @@ from pathlib import Path
 
 import astropy
 import numpy as np
+import tifffile
 from astropy.io import fits
 
 sunline, work = sys.argv[1], Path(sys.argv[2])
@@ -53,7 +56,20 @@ image = fits.ImageHDU(np.round(frame).astype(np.uint16), name="SCI")
 fits.HDUList([primary, table, image]).writeto(work / "mef.fits", overwrite=True)
 fits.CompImageHDU(np.round(frame).astype(np.uint16)).writeto(work / "tiled.fits", overwrite=True)
 
-names = list(files) + ["mef.fits"]
+u16 = np.round(frame).astype(np.uint16)
+tiffs = {
+    "u16.tif": dict(data=u16),
+    "u8.tif": dict(data=np.clip(np.round(frame / 10), 0, 255).astype(np.uint8)),
+    "f32.tif": dict(data=frame.astype(np.float32)),
+    "deflate.tif": dict(data=u16, compression="zlib", predictor=True),
+    "tiled.tif": dict(data=u16, tile=(32, 32)),
+    "big-endian.tif": dict(data=u16, byteorder=">"),
+}
+for name, args in tiffs.items():
+    tifffile.imwrite(work / name, **args)
+tifffile.imwrite(work / "stack.tif", np.stack([u16, u16]))
+
+names = list(files) + ["mef.fits"] + list(tiffs)
 run = subprocess.run(
     [sunline, "centroid", "--json", *[str(work / n) for n in names]],
     capture_output=True, text=True,
@@ -72,8 +88,12 @@ for name, r in zip(names, lines):
     assert err < tol, f"{name}: ({s['x']}, {s['y']}) for ({cx + ox}, {cy + oy}): {err:.4f} px"
     print(f"{name}: {r['width']}x{r['height']}, spot at ({s['x']:.4f}, {s['y']:.4f}), {err:.4f} px off")
 
-tiled = subprocess.run([sunline, "centroid", str(work / "tiled.fits")], capture_output=True, text=True)
-assert tiled.returncode != 0, tiled.stdout
-assert "tiled.fits" in tiled.stderr and "ZIMAGE" in tiled.stderr, tiled.stderr
-print(f"tiled.fits refused: {tiled.stderr.strip()}")
-print(f"astropy {astropy.__version__}: {len(names)} files it wrote read and centroided by sunline")
+for name, why in [("tiled.fits", "ZIMAGE"), ("stack.tif", "page 2")]:
+    refused = subprocess.run([sunline, "centroid", str(work / name)], capture_output=True, text=True)
+    assert refused.returncode != 0, refused.stdout
+    assert name in refused.stderr and why in refused.stderr, refused.stderr
+    print(f"{name} refused: {refused.stderr.strip()}")
+print(
+    f"astropy {astropy.__version__}, tifffile {tifffile.__version__}: {len(names)} files they "
+    "wrote read and centroided by sunline, two refused by name"
+)
