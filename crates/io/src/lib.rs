@@ -351,7 +351,10 @@ fn tiff_tag_name(tag: u16) -> Option<&'static str> {
         323 => "TileLength",
         324 => "TileOffsets",
         325 => "TileByteCounts",
+        338 => "ExtraSamples",
         339 => "SampleFormat",
+        347 => "JPEGTables",
+        530 => "YCbCrSubSampling",
         _ => return None,
     })
 }
@@ -418,6 +421,7 @@ fn check_tiff_structure(bytes: &[u8]) -> Result<(), ErrorKind> {
     }
     // (tag, values) of the entries the strip check needs, read as unsigned integers.
     let mut ints: Vec<(u16, Vec<u64>)> = Vec::new();
+    let mut seen: Vec<u16> = Vec::new();
     for k in 0..n as usize {
         let e = at + 2 + 12 * k;
         let (tag, kind, count) = (u16_at(e), u16_at(e + 2), u64::from(u32_at(e + 4)));
@@ -425,7 +429,8 @@ fn check_tiff_structure(bytes: &[u8]) -> Result<(), ErrorKind> {
             1 | 2 | 6 | 7 => 1,
             3 | 8 => 2,
             4 | 9 | 11 | 13 => 4,
-            5 | 10 | 12 => 8,
+            // LONG8, SLONG8, IFD8: BigTIFF's, which the decoder reads in classic files too.
+            5 | 10 | 12 | 16..=18 => 8,
             // An unknown type: readers skip the entry (TIFF 6.0, section 2).
             _ => continue,
         };
@@ -435,6 +440,15 @@ fn check_tiff_structure(bytes: &[u8]) -> Result<(), ErrorKind> {
             continue;
         };
         let place = || format!("IFD entry {k} ({name}) at byte {e}");
+        // Each tag once (TIFF 6.0, section 2): of two StripOffsets the decoder takes the last,
+        // this check would take the first.
+        if seen.contains(&tag) {
+            return Err(corrupt(
+                place(),
+                format!("a second {name} entry; expected each tag once"),
+            ));
+        }
+        seen.push(tag);
         let bytes_of = size * count;
         let data = if bytes_of <= 4 {
             e + 8
@@ -444,21 +458,26 @@ fn check_tiff_structure(bytes: &[u8]) -> Result<(), ErrorKind> {
                 return Err(corrupt(
                     place(),
                     format!(
-                        "{count} values ({bytes_of} bytes) at byte {off}, beyond the file's end ({len} bytes)"
+                        "{count} value{} ({bytes_of} bytes) at byte {off}, beyond the file's end ({len} bytes)",
+                        if count == 1 { "" } else { "s" }
                     ),
                 ));
             }
             off as usize
         };
         if matches!(tag, 256 | 257 | 258 | 259 | 273 | 277 | 279 | 324 | 325)
-            && matches!(kind, 3 | 4)
+            && matches!(kind, 3 | 4 | 16..=18)
         {
             let v = (0..count as usize)
-                .map(|i| {
-                    if kind == 3 {
-                        u64::from(u16_at(data + 2 * i))
-                    } else {
-                        u64::from(u32_at(data + 4 * i))
+                .map(|i| match kind {
+                    3 => u64::from(u16_at(data + 2 * i)),
+                    4 => u64::from(u32_at(data + 4 * i)),
+                    _ => {
+                        let (a, b) = (
+                            u64::from(u32_at(data + 8 * i)),
+                            u64::from(u32_at(data + 8 * i + 4)),
+                        );
+                        if big { a << 32 | b } else { b << 32 | a }
                     }
                 })
                 .collect();
@@ -491,7 +510,7 @@ fn check_tiff_structure(bytes: &[u8]) -> Result<(), ErrorKind> {
     if what == "tile" || !uncompressed {
         // The decoder reads each strip or tile whole.
         for (i, (&off, &count)) in offsets.iter().zip(counts).enumerate() {
-            if off + count > len {
+            if off.saturating_add(count) > len {
                 return Err(corrupt(
                     format!("{what} {i} at byte {off}"),
                     format!("{count} bytes, beyond the file's end ({len} bytes)"),
@@ -511,7 +530,7 @@ fn check_tiff_structure(bytes: &[u8]) -> Result<(), ErrorKind> {
     let row = w.saturating_mul(bits.max(1)).saturating_add(7) / 8;
     let rows_per_strip = one(278, h).clamp(1, h.max(1));
     let needed = row.saturating_mul(h);
-    let held: u64 = counts.iter().sum();
+    let held = counts.iter().fold(0u64, |a, &c| a.saturating_add(c));
     if needed > held {
         return Err(corrupt(
             "strips".into(),
@@ -538,7 +557,22 @@ fn check_tiff_structure(bytes: &[u8]) -> Result<(), ErrorKind> {
 fn read_tiff(bytes: &[u8]) -> Result<Image, ErrorKind> {
     check_tiff_structure(bytes)?;
     use tiff::decoder::{Decoder, DecodingResult};
-    let terr = |e: tiff::TiffError| ErrorKind::Tiff(e.to_string());
+    // Where the checks above missed a value past the end, the decoder's own words would be
+    // "failed to fill whole buffer": say what it means.
+    let terr = |e: tiff::TiffError| match e {
+        tiff::TiffError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
+            ErrorKind::Corrupt {
+                format: "TIFF",
+                place: "directory".into(),
+                problem: format!(
+                    "an entry's values lie past the file's end ({} bytes): the file is truncated \
+                     or damaged",
+                    bytes.len()
+                ),
+            }
+        }
+        e => ErrorKind::Tiff(e.to_string()),
+    };
     let mut dec = Decoder::new(std::io::Cursor::new(bytes)).map_err(terr)?;
     let (w, h) = dec.dimensions().map_err(terr)?;
     let ct = dec.colortype().map_err(terr)?;
@@ -577,11 +611,14 @@ fn read_tiff(bytes: &[u8]) -> Result<Image, ErrorKind> {
     let mut page = 1;
     while dec.more_images() {
         page += 1;
-        let unreadable = |e: tiff::TiffError| {
+        // (The decoder's own words, "failed to fill whole buffer" and the like, say nothing a
+        // user can act on.)
+        let unreadable = |_: tiff::TiffError| {
             header(
                 "TIFF",
                 &format!("page {page}"),
-                format!("its directory cannot be read ({e}): a stack cut short, or damaged"),
+                "its directory cannot be read: the file is cut short or damaged after its \
+                 first image",
             )
         };
         dec.next_image().map_err(unreadable)?;
@@ -868,6 +905,26 @@ mod tests {
         let e = tiff_error_of(&bad).unwrap_err();
         assert!(
             e.contains("TIFF: strips: 6144 bytes; ImageWidth 64 × ImageLength 48 × 4000 bits"),
+            "{e}"
+        );
+        // A tag twice (found by the fuzz test: the decoder took the second StripOffsets, the
+        // check the first, and the decoder's "failed to fill whole buffer" came out).
+        let mut bad = good.clone();
+        let compression = tiff_entry(&bad, 259);
+        bad[compression..compression + 2].copy_from_slice(&273u16.to_le_bytes());
+        let e = tiff_error_of(&bad).unwrap_err();
+        assert!(
+            e.contains("(StripOffsets) at byte ")
+                && e.ends_with("a second StripOffsets entry; expected each tag once"),
+            "{e}"
+        );
+        // StripOffsets as BigTIFF's LONG8 (the decoder reads 8 bytes at the value's offset).
+        let mut bad = good.clone();
+        let strips = tiff_entry(&bad, 273);
+        bad[strips + 2..strips + 4].copy_from_slice(&16u16.to_le_bytes());
+        let e = tiff_error_of(&bad).unwrap_err();
+        assert!(
+            e.contains("TIFF: strip 0 at byte ") && e.contains("beyond the file's end"),
             "{e}"
         );
         // A damaged resolution entry leaves the pixels readable: still read.

@@ -2,7 +2,8 @@
 //! FITS of every pixel type (and one with its image in an extension), 16-bit PNG and TIFF, with bytes overwritten (often by the
 //! characters FITS headers are made of), removed, inserted, and cut short; a PNG's CRCs made
 //! right again half the time, so that the edits reach its decoder. Whatever the bytes,
-//! no panic and no allocation the file cannot back; an error names the file; an image read
+//! no panic and no allocation the file cannot back; an error names the file (and never passes
+//! on a decoder's bare "failed to fill whole buffer"); an image read
 //! has as many pixels as its width times its height.
 //!
 //! `SUNLINE_FUZZ_CASES` sets the number of files (default 4 000, ≈ 2 s in release).
@@ -10,7 +11,7 @@
 use std::path::Path;
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestRunner};
+use proptest::test_runner::{Config, RngSeed, TestRunner};
 use sunline_io::{FitsValue, Pixels, read_image_bytes, write_fits, write_png_u16, write_tiff_u16};
 
 fn cases() -> u32 {
@@ -18,6 +19,17 @@ fn cases() -> u32 {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(4_000)
+}
+
+/// The fuzzers' seed: fixed, so that a run is the same run everywhere (CI included);
+/// `SUNLINE_FUZZ_SEED` picks another.
+fn seed() -> RngSeed {
+    RngSeed::Fixed(
+        std::env::var("SUNLINE_FUZZ_SEED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(2004),
+    )
 }
 
 /// Small valid files of each kind, as bytes.
@@ -186,6 +198,7 @@ fn mutated_files_are_read_or_refused_by_name() {
     let mut runner = TestRunner::new(Config {
         cases: cases(),
         failure_persistence: None,
+        rng_seed: seed(),
         ..Config::default()
     });
     runner
@@ -204,6 +217,9 @@ fn mutated_files_are_read_or_refused_by_name() {
                 Err(e) => {
                     let msg = e.to_string();
                     prop_assert!(msg.starts_with(&format!("{name}: ")), "{msg}");
+                    // An I/O error of a decoder says where nothing is: the checks before
+                    // it must have named the place.
+                    prop_assert!(!msg.contains("failed to fill whole buffer"), "{msg}");
                 }
             }
             Ok(())

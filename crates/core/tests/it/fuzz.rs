@@ -10,7 +10,7 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestRunner};
+use proptest::test_runner::{Config, RngSeed, TestRunner};
 use sunline_core::{
     Binning, CentroidConfig, Centroider, FinderConfig, Flags, FrameMeasurer, ImageView, Method,
     Pixel, Placement, SpotFinder,
@@ -22,6 +22,17 @@ fn cases() -> u32 {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(3_000)
+}
+
+/// The fuzzers' seed: fixed, so that a run is the same run everywhere (CI included);
+/// `SUNLINE_FUZZ_SEED` picks another.
+fn seed() -> RngSeed {
+    RngSeed::Fixed(
+        std::env::var("SUNLINE_FUZZ_SEED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(2004),
+    )
 }
 
 /// A frame as `f64` values, before conversion to its pixel type.
@@ -254,6 +265,7 @@ fn arbitrary_frames_give_flagged_or_sound_centroids() {
     let mut runner = TestRunner::new(Config {
         cases: cases(),
         failure_persistence: None,
+        rng_seed: seed(),
         ..Config::default()
     });
     runner

@@ -24,7 +24,11 @@ fn angles() -> impl Strategy<Value = SunAngles> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(4000))]
+    // A fixed seed: the same 4000 cases in every run.
+    #![proptest_config(ProptestConfig {
+        rng_seed: proptest::test_runner::RngSeed::Fixed(2004),
+        ..ProptestConfig::with_cases(4000)
+    })]
 
     /// Model (2) forward, then its inverse: ≤ 1e-12°.
     #[test]

@@ -4,7 +4,7 @@
 //! `SUNLINE_FUZZ_CASES` sets the number of inputs per parser (default 1 000 000, ≈ 4 s).
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestRunner};
+use proptest::test_runner::{Config, RngSeed, TestRunner};
 use sunline_lab::{gcs, mercury};
 
 fn cases() -> u32 {
@@ -14,10 +14,22 @@ fn cases() -> u32 {
         .unwrap_or(1_000_000)
 }
 
+/// The fuzzers' seed: fixed, so that a run is the same run everywhere (CI included);
+/// `SUNLINE_FUZZ_SEED` picks another.
+fn seed() -> RngSeed {
+    RngSeed::Fixed(
+        std::env::var("SUNLINE_FUZZ_SEED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(2004),
+    )
+}
+
 fn runner() -> TestRunner {
     TestRunner::new(Config {
         cases: cases(),
         failure_persistence: None,
+        rng_seed: seed(),
         ..Config::default()
     })
 }
@@ -133,6 +145,7 @@ fn the_emulator_takes_garbage() {
     TestRunner::new(Config {
         cases: n,
         failure_persistence: None,
+        rng_seed: seed(),
         ..Config::default()
     })
     .run(&input(cmds), |bytes| {
@@ -204,6 +217,7 @@ fn the_drivers_take_garbage() {
     TestRunner::new(Config {
         cases: n,
         failure_persistence: None,
+        rng_seed: seed(),
         ..Config::default()
     })
     .run(
