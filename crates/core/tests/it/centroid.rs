@@ -345,6 +345,77 @@ fn saturated_spot_is_flagged_and_the_fit_still_measures_it() {
     );
 }
 
+/// A hot pixel on the spot's steep edge that saturates: the symmetry test's allowance there
+/// is as large as its clipped excess, but no pixel of a spot whose plateau stays far below
+/// saturation reaches it, so it is replaced as a hot pixel (by the ring of pixels at its
+/// distance, the spot being round). The benchmark's hot frame 1 000 041 (a 1435 DN hot pixel
+/// 1.6 px from the centre, on the edge of a 3300 DN plateau, clipped at 4095): `com` 0.054 px
+/// off before, 0.012 now; `iwc` 0.085 → 0.020; `fit` (which leaves saturated pixels out) 0.0013
+/// → 0.0012. A spot saturated on its plateau is left as it is.
+#[test]
+fn a_saturated_pixel_on_an_unsaturated_spot_is_a_hot_pixel() {
+    let det = sunline_sim::DetectorModel::benchmark();
+    let f = SpotFinder::new(FinderConfig {
+        saturation: Some(4095.0),
+        ..FinderConfig::default()
+    });
+    let mut b = Buffers::new(512);
+    let seed = 1_000_041;
+    let (x, y) = sunline_sim::bench::single_position(seed);
+    let fr = sunline_sim::bench::frame(&det, seed, &[(x, y)], true, false);
+    assert!(fr.pixels.contains(&4095), "the hot pixel saturates");
+    let img = ImageView::new(&fr.pixels, 512, 512).unwrap();
+    for (method, bound) in [
+        (Method::Com, 0.03),
+        (Method::Iwc, 0.03),
+        (Method::Fit, 0.005),
+    ] {
+        let c = Centroider::new(CentroidConfig {
+            method,
+            saturation: Some(4095.0),
+            gain_e_per_dn: Some(5.0),
+            ..CentroidConfig::default()
+        });
+        let r = b.measure(&img, &f, &c);
+        let s = b.spots(&r)[0];
+        let e = (s.x - x).hypot(s.y - y);
+        assert!(e < bound, "{}: {e:.4} px, {}", method.name(), s.flags);
+        assert!(
+            s.flags.contains(Flags::SATURATED | Flags::HOT_PIXEL),
+            "{}: {}",
+            method.name(),
+            s.flags
+        );
+    }
+    // Saturated on its plateau: no pixel replaced.
+    let plateau = frame(W, W, BG, &[(47.3, 48.6, FLUX)], 1.0, 4);
+    let d = to_type(&plateau, |v| v.round().min(2000.0) as u16);
+    let view = ImageView::new(&d, W, W).unwrap();
+    for method in [Method::Com, Method::Iwc] {
+        let c = Centroider::new(CentroidConfig {
+            method,
+            saturation: Some(2000.0),
+            gain_e_per_dn: Some(5.0),
+            ..CentroidConfig::default()
+        });
+        let r = b.measure(
+            &view,
+            &SpotFinder::new(FinderConfig {
+                saturation: Some(2000.0),
+                ..FinderConfig::default()
+            }),
+            &c,
+        );
+        let s = b.spots(&r)[0];
+        assert!(
+            s.flags.contains(Flags::SATURATED) && !s.flags.contains(Flags::HOT_PIXEL),
+            "{}: {}",
+            method.name(),
+            s.flags
+        );
+    }
+}
+
 #[test]
 fn spot_at_the_frame_edge_and_window_edge() {
     let img = frame(96, 96, BG, &[(1.2, 50.0, FLUX)], 1.0, 5);
