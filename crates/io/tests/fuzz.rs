@@ -11,25 +11,13 @@
 use std::path::Path;
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed, TestRunner};
 use sunline_io::{FitsValue, Pixels, read_image_bytes, write_fits, write_png_u16, write_tiff_u16};
 
-fn cases() -> u32 {
-    std::env::var("SUNLINE_FUZZ_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(4_000)
-}
+#[path = "../../testing/fuzz_config.rs"]
+mod fuzz_config;
 
-/// The fuzzers' seed: fixed, so that a run is the same run everywhere (CI included);
-/// `SUNLINE_FUZZ_SEED` picks another.
-fn seed() -> RngSeed {
-    RngSeed::Fixed(
-        std::env::var("SUNLINE_FUZZ_SEED")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(2004),
-    )
+fn cases() -> u32 {
+    fuzz_config::cases(4_000)
 }
 
 /// Small valid files of each kind, as bytes.
@@ -195,12 +183,7 @@ fn mutated_files_are_read_or_refused_by_name() {
         proptest::option::weighted(0.2, any::<u32>()),
         any::<bool>(),
     );
-    let mut runner = TestRunner::new(Config {
-        cases: cases(),
-        failure_persistence: None,
-        rng_seed: seed(),
-        ..Config::default()
-    });
+    let mut runner = fuzz_config::runner(cases());
     runner
         .run(&strategy, |(t, edits, cut, fix_crcs)| {
             let (name, bytes) = &templates[t];

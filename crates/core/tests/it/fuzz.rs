@@ -10,29 +10,17 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed, TestRunner};
 use sunline_core::{
     Binning, CentroidConfig, Centroider, FinderConfig, Flags, FrameMeasurer, ImageView, Method,
     Pixel, Placement, SpotFinder,
 };
 use sunline_sim::SpotRenderer;
 
-fn cases() -> u32 {
-    std::env::var("SUNLINE_FUZZ_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(3_000)
-}
+#[path = "../../../testing/fuzz_config.rs"]
+mod fuzz_config;
 
-/// The fuzzers' seed: fixed, so that a run is the same run everywhere (CI included);
-/// `SUNLINE_FUZZ_SEED` picks another.
-fn seed() -> RngSeed {
-    RngSeed::Fixed(
-        std::env::var("SUNLINE_FUZZ_SEED")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(2004),
-    )
+fn cases() -> u32 {
+    fuzz_config::cases(3_000)
 }
 
 /// A frame as `f64` values, before conversion to its pixel type.
@@ -262,12 +250,7 @@ static FITTED: AtomicUsize = AtomicUsize::new(0);
 
 #[test]
 fn arbitrary_frames_give_flagged_or_sound_centroids() {
-    let mut runner = TestRunner::new(Config {
-        cases: cases(),
-        failure_persistence: None,
-        rng_seed: seed(),
-        ..Config::default()
-    });
+    let mut runner = fuzz_config::runner(cases());
     runner
         .run(&frame(), |f| match f.kind {
             0 => check(&f, |v| v as u8),

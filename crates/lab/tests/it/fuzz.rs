@@ -4,34 +4,18 @@
 //! `SUNLINE_FUZZ_CASES` sets the number of inputs per parser (default 1 000 000, ≈ 4 s).
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed, TestRunner};
+use proptest::test_runner::TestRunner;
 use sunline_lab::{gcs, mercury};
 
-fn cases() -> u32 {
-    std::env::var("SUNLINE_FUZZ_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1_000_000)
-}
+#[path = "../../../testing/fuzz_config.rs"]
+mod fuzz_config;
 
-/// The fuzzers' seed: fixed, so that a run is the same run everywhere (CI included);
-/// `SUNLINE_FUZZ_SEED` picks another.
-fn seed() -> RngSeed {
-    RngSeed::Fixed(
-        std::env::var("SUNLINE_FUZZ_SEED")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(2004),
-    )
+fn cases() -> u32 {
+    fuzz_config::cases(1_000_000)
 }
 
 fn runner() -> TestRunner {
-    TestRunner::new(Config {
-        cases: cases(),
-        failure_persistence: None,
-        rng_seed: seed(),
-        ..Config::default()
-    })
+    fuzz_config::runner(cases())
 }
 
 /// Valid replies, then bytes flipped, cut or inserted.
@@ -142,18 +126,13 @@ fn the_emulator_takes_garbage() {
         b"\x010TS,TP\r",
         b"\x01FFE1\r",
     ];
-    TestRunner::new(Config {
-        cases: n,
-        failure_persistence: None,
-        rng_seed: seed(),
-        ..Config::default()
-    })
-    .run(&input(cmds), |bytes| {
-        let _ = gcs.borrow_mut().feed(&bytes);
-        let _ = mer.borrow_mut().feed(&bytes);
-        Ok(())
-    })
-    .unwrap();
+    fuzz_config::runner(n)
+        .run(&input(cmds), |bytes| {
+            let _ = gcs.borrow_mut().feed(&bytes);
+            let _ = mer.borrow_mut().feed(&bytes);
+            Ok(())
+        })
+        .unwrap();
     // Still answering after all of it.
     let mut gcs = gcs.into_inner();
     gcs.feed(b"\n");
@@ -214,40 +193,35 @@ fn garbage_link(replies: Vec<Vec<u8>>) -> sunline_lab::mercury::SharedLink {
 fn the_drivers_take_garbage() {
     use sunline_hal::RotationStage;
     let n = cases() / 20;
-    TestRunner::new(Config {
-        cases: n,
-        failure_persistence: None,
-        rng_seed: seed(),
-        ..Config::default()
-    })
-    .run(
-        &(
-            proptest::collection::vec(input(GCS), 1..6),
-            proptest::collection::vec(input(MERCURY), 1..6),
-        ),
-        |(g, m)| {
-            let mut c = gcs::Gcs2::new(garbage_link(g), gcs::GcsOptions::default());
-            if let Ok(v) = c.query_value("POS?", "1") {
-                prop_assert!(v.is_finite());
-            }
-            let _ = c.query_flag("ONT?", "1");
-            let _ = c.moving_mask();
-            let _ = c.ready();
-            let _ = c.idn();
-            let o = mercury::MercuryOptions {
-                pace_s: 0.0,
-                assume_referenced: true,
-                ..mercury::MercuryOptions::default()
-            };
-            if let Ok(mut s) = mercury::MercuryStage::open(garbage_link(m), o) {
-                if let Ok(p) = s.position() {
-                    prop_assert!(p.is_finite());
+    fuzz_config::runner(n)
+        .run(
+            &(
+                proptest::collection::vec(input(GCS), 1..6),
+                proptest::collection::vec(input(MERCURY), 1..6),
+            ),
+            |(g, m)| {
+                let mut c = gcs::Gcs2::new(garbage_link(g), gcs::GcsOptions::default());
+                if let Ok(v) = c.query_value("POS?", "1") {
+                    prop_assert!(v.is_finite());
                 }
-                let _ = s.wait_on_target(0.0);
-            }
-            Ok(())
-        },
-    )
-    .unwrap();
+                let _ = c.query_flag("ONT?", "1");
+                let _ = c.moving_mask();
+                let _ = c.ready();
+                let _ = c.idn();
+                let o = mercury::MercuryOptions {
+                    pace_s: 0.0,
+                    assume_referenced: true,
+                    ..mercury::MercuryOptions::default()
+                };
+                if let Ok(mut s) = mercury::MercuryStage::open(garbage_link(m), o) {
+                    if let Ok(p) = s.position() {
+                        prop_assert!(p.is_finite());
+                    }
+                    let _ = s.wait_on_target(0.0);
+                }
+                Ok(())
+            },
+        )
+        .unwrap();
     eprintln!("fuzz: {n} driver conversations of garbage");
 }
