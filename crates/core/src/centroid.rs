@@ -932,11 +932,9 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
 /// edge pixels close to the level), or with more saturated pixels than hot pixels are
 /// removed, is left as it is; it keeps [`Flags::SATURATED`] either way.
 fn clean_saturated_outliers(win: &mut Win<'_>, com: &Com, saturation: f64, levels: &[f64]) -> bool {
-    {
-        extern crate std;
-        if std::env::var("TMP_OFF").is_ok() {
-            return false;
-        }
+    // Most spots have no saturated pixel: one scan says so.
+    if !win.status.contains(&SATURATED) {
+        return false;
     }
     let (mut n_saturated, mut top, mut lowest_level) = (0u32, f64::NEG_INFINITY, f64::INFINITY);
     for (k, (&st, &e)) in win.status.iter().zip(win.clean.iter()).enumerate() {
