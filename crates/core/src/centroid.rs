@@ -189,7 +189,7 @@ const NON_FINITE: f64 = 3.0;
 const MIN_RESOLVED_RADIUS_PX: f64 = 1.5;
 /// Most hot pixels removed from one spot's window.
 const MAX_HOT_PIXELS: u32 = 6;
-/// Rounds of [`refill_from_mirror`] and the centre of mass after hot pixels were replaced, at
+/// Rounds of [`refill_hot_pixels`] and the centre of mass after hot pixels were replaced, at
 /// most (each shrinks the replacement's error by the slope's share of the pull, ~10×).
 const REFILLS: u32 = 8;
 const HOT: f64 = 2.0;
@@ -430,7 +430,7 @@ impl Centroider {
                 // another (a lens-shaped one is point-symmetric, not round).
                 let round = roundness(&win, &com, t) >= MIN_ROUNDNESS;
                 for _ in 0..REFILLS {
-                    refill_from_mirror(&mut win, com.cx, com.cy, round);
+                    refill_hot_pixels(&mut win, com.cx, com.cy, round);
                     let (x, y) = (com.cx, com.cy);
                     com = centre_of_mass(&win, t);
                     if math::abs(com.cx - x) + math::abs(com.cy - y) < 1e-5 {
@@ -927,8 +927,9 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
 /// pixels (status `HOT`); returns whether it did. The spot's plateau is its profile's top: no
 /// pixel of it reaches a level the rest stay that far from, so such a pixel is a hot pixel on
 /// the spot, clipped. The symmetry test misses one on the steep edge, where its allowance for
-/// the interpolation is as large as the clipped excess: on the benchmark's hot frames one moved
-/// `iwc` by 0.063 px and `com` by 0.050. A spot saturated on its plateau (its unsaturated
+/// the interpolation is as large as the clipped excess: on the benchmark's hot frame 1 000 041
+/// one moved `iwc` by 0.063 px (test `a_saturated_pixel_on_an_unsaturated_spot_is_a_hot_pixel`:
+/// `com` 0.054 → 0.012 px, `iwc` 0.085 → 0.020). A spot saturated on its plateau (its unsaturated
 /// edge pixels close to the level), or with more saturated pixels than hot pixels are
 /// removed, is left as it is; it keeps [`Flags::SATURATED`] either way.
 fn clean_saturated_outliers(win: &mut Win<'_>, com: &Com, saturation: f64, levels: &[f64]) -> bool {
@@ -946,8 +947,7 @@ fn clean_saturated_outliers(win: &mut Win<'_>, com: &Com, saturation: f64, level
             top = top.max(e);
         }
     }
-    if n_saturated == 0
-        || n_saturated > MAX_HOT_PIXELS
+    if n_saturated > MAX_HOT_PIXELS
         || !(top < 0.9 * lowest_level && top + 6.0 * math::sqrt(win.var(top)) < lowest_level)
     {
         return false;
@@ -976,7 +976,7 @@ const INTERPOLATION_SHARE: f64 = 0.35;
 /// Alternated with the centre of mass, this converges to the replacement through the spot's
 /// own centre. The ring instead of the reflection: on the benchmark's grid frames the worst
 /// `com` error 0.0153 → 0.0098 px, `iwc` 0.0166 → 0.0130 px.
-fn refill_from_mirror(win: &mut Win<'_>, cx: f64, cy: f64, round: bool) {
+fn refill_hot_pixels(win: &mut Win<'_>, cx: f64, cy: f64, round: bool) {
     let Some(mirror) = Mirror::new(cx, cy) else {
         return;
     };

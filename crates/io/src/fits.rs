@@ -290,8 +290,9 @@ fn data_len(h: &Header) -> Result<usize, ErrorKind> {
             .checked_mul(size(&format!("NAXIS{i}"), None)?)
             .ok_or_else(too_large)?;
     }
-    n.checked_add(size("PCOUNT", Some(0))?)
-        .and_then(|n| n.checked_mul(size("GCOUNT", Some(1)).ok()?))
+    let (pcount, gcount) = (size("PCOUNT", Some(0))?, size("GCOUNT", Some(1))?);
+    n.checked_add(pcount)
+        .and_then(|n| n.checked_mul(gcount))
         .and_then(|n| n.checked_mul((bitpix.unsigned_abs() / 8) as usize))
         .ok_or_else(too_large)
 }
