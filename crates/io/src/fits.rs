@@ -827,6 +827,15 @@ mod tests {
         bad[at..at + 8].copy_from_slice(b"NAXISX  ");
         let e = crate::read_image_bytes(p, &bad).unwrap_err().to_string();
         assert!(e.contains("extension 2 NAXIS1: missing"), "{e}");
+        // The table's size unreadable: named, the walk cannot go on past it.
+        let mut bad = good.clone();
+        let at = s.find("GCOUNT").unwrap();
+        bad[at + 10..at + 30].copy_from_slice(format!("{:>20}", "'one'").as_bytes());
+        let e = crate::read_image_bytes(p, &bad).unwrap_err().to_string();
+        assert!(
+            e.contains("extension 1 GCOUNT: value `one`: expected an integer"),
+            "{e}"
+        );
         // An extension cut short.
         let e = crate::read_image_bytes(p, &good[..good.len() - BLOCK])
             .unwrap_err()
