@@ -713,6 +713,11 @@ pub fn open(path: &Path) -> Result<BufReader<File>, IoError> {
 mod tests {
     use super::*;
 
+    /// The 64 × 48 test image's pixels.
+    fn test_pixels() -> Vec<u16> {
+        (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect()
+    }
+
     /// The 64 × 48 test image as `write` puts it in a file, read back as bytes (in a folder of
     /// its own: the tests run at once).
     fn encoded(name: &str, write: impl Fn(&Path, &[u16]) -> Result<(), IoError>) -> Vec<u8> {
@@ -722,7 +727,7 @@ mod tests {
             std::env::temp_dir().join(format!("sunline-io-{name}-{}-{n}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("t.img");
-        let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
+        let px = test_pixels();
         write(&path, &px).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
@@ -824,7 +829,7 @@ mod tests {
     /// A two-page 64 × 48 TIFF, the second page marked reduced-resolution (a preview) or not.
     fn two_page_tiff(second_is_preview: bool) -> Vec<u8> {
         use tiff::encoder::{TiffEncoder, colortype::Gray16};
-        let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
+        let px = test_pixels();
         let mut out = std::io::Cursor::new(Vec::new());
         let mut enc = TiffEncoder::new(&mut out).unwrap();
         enc.write_image::<Gray16>(64, 48, &px).unwrap();
@@ -841,7 +846,7 @@ mod tests {
     #[test]
     fn compressed_tiffs_read_back() {
         use tiff::encoder::{Compression, DeflateLevel, TiffEncoder, colortype::Gray16};
-        let px: Vec<u16> = (0..64 * 48).map(|i| (i * 7 % 4096) as u16).collect();
+        let px = test_pixels();
         for (name, c) in [
             ("LZW", Compression::Lzw),
             ("deflate", Compression::Deflate(DeflateLevel::Best)),
