@@ -208,13 +208,33 @@ fn accuracy(n_frames: usize) {
     let n_grid = (n_frames / 50).max(10);
     println!("== 10 × 10 grid frames (40 px pitch): {n_grid} frames");
     let grids: Vec<Frame> = (0..n_grid as u64)
-        .map(|s| make_frame(s + 5_000_000, &grid_positions(s), false, false))
+        .map(|s| make_frame(s + 5_000_000, &grid_positions(s), false, true))
         .collect();
+    // RMS against the bound over the spots without a hot pixel within 7 px.
+    let clean_spot = |fr: &Frame, k: usize| {
+        let (x, y) = fr.truth[k];
+        !fr.hot
+            .iter()
+            .any(|&(hx, hy, _)| (hx - x).abs() <= 7.0 && (hy - y).abs() <= 7.0)
+    };
+    let (mut bx, mut by, mut nb) = (0.0, 0.0, 0usize);
+    for fr in &grids {
+        for (k, &(cx, cy)) in fr.crb.iter().enumerate() {
+            if clean_spot(fr, k) {
+                (bx, by, nb) = (bx + cx * cx, by + cy * cy, nb + 1);
+            }
+        }
+    }
+    let (grid_crb_x, grid_crb_y) = ((bx / nb as f64).sqrt(), (by / nb as f64).sqrt());
+    println!(
+        "   {nb} spots without a hot pixel within 7 px; Cramér–Rao bound x {grid_crb_x:.5} px, y {grid_crb_y:.5} px"
+    );
     for method in [Method::Com, Method::Iwc, Method::Fit] {
         let c = centroider(method);
         let f = finder(100);
         let mut b = Buffers::new(512);
         let (mut missing, mut false_spots) = (0usize, 0usize);
+        let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
         let mut max_err = 0.0f64;
         let mut times = Vec::new();
         for fr in &grids {
@@ -224,12 +244,17 @@ fn accuracy(n_frames: usize) {
             times.push(t.elapsed().as_secs_f64());
             let got: Vec<Centroid> = b.spots().to_vec();
             assert_eq!(got.len(), rep.written);
-            for &(x, y) in &fr.truth {
+            for (k, &(x, y)) in fr.truth.iter().enumerate() {
                 match got
                     .iter()
                     .find(|c| (c.x - x).abs() < 2.0 && (c.y - y).abs() < 2.0)
                 {
-                    Some(c) => max_err = max_err.max((c.x - x).abs().max((c.y - y).abs())),
+                    Some(c) => {
+                        max_err = max_err.max((c.x - x).abs().max((c.y - y).abs()));
+                        if clean_spot(fr, k) {
+                            (sx, sy, n) = (sx + (c.x - x).powi(2), sy + (c.y - y).powi(2), n + 1);
+                        }
+                    }
                     None => missing += 1,
                 }
             }
@@ -242,9 +267,12 @@ fn accuracy(n_frames: usize) {
                 })
                 .count();
         }
+        let (rx, ry) = ((sx / n as f64).sqrt(), (sy / n as f64).sqrt());
         println!(
-            "   {:<5} missed {missing}, false {false_spots}, max error {max_err:.5} px, median {:.1} µs",
+            "   {:<5} missed {missing}, false {false_spots}, max error {max_err:.5} px, RMS/CRB x {:.3} y {:.3}, median {:.1} µs",
             method.name(),
+            rx / grid_crb_x,
+            ry / grid_crb_y,
             median_us(times)
         );
     }

@@ -50,6 +50,10 @@ use crate::flags::Flags;
 use crate::image::{ImageView, Pixel};
 use crate::math;
 
+mod shape;
+pub(crate) use shape::SpotShape;
+use shape::fit_shaped;
+
 /// Which estimator to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Method {
@@ -221,23 +225,40 @@ impl Centroider {
         det: &Detection,
         work: &mut [f64],
     ) -> Centroid {
+        self.measure_sharing(image, bg, det, work, &mut None)
+    }
+
+    /// [`measure`](Self::measure) for a spot of a frame whose spots share one shape: with a
+    /// `shape`, the fit of [`Method::Fit`] frees the centre and plateau only (and frees the
+    /// shape too where that one misfits the spot); a spot fitted with its shape free and
+    /// nothing wrong with it leaves its shape in `shape`, for the frame's next spots.
+    pub(crate) fn measure_sharing<P: Pixel>(
+        &self,
+        image: &ImageView<'_, P>,
+        bg: &Background<'_>,
+        det: &Detection,
+        work: &mut [f64],
+        shape: &mut Option<SpotShape>,
+    ) -> Centroid {
         #[cfg(target_arch = "x86_64")]
         match crate::cpu::level() {
             // SAFETY: the CPU has AVX-512 F, BW and VL and AVX2, and the OS saves their
             // registers (checked by `level`), which is all `measure_avx512` requires.
             #[allow(unsafe_code)]
             crate::cpu::Level::Avx512 => {
-                return unsafe { self.measure_avx512(image, bg, det, work) };
+                return unsafe { self.measure_avx512(image, bg, det, work, shape) };
             }
             // SAFETY: as above, for AVX2.
             #[allow(unsafe_code)]
-            crate::cpu::Level::Avx2 => return unsafe { self.measure_avx2(image, bg, det, work) },
+            crate::cpu::Level::Avx2 => {
+                return unsafe { self.measure_avx2(image, bg, det, work, shape) };
+            }
             crate::cpu::Level::Baseline => {}
         }
-        self.measure_body(image, bg, det, work)
+        self.measure_body(image, bg, det, work, shape)
     }
 
-    /// [`measure`](Self::measure) compiled for AVX2.
+    /// [`measure_sharing`](Self::measure_sharing) compiled for AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn measure_avx2<P: Pixel>(
@@ -246,11 +267,12 @@ impl Centroider {
         bg: &Background<'_>,
         det: &Detection,
         work: &mut [f64],
+        shape: &mut Option<SpotShape>,
     ) -> Centroid {
-        self.measure_with(image, bg, det, work, false)
+        self.measure_with(image, bg, det, work, false, shape)
     }
 
-    /// [`measure`](Self::measure) compiled for AVX-512 (F, BW, VL).
+    /// [`measure_sharing`](Self::measure_sharing) compiled for AVX-512 (F, BW, VL).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
     fn measure_avx512<P: Pixel>(
@@ -259,8 +281,9 @@ impl Centroider {
         bg: &Background<'_>,
         det: &Detection,
         work: &mut [f64],
+        shape: &mut Option<SpotShape>,
     ) -> Centroid {
-        self.measure_with(image, bg, det, work, true)
+        self.measure_with(image, bg, det, work, true, shape)
     }
 
     /// [`measure`](Self::measure) without dispatch (the baseline build, and the tests'
@@ -272,8 +295,9 @@ impl Centroider {
         bg: &Background<'_>,
         det: &Detection,
         work: &mut [f64],
+        shape: &mut Option<SpotShape>,
     ) -> Centroid {
-        self.measure_with(image, bg, det, work, false)
+        self.measure_with(image, bg, det, work, false, shape)
     }
 
     /// [`measure_body`](Self::measure_body), the fit's inner loop in AVX-512 if `avx512`.
@@ -285,6 +309,7 @@ impl Centroider {
         det: &Detection,
         work: &mut [f64],
         avx512: bool,
+        shape: &mut Option<SpotShape>,
     ) -> Centroid {
         let cfg = &self.config;
         let mut flags = det.flags;
@@ -320,7 +345,7 @@ impl Centroider {
             let (fx, fy) = image
                 .placement()
                 .to_full_frame(f64::from(det.peak_x), f64::from(det.peak_y));
-            return Centroid {
+            let c = Centroid {
                 x: fx,
                 y: fy,
                 sigma_x: f64::INFINITY,
@@ -333,6 +358,7 @@ impl Centroider {
                 method: cfg.method,
                 iterations: 0,
             };
+            return c;
         }
         let (raw, rest) = work.split_at_mut(n);
         let (clean, rest) = rest.split_at_mut(n);
@@ -447,6 +473,8 @@ impl Centroider {
         let mut iterations = 0;
         let (mut cx, mut cy, mut sx, mut sy) = (com.cx, com.cy, com.sx, com.sy);
         let mut flux = com.flux_window;
+        // A free fit's result, whose shape the frame's next spots may share.
+        let mut fitted: Option<FitResult> = None;
         let run_iwc = |flags: &mut Flags, win: &Win<'_>| {
             let r = iwc(win, &com, cfg.max_iterations);
             if !r.converged {
@@ -476,21 +504,65 @@ impl Centroider {
                 flags.insert(Flags::FIT_FALLBACK);
             }
             Method::Fit => {
-                // The centre of mass (hot pixels cleaned) is a close enough start.
-                match fit(
-                    &mut win,
-                    weights,
-                    spare,
-                    &com,
-                    cfg.max_iterations,
-                    cfg.sun_radius_px,
-                    ONE_STEP,
-                ) {
+                // The centre of mass (hot pixels cleaned) is a close enough start. With the
+                // frame's shape: the centre and plateau alone, kept where the shape fits the
+                // spot to within the noise (its χ² no more beyond the degrees of freedom than
+                // chance makes it, on the noise model's scale from the shape's own fit).
+                // (No closures here: one that is not inlined loses this function's target
+                // features.)
+                let mut shared = None;
+                if let Some(sh) = shape.as_ref() {
+                    let f = fit_shaped(
+                        sh,
+                        &mut win,
+                        weights,
+                        spare,
+                        &com,
+                        cfg.max_iterations,
+                        ONE_STEP,
+                    );
+                    if let Some(f) = f {
+                        let dof = f.dof as f64;
+                        let bound =
+                            sh.reference_chi2 * (1.0 + SHAPE_MISFIT_SIGMAS * math::sqrt(2.0 / dof));
+                        if f.reduced_chi2 <= bound {
+                            shared = Some(f);
+                        }
+                    }
+                }
+                if shape.is_some() && shared.is_none() && !flags.contains(Flags::HOT_PIXEL) {
+                    // Misfit: the pixels its residual test left out were the misfit's, not hot
+                    // (no other pixel is: the symmetry test found none). The free fit tests
+                    // them again.
+                    for st in win.status.iter_mut() {
+                        if *st == HOT {
+                            *st = 0.0;
+                        }
+                    }
+                }
+                let free = if shared.is_none() {
+                    fit(
+                        &mut win,
+                        weights,
+                        spare,
+                        &com,
+                        cfg.max_iterations,
+                        cfg.sun_radius_px,
+                        ONE_STEP,
+                    )
+                } else {
+                    None
+                };
+                let from_free = shared.is_none();
+                match shared.or(free) {
                     Some(f) => {
                         (cx, cy, sx, sy, iterations) = (f.cx, f.cy, f.sx, f.sy, f.iterations);
                         flux = f.flux;
                         if f.masked > 0 {
                             flags.insert(Flags::HOT_PIXEL);
+                        }
+                        if from_free {
+                            fitted = Some(f);
                         }
                     }
                     None => {
@@ -508,6 +580,41 @@ impl Centroider {
         let place = image.placement();
         let (fx, fy) = place.to_full_frame((x0 as f64) + cx, (y0 as f64) + cy);
         let k = place.scale();
+        // A shape for the frame's next spots from a free fit with nothing wrong: no pixel
+        // saturated, masked or cut off, and converged. Its χ² scale is the shared fit's on this
+        // spot (the same pixels as the next spots' tests count).
+        let clean = !cut
+            && !flags.intersects(
+                Flags::SATURATED
+                    | Flags::TRUNCATED
+                    | Flags::HOT_PIXEL
+                    | Flags::WINDOW_EDGE
+                    | Flags::FRAME_EDGE
+                    | Flags::LOW_SNR
+                    | Flags::NON_FINITE,
+            );
+        if let Some(f) = fitted
+            && f.masked == 0
+            && clean
+        {
+            let com = Com { cx, cy, ..com };
+            *shape = None;
+            if let Some(mut sh) = SpotShape::new(f.radii[0], f.radii[1], 1.0)
+                && let Some(g) = fit_shaped(
+                    &sh,
+                    &mut win,
+                    weights,
+                    spare,
+                    &com,
+                    cfg.max_iterations,
+                    ONE_STEP,
+                )
+                && g.masked == 0
+            {
+                sh.reference_chi2 = g.reduced_chi2.max(1.0);
+                *shape = Some(sh);
+            }
+        }
         Centroid {
             x: fx,
             y: fy,
@@ -1176,6 +1283,7 @@ struct IwcSums {
     jyy: f64,
 }
 
+#[derive(Clone, Copy)]
 struct FitResult {
     cx: f64,
     cy: f64,
@@ -1184,7 +1292,17 @@ struct FitResult {
     flux: f64,
     iterations: u32,
     masked: u32,
+    /// The fitted `R` and `b` (the free shape's; the shared shape's radii).
+    radii: [f64; 2],
+    /// χ² per degree of freedom at the result.
+    reduced_chi2: f64,
+    /// The degrees of freedom: pixels used less free parameters.
+    dof: usize,
 }
+
+/// How far beyond the degrees of freedom, in standard deviations of χ² (`√(2·dof)`), a spot's
+/// χ² with the frame's shape may lie before its shape is fitted too.
+const SHAPE_MISFIT_SIGMAS: f64 = 5.0;
 
 const NP: usize = 5; // x, y, A (plateau level, DN), R (hole image radius, px), b (sun radius, px)
 
@@ -1577,10 +1695,27 @@ const SIDE_NODES: [(f64, f64); 3] = [
 /// pixel centred `(dx, dy)` from the spot's centre (`∂/∂x`: the spot's centre moving).
 #[inline]
 fn flux_through_sides(prof: &Profile, dx: f64, dy: f64) -> [f64; NP] {
+    flux_through_sides_at(prof, dx, dy, &SIDE_NODES)
+}
+
+/// Gauss–Legendre nodes and weights as [`SIDE_NODES`], six a side: the shared shape's table
+/// (`shape`), computed once a frame, takes its nodes to 5·10⁻⁵ of the plateau with them.
+const FINE_SIDE_NODES: [(f64, f64); 6] = [
+    (-0.466_234_757_101_576, 0.085_662_246_189_585_14),
+    (-0.330_604_693_233_132_24, 0.180_380_786_524_069_36),
+    (-0.119_309_593_041_598_45, 0.233_956_967_286_345_52),
+    (0.119_309_593_041_598_45, 0.233_956_967_286_345_52),
+    (0.330_604_693_233_132_24, 0.180_380_786_524_069_36),
+    (0.466_234_757_101_576, 0.085_662_246_189_585_14),
+];
+
+/// [`flux_through_sides`] with `nodes` along each side.
+#[inline(always)]
+fn flux_through_sides_at(prof: &Profile, dx: f64, dy: f64, nodes: &[(f64, f64)]) -> [f64; NP] {
     let mut acc = [0.0; NP];
     // Right and left sides (normal ±x): the flux F·X, X = ±½ from the pixel's centre.
     for (x, sign) in [(dx + 0.5, 1.0), (dx - 0.5, -1.0)] {
-        for &(t, w) in &SIDE_NODES {
+        for &(t, w) in nodes {
             let y = dy + t;
             let v = prof.flux_at(x * x + y * y);
             let ws = sign * w;
@@ -1593,7 +1728,7 @@ fn flux_through_sides(prof: &Profile, dx: f64, dy: f64) -> [f64; NP] {
     }
     // Top and bottom sides (normal ±y).
     for (y, sign) in [(dy + 0.5, 1.0), (dy - 0.5, -1.0)] {
-        for &(t, w) in &SIDE_NODES {
+        for &(t, w) in nodes {
             let x = dx + t;
             let v = prof.flux_at(x * x + y * y);
             let ws = sign * w;
@@ -1786,9 +1921,9 @@ const SEGMENT: usize = 64;
 /// One pass of the fit over the window at parameters `p`: the weighted chi² with the weights
 /// of the previous pass (`old_weights`; for the step test), and with the weights at `p` (stored
 /// into `new_weights`) the normal equations, chi², and the worst positive outlier.
-struct Pass {
-    jtj: [[f64; NP]; NP],
-    jtr: [f64; NP],
+struct Pass<const N: usize> {
+    jtj: [[f64; N]; N],
+    jtr: [f64; N],
     chi2_old_weights: f64,
     chi2: f64,
     used: usize,
@@ -1802,7 +1937,7 @@ fn evaluate(
     p: &[f64; NP],
     old_weights: Option<&[f64]>,
     new_weights: &mut [f64],
-) -> Pass {
+) -> Pass<NP> {
     let prof = Profile::new(p[3], p[4]);
     let mut out = Pass {
         jtj: [[0.0; NP]; NP],
@@ -1934,6 +2069,175 @@ fn evaluate(
     out
 }
 
+/// A spot model that [`levenberg_marquardt`] fits: `N` free parameters, the centre first and
+/// the plateau's level third.
+trait SpotModel<const N: usize> {
+    /// One pass over the window at `p` (see [`Pass`]).
+    fn evaluate(
+        &self,
+        win: &Win<'_>,
+        p: &[f64; N],
+        old_weights: Option<&[f64]>,
+        new_weights: &mut [f64],
+    ) -> Pass<N>;
+    /// Keeps a trial point in the model's domain.
+    fn constrain(&self, q: &mut [f64; N]);
+    /// Whether a step's parts beyond the centre are small enough for it to be the last.
+    fn shape_step_small(&self, delta: &[f64; N], p: &[f64; N], last: LastStep) -> bool;
+    /// Whether pixel `k`'s residual at `p` is a hot pixel's ([`asymmetric_outlier`]).
+    fn outlier(&self, win: &Win<'_>, p: &[f64; N], k: usize) -> bool;
+}
+
+/// The profile with its shape free: `[x, y, A, R, b]`.
+struct FreeShape;
+
+impl SpotModel<NP> for FreeShape {
+    #[inline(always)]
+    fn evaluate(
+        &self,
+        win: &Win<'_>,
+        p: &[f64; NP],
+        old_weights: Option<&[f64]>,
+        new_weights: &mut [f64],
+    ) -> Pass<NP> {
+        evaluate(win, p, old_weights, new_weights)
+    }
+
+    #[inline(always)]
+    fn constrain(&self, q: &mut [f64; NP]) {
+        q[4] = q[4].clamp(0.02, 20.0);
+        q[3] = q[3].max(0.05);
+    }
+
+    #[inline(always)]
+    fn shape_step_small(&self, delta: &[f64; NP], p: &[f64; NP], last: LastStep) -> bool {
+        math::abs(delta[2]) < last.level * p[2]
+            && math::abs(delta[3]) < last.radius_px
+            && math::abs(delta[4]) < last.radius_px
+    }
+
+    fn outlier(&self, win: &Win<'_>, p: &[f64; NP], k: usize) -> bool {
+        let prof = Profile::new(p[3], p[4]);
+        asymmetric_outlier(win, p[0], p[1], p[2], k, |i, j| {
+            let mut g = [0.0; NP];
+            pixel_model(p, &prof, i, j, &mut g).0
+        })
+    }
+}
+
+/// Where [`levenberg_marquardt`] stopped.
+struct Minimum<const N: usize> {
+    p: [f64; N],
+    /// The last pass over the window (at `p`, or one small step before it).
+    pass: Pass<N>,
+    /// χ² at `p`: the last pass's, less what a last step taken without a pass removed by the
+    /// linear model (`δ·Jᵀr`).
+    chi2: f64,
+    iterations: u32,
+    masked: u32,
+}
+
+#[inline(always)]
+fn levenberg_marquardt<const N: usize, M: SpotModel<N>>(
+    model: &M,
+    win: &mut Win<'_>,
+    weights: &mut [f64],
+    spare: &mut [f64],
+    start: [f64; N],
+    max_iterations: u32,
+    last: LastStep,
+) -> Option<Minimum<N>> {
+    let mut p = start;
+    let mut chi2_drop = 0.0;
+    let mut lambda = 1e-3;
+    let mut iterations = 1;
+    let mut masked = 0u32;
+    // The pass at an accepted step wrote its weights into `spare`: the buffers swap roles.
+    let (mut weights, mut spare) = (weights, spare);
+    let mut at_p = model.evaluate(win, &p, None, weights);
+    loop {
+        if at_p.used <= N {
+            return None;
+        }
+        // Levenberg–Marquardt step; the pass at the trial point is kept if it is accepted.
+        let mut converged = false;
+        let mut accepted = false;
+        for _ in 0..10 {
+            if iterations >= max_iterations {
+                return None;
+            }
+            let mut m = at_p.jtj;
+            for a in 0..N {
+                m[a][a] *= 1.0 + lambda;
+            }
+            let delta = solve_spd(&m, &at_p.jtr)?;
+            let mut q = p;
+            for a in 0..N {
+                q[a] += delta[a];
+            }
+            model.constrain(&mut q);
+            if !(q[2] > 0.0) || !q.iter().all(|v| v.is_finite()) {
+                lambda *= 10.0;
+                continue;
+            }
+            let step = delta[0] * delta[0] + delta[1] * delta[1];
+            if step < last.step_px * last.step_px && model.shape_step_small(&delta, &p, last) {
+                // A step this small is the last Gauss–Newton step (what the next would correct
+                // is of order its square): take it without another pass over the window, and
+                // stop. Closer to the minimum χ² differences are rounding and the profile's
+                // kinks, and steps would be refused at random.
+                p = q;
+                chi2_drop = (0..N).map(|a| delta[a] * at_p.jtr[a]).sum::<f64>();
+                converged = true;
+                accepted = true;
+                break;
+            }
+            iterations += 1;
+            let at_q = model.evaluate(win, &q, Some(weights), spare);
+            if at_q.chi2_old_weights <= at_p.chi2 {
+                let gain = at_p.chi2 - at_q.chi2_old_weights;
+                p = q;
+                at_p = at_q;
+                core::mem::swap(&mut weights, &mut spare);
+                lambda = (lambda * 0.1).max(1e-7);
+                accepted = true;
+                // Converged when χ² stopped decreasing.
+                converged = gain <= 1e-9 * at_p.chi2;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        // No downhill step at any damping: at the minimum to numerical precision.
+        if converged || !accepted {
+            if at_p.worst.1 != usize::MAX
+                && masked < MAX_HOT_PIXELS
+                && model.outlier(win, &p, at_p.worst.1)
+            {
+                // A hot pixel: leave it out and go on from here.
+                win.status[at_p.worst.1] = HOT;
+                masked += 1;
+                iterations += 1;
+                at_p = model.evaluate(win, &p, None, weights);
+                chi2_drop = 0.0;
+                lambda = 1e-3;
+                continue;
+            }
+            break;
+        }
+    }
+    // The centre must stay in the window.
+    if !(p[0] >= 0.0 && p[1] >= 0.0 && p[0] <= (win.w - 1) as f64 && p[1] <= (win.h - 1) as f64) {
+        return None;
+    }
+    Some(Minimum {
+        p,
+        chi2: (at_p.chi2 - chi2_drop).max(0.0),
+        pass: at_p,
+        iterations,
+        masked,
+    })
+}
+
 #[inline(always)]
 fn fit(
     win: &mut Win<'_>,
@@ -1962,90 +2266,10 @@ fn fit(
     };
     let b0 = sun_radius_px.clamp(0.05, 0.5 * r0.max(0.2));
     // The centre of mass (hot pixels cleaned) is a close enough start.
-    let mut p = [com.cx, com.cy, com.peak, r0.max(0.3), b0];
-    let mut lambda = 1e-3;
-    let mut iterations = 1;
-    let mut masked = 0u32;
-    // The pass at an accepted step wrote its weights into `spare`: the buffers swap roles.
-    let (mut weights, mut spare) = (weights, spare);
-    let mut at_p = evaluate(win, &p, None, weights);
-    loop {
-        if at_p.used <= NP {
-            return None;
-        }
-        // Levenberg–Marquardt step; the pass at the trial point is kept if it is accepted.
-        let mut converged = false;
-        let mut accepted = false;
-        for _ in 0..10 {
-            if iterations >= max_iterations {
-                return None;
-            }
-            let mut m = at_p.jtj;
-            for a in 0..NP {
-                m[a][a] *= 1.0 + lambda;
-            }
-            let delta = solve_spd(&m, &at_p.jtr)?;
-            let mut q = p;
-            for a in 0..NP {
-                q[a] += delta[a];
-            }
-            q[4] = q[4].clamp(0.02, 20.0);
-            q[3] = q[3].max(0.05);
-            if !(q[2] > 0.0) || !q.iter().all(|v| v.is_finite()) {
-                lambda *= 10.0;
-                continue;
-            }
-            let step = delta[0] * delta[0] + delta[1] * delta[1];
-            let shape_small = math::abs(delta[2]) < last.level * p[2]
-                && math::abs(delta[3]) < last.radius_px
-                && math::abs(delta[4]) < last.radius_px;
-            if step < last.step_px * last.step_px && shape_small {
-                // A step this small is the last Gauss–Newton step (what the next would correct
-                // is of order its square): take it without another pass over the window, and
-                // stop. Closer to the minimum χ² differences are rounding and the profile's
-                // kinks, and steps would be refused at random.
-                p = q;
-                converged = true;
-                accepted = true;
-                break;
-            }
-            iterations += 1;
-            let at_q = evaluate(win, &q, Some(weights), spare);
-            if at_q.chi2_old_weights <= at_p.chi2 {
-                let gain = at_p.chi2 - at_q.chi2_old_weights;
-                p = q;
-                at_p = at_q;
-                core::mem::swap(&mut weights, &mut spare);
-                lambda = (lambda * 0.1).max(1e-7);
-                accepted = true;
-                // Converged when χ² stopped decreasing.
-                converged = gain <= 1e-9 * at_p.chi2;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        // No downhill step at any damping: at the minimum to numerical precision.
-        if converged || !accepted {
-            if at_p.worst.1 != usize::MAX
-                && masked < MAX_HOT_PIXELS
-                && asymmetric_outlier(win, &p, at_p.worst.1)
-            {
-                // A hot pixel: leave it out and go on from here.
-                win.status[at_p.worst.1] = HOT;
-                masked += 1;
-                iterations += 1;
-                at_p = evaluate(win, &p, None, weights);
-                lambda = 1e-3;
-                continue;
-            }
-            break;
-        }
-    }
-    // The centre must stay in the window.
-    if !(p[0] >= 0.0 && p[1] >= 0.0 && p[0] <= (win.w - 1) as f64 && p[1] <= (win.h - 1) as f64) {
-        return None;
-    }
-    let [vx, vy] = leading_variances(&at_p.jtj)?;
+    let start = [com.cx, com.cy, com.peak, r0.max(0.3), b0];
+    let m = levenberg_marquardt(&FreeShape, win, weights, spare, start, max_iterations, last)?;
+    let p = m.p;
+    let [vx, vy] = leading_variances(&m.pass.jtj)?;
     // The model's total flux: the plateau times the hole's area, π·R² (the sun's disk spreads
     // the light, it does not add any: the profile is normalised by the sun disk's area).
     let flux = p[2] * core::f64::consts::PI * p[3] * p[3];
@@ -2055,32 +2279,40 @@ fn fit(
         sx: math::sqrt(vx),
         sy: math::sqrt(vy),
         flux,
-        iterations,
-        masked,
+        iterations: m.iterations,
+        masked: m.masked,
+        radii: [p[3], p[4]],
+        reduced_chi2: m.chi2 / (m.pass.used - NP) as f64,
+        dof: m.pass.used - NP,
     })
 }
 
-/// Whether the residual of pixel `k` at parameters `p` is a hot pixel's: one that its mirror
-/// image through the fitted centre does not share. A spot that the round profile does not
+/// Whether the residual of pixel `k` from `model` (pixel `(i, j)`'s value, for a spot centred
+/// at `(cx, cy)` with that plateau level) is a hot pixel's: one that its mirror image through
+/// the fitted centre does not share. A spot that the round profile does not
 /// quite describe (a thick mask's lens-shaped aperture off axis, an elongated sun image) is
 /// still point-symmetric, and so are its residuals; a hot pixel's signal is on one side only.
 /// The mirror residual is interpolated bilinearly; outside the window it is 0 (background).
-fn asymmetric_outlier(win: &Win<'_>, p: &[f64; NP], k: usize) -> bool {
-    let prof = Profile::new(p[3], p[4]);
+fn asymmetric_outlier(
+    win: &Win<'_>,
+    cx: f64,
+    cy: f64,
+    plateau: f64,
+    k: usize,
+    model: impl Fn(f64, f64) -> f64,
+) -> bool {
     let residual = |i: usize, j: usize| -> Option<f64> {
         let q = j * win.w + i;
         if win.status[q] != 0.0 {
             return None;
         }
-        let mut g = [0.0; NP];
-        let (m, _) = pixel_model(p, &prof, i as f64, j as f64, &mut g);
-        Some(win.raw[q] - m)
+        Some(win.raw[q] - model(i as f64, j as f64))
     };
     let (i, j) = (k % win.w, k / win.w);
     let Some(r) = residual(i, j) else {
         return false;
     };
-    let (mx, my) = (2.0 * p[0] - i as f64, 2.0 * p[1] - j as f64);
+    let (mx, my) = (2.0 * cx - i as f64, 2.0 * cy - j as f64);
     let (fx0, fy0) = (math::floor(mx), math::floor(my));
     let (tx, ty) = (mx - fx0, my - fy0);
     let mut mirror = 0.0;
@@ -2108,13 +2340,13 @@ fn asymmetric_outlier(win: &Win<'_>, p: &[f64; NP], k: usize) -> bool {
     // point-symmetric either (its two edges are blurred by different lengths), and leaves
     // mirror differences of up to ~0.1 of the plateau where the round profile misfits it.
     let excess = r - mirror;
-    excess > 0.5 * r && excess > 0.15 * p[2]
+    excess > 0.5 * r && excess > 0.15 * plateau
 }
 
 /// Cholesky factor of a symmetric positive-definite matrix; `None` if it is not.
-fn cholesky(a: &[[f64; NP]; NP]) -> Option<[[f64; NP]; NP]> {
-    let mut l = [[0.0; NP]; NP];
-    for i in 0..NP {
+fn cholesky<const N: usize>(a: &[[f64; N]; N]) -> Option<[[f64; N]; N]> {
+    let mut l = [[0.0; N]; N];
+    for i in 0..N {
         for j in 0..=i {
             let mut s = a[i][j];
             for k in 0..j {
@@ -2133,24 +2365,24 @@ fn cholesky(a: &[[f64; NP]; NP]) -> Option<[[f64; NP]; NP]> {
     Some(l)
 }
 
-fn solve_spd(a: &[[f64; NP]; NP], b: &[f64; NP]) -> Option<[f64; NP]> {
+fn solve_spd<const N: usize>(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]> {
     Some(solve_factored(&cholesky(a)?, b))
 }
 
 /// Solves `L Lᵀ x = b`.
-fn solve_factored(l: &[[f64; NP]; NP], b: &[f64; NP]) -> [f64; NP] {
-    let mut y = [0.0; NP];
-    for i in 0..NP {
+fn solve_factored<const N: usize>(l: &[[f64; N]; N], b: &[f64; N]) -> [f64; N] {
+    let mut y = [0.0; N];
+    for i in 0..N {
         let mut s = b[i];
         for k in 0..i {
             s -= l[i][k] * y[k];
         }
         y[i] = s / l[i][i];
     }
-    let mut x = [0.0; NP];
-    for i in (0..NP).rev() {
+    let mut x = [0.0; N];
+    for i in (0..N).rev() {
         let mut s = y[i];
-        for k in i + 1..NP {
+        for k in i + 1..N {
             s -= l[k][i] * x[k];
         }
         x[i] = s / l[i][i];
@@ -2161,13 +2393,13 @@ fn solve_factored(l: &[[f64; NP]; NP], b: &[f64; NP]) -> [f64; NP] {
 /// The first two diagonal entries of `a⁻¹` (the centre's variances), `a` symmetric positive
 /// definite: with `a = L Lᵀ`, `(a⁻¹)ᵢᵢ = |L⁻¹ eᵢ|²`, two forward substitutions instead of the
 /// whole inverse.
-fn leading_variances(a: &[[f64; NP]; NP]) -> Option<[f64; 2]> {
+fn leading_variances<const N: usize>(a: &[[f64; N]; N]) -> Option<[f64; 2]> {
     let l = cholesky(a)?;
     let mut out = [0.0; 2];
     for (c, v) in out.iter_mut().enumerate() {
         // z = L⁻¹ e_c: zero above row c.
-        let mut z = [0.0; NP];
-        for i in c..NP {
+        let mut z = [0.0; N];
+        for i in c..N {
             let mut s = if i == c { 1.0 } else { 0.0 };
             for k in c..i {
                 s -= l[i][k] * z[k];
@@ -2433,20 +2665,48 @@ mod tests {
                     ..CentroidConfig::default()
                 });
                 let a = c.measure(&img, &found.background, &det, &mut work);
-                let b = c.measure_body(&img, &found.background, &det, &mut work);
+                let b = c.measure_body(&img, &found.background, &det, &mut work, &mut None);
                 assert_eq!(a, b, "{}", method.name());
                 assert_eq!(bits(&a), bits(&b), "{}", method.name());
+                // And with a frame's shape (the fit's centre and plateau only).
+                let shape = SpotShape::new(2.4, 0.6, 1.0).expect("a shape");
+                let sa = c.measure_sharing(
+                    &img,
+                    &found.background,
+                    &det,
+                    &mut work,
+                    &mut Some(shape.clone()),
+                );
+                let sb = c.measure_body(
+                    &img,
+                    &found.background,
+                    &det,
+                    &mut work,
+                    &mut Some(shape.clone()),
+                );
+                assert_eq!(bits(&sa), bits(&sb), "{} with a shape", method.name());
                 #[cfg(target_arch = "x86_64")]
                 if crate::cpu::level() >= crate::cpu::Level::Avx2 {
                     // SAFETY: the CPU has AVX2 (checked just above).
                     #[allow(unsafe_code)]
-                    let v = unsafe { c.measure_avx2(&img, &found.background, &det, &mut work) };
+                    let v = unsafe {
+                        c.measure_avx2(&img, &found.background, &det, &mut work, &mut None)
+                    };
                     assert_eq!(bits(&v), bits(&b), "{} (AVX2)", method.name());
+                    // SAFETY: as above.
+                    #[allow(unsafe_code)]
+                    let v = unsafe {
+                        let mut sh = Some(shape.clone());
+                        c.measure_avx2(&img, &found.background, &det, &mut work, &mut sh)
+                    };
+                    assert_eq!(bits(&v), bits(&sb), "{} (AVX2, a shape)", method.name());
                 }
-                assert!(
-                    (a.x - 30.3).abs() < 0.1 && (a.y - 27.8).abs() < 0.1,
-                    "{a:?}"
-                );
+                for got in [a, sa] {
+                    assert!(
+                        (got.x - 30.3).abs() < 0.1 && (got.y - 27.8).abs() < 0.1,
+                        "{got:?}"
+                    );
+                }
             }
         });
     }

@@ -87,6 +87,10 @@ impl Flags {
     pub const fn contains(self, other: Flags) -> bool {
         self.0 & other.0 == other.0
     }
+    /// Whether any flag of `other` is set.
+    pub const fn intersects(self, other: Flags) -> bool {
+        self.0 & other.0 != 0
+    }
     /// Whether no flag is set.
     pub const fn is_empty(self) -> bool {
         self.0 == 0

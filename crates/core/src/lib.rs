@@ -149,8 +149,12 @@ pub fn measure_frame<P: Pixel>(
     let found = finder.find(image, scratch)?;
     let mut flags = found.flags;
     let mut written = 0;
+    // The spots of one frame share one shape (one sun through holes alike): the fit frees it
+    // on the first spot that shows it cleanly, then the centre and plateau only
+    // (`centroid::shape`).
+    let mut shape = None;
     for (slot, det) in out.iter_mut().zip(found.spots) {
-        *slot = Some(centroider.measure(image, &found.background, det, work));
+        *slot = Some(centroider.measure_sharing(image, &found.background, det, work, &mut shape));
         written += 1;
     }
     for slot in out.iter_mut().skip(written) {

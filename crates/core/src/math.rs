@@ -71,6 +71,10 @@ pub(crate) fn abs(x: f64) -> f64 {
 pub(crate) fn floor(x: f64) -> f64 {
     libm::floor(x)
 }
+#[inline]
+pub(crate) fn ceil(x: f64) -> f64 {
+    libm::ceil(x)
+}
 
 /// The largest of `v` ignoring NaNs (−∞ if empty or all NaN): `fold(−∞, f64::max)` in eight
 /// independent lanes, so that it vectorises instead of waiting on one `max` per element. The

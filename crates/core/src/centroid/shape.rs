@@ -1,0 +1,545 @@
+//! The spot's shape fixed for a frame: the pixel model of one `(R, b)` tabulated once, so that
+//! a frame's other spots are fitted for their centre and plateau only.
+//!
+//! A frame of many spots (a multi-aperture mask) images every hole in the same sun: their
+//! spots share one shape. Astronomy's PSF photometry does the same with stars (DAOPHOT fits a
+//! PSF from a few, then position and flux for all). Here the first cleanly fitted spot gives
+//! `(R, b)`; the table below is that spot's pixel model, and the following spots' fits have
+//! three free parameters instead of five, each pixel's model a lookup instead of twelve samples
+//! of the flux field. A spot that the shared shape does not describe (its χ² beyond the noise)
+//! is fitted in full, and its shape is taken for the next.
+//!
+//! The pixel model of a round profile is a function of the pixel's offset `(u, v)` from the
+//! centre with the square's symmetry: even in `u` and `v` and in their exchange, so in polar
+//! coordinates a cosine series in `4θ`. Three terms, `M = c₀(r) + c₄(r) cos 4θ + c₈(r) cos 8θ`,
+//! hold it to 8·10⁻⁵ of the plateau on the benchmark's spot (4·10⁻⁴ with two), measured against
+//! 48 × 48-point Gauss integrals; each `c` is a cubic Hermite in `s = r²` (no square root per pixel) from the values and radial
+//! slopes of the pixel model on three rays (θ = 0, π/8, π/4), which determine the three terms
+//! exactly.
+
+use super::{
+    Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SpotModel, Win, asymmetric_outlier,
+    flux_through_sides_at, leading_variances, levenberg_marquardt,
+};
+use crate::math;
+
+/// Edge pixels whose models are computed together.
+const LANES: usize = 8;
+
+/// Free parameters of a spot of a known shape: `[x, y, A]`.
+pub(super) const SHAPED: usize = 3;
+
+/// Intervals of the table in `s = r²`, from the nearest distance of an edge pixel's centre to
+/// the farthest.
+pub(super) const INTERVALS: usize = 32;
+/// Half a pixel's diagonal: how far a pixel reaches beyond its centre.
+const HALF_DIAGONAL: f64 = core::f64::consts::FRAC_1_SQRT_2;
+
+/// The pixel model of a pinhole spot of hole radius `R` and sun radius `b` (view pixels),
+/// tabulated for the pixels of its edge zone; see the [module documentation](self).
+#[derive(Debug, Clone)]
+pub struct SpotShape {
+    pub(super) r: f64,
+    pub(super) b: f64,
+    /// `|R − b|`: a pixel wholly this close to the centre is on the plateau.
+    pub(super) d0: f64,
+    /// The plateau's value (1, or `R²/b²` for a hole smaller than the sun's disk).
+    pub(super) inner: f64,
+    /// The reduced χ² of the fit that gave the shape (at least 1): the scale of the noise
+    /// model's misfit, which a spot fitted with this shape may share.
+    pub(super) reference_chi2: f64,
+    /// The table's start in `s = r²`, and its intervals per unit of `s`.
+    s_lo: f64,
+    inv_step: f64,
+    /// Per interval, for `c₀`, `c₄`, `c₈` in turn: `c = a + t (b + t (c + t d))`, `t ∈ [0, 1]`.
+    rows: [[f64; 12]; INTERVALS],
+}
+
+impl SpotShape {
+    /// The shape of radii `r` (hole) and `b` (sun), with the reduced χ² of the fit that gave
+    /// them; `None` for radii that are not positive and finite.
+    pub(crate) fn new(r: f64, b: f64, reduced_chi2: f64) -> Option<Self> {
+        if !(r > 0.0 && b > 0.0 && r.is_finite() && b.is_finite()) {
+            return None;
+        }
+        let prof = Profile::new(r, b);
+        let d0 = math::abs(r - b);
+        let r_lo = (d0 - HALF_DIAGONAL).max(0.0);
+        let r_hi = r + b + HALF_DIAGONAL;
+        let (s_lo, s_hi) = (r_lo * r_lo, r_hi * r_hi);
+        let step = (s_hi - s_lo) / INTERVALS as f64;
+        // cos θ, sin θ of the three rays.
+        let rays = [
+            (1.0, 0.0),
+            (0.923_879_532_511_286_7, 0.382_683_432_365_089_8),
+            (HALF_DIAGONAL, HALF_DIAGONAL),
+        ];
+        // Node k: [c₀, c₄, c₈] and their slopes in s = r² times the step.
+        let node = |k: usize| -> [[f64; 2]; 3] {
+            // At s = 0 the slope in s is the limit, M''(0)/2: taken a hair away.
+            let rk = math::sqrt(s_lo + step * k as f64).max(1e-4);
+            let mut v = [0.0; 3];
+            let mut d = [0.0; 3];
+            for (q, &(c, s)) in rays.iter().enumerate() {
+                let acc = flux_through_sides_at(&prof, rk * c, rk * s, &FINE_SIDE_NODES);
+                v[q] = acc[0];
+                // `acc[1..3]` are the derivatives with the centre moving: minus the offset's;
+                // ∂/∂s = (∂/∂r) / 2r.
+                d[q] = -(acc[1] * c + acc[2] * s) * step / (2.0 * rk);
+            }
+            // v₀ = c₀ + c₄ + c₈, v₁ = c₀ − c₈, v₂ = c₀ − c₄ + c₈.
+            let split = |v: [f64; 3]| {
+                let even = 0.5 * (v[0] + v[2]);
+                [
+                    0.5 * (even + v[1]),
+                    0.5 * (v[0] - v[2]),
+                    0.5 * (even - v[1]),
+                ]
+            };
+            let (cv, cd) = (split(v), split(d));
+            [[cv[0], cd[0]], [cv[1], cd[1]], [cv[2], cd[2]]]
+        };
+        let mut rows = [[0.0; 12]; INTERVALS];
+        let mut lo = node(0);
+        for (k, row) in rows.iter_mut().enumerate() {
+            let hi = node(k + 1);
+            for h in 0..3 {
+                let ([v0, m0], [v1, m1]) = (lo[h], hi[h]);
+                row[4 * h..4 * h + 4].copy_from_slice(&[
+                    v0,
+                    m0,
+                    3.0 * (v1 - v0) - 2.0 * m0 - m1,
+                    2.0 * (v0 - v1) + m0 + m1,
+                ]);
+            }
+            lo = hi;
+        }
+        Some(Self {
+            r,
+            b,
+            d0,
+            inner: prof.inner[0],
+            reference_chi2: reduced_chi2.max(1.0),
+            s_lo,
+            inv_step: 1.0 / step,
+            rows,
+        })
+    }
+
+    /// The model of a pixel whose centre is `(u, v)` from the spot's centre, relative to the
+    /// plateau's level, and its derivatives with respect to `u` and `v` ([`at_lanes`]'s).
+    ///
+    /// [`at_lanes`]: Self::at_lanes
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub(super) fn at(&self, u: f64, v: f64) -> [f64; 3] {
+        let [m, mu, mv] = self.at_lanes(&[u; LANES], &[v; LANES]);
+        [m[0], mu[0], mv[0]]
+    }
+
+    /// [`at`](Self::at) for `LANES` pixels, lane by lane (loops the compiler vectorises:
+    /// the same operations in every lane, so the same bits in every build).
+    #[inline(always)]
+    pub(super) fn at_lanes(&self, u: &[f64; LANES], v: &[f64; LANES]) -> [[f64; LANES]; 3] {
+        let mut s = [0.0; LANES];
+        let mut f = [0.0; LANES];
+        let mut k = [0usize; LANES];
+        for l in 0..LANES {
+            s[l] = u[l] * u[l] + v[l] * v[l];
+            let t = ((s[l] - self.s_lo) * self.inv_step).clamp(0.0, INTERVALS as f64);
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in [0, INTERVALS]
+            let kl = (t as i32 as usize).min(INTERVALS - 1);
+            k[l] = kl;
+            f[l] = t - kl as f64;
+        }
+        let mut c = [[0.0; LANES]; 12];
+        for l in 0..LANES {
+            let row = &self.rows[k[l]];
+            for o in 0..12 {
+                c[o][l] = row[o];
+            }
+        }
+        let mut out = [[0.0; LANES]; 3];
+        for l in 0..LANES {
+            let f = f[l];
+            let value =
+                |o: usize| c[o][l] + f * (c[o + 1][l] + f * (c[o + 2][l] + f * c[o + 3][l]));
+            let slope = |o: usize| {
+                (c[o + 1][l] + f * (2.0 * c[o + 2][l] + f * 3.0 * c[o + 3][l])) * self.inv_step
+            };
+            let (c0, c4, c8) = (value(0), value(4), value(8));
+            let (d0, d4, d8) = (slope(0), slope(4), slope(8));
+            // cos 4θ = 1 − 8q with q = u²v²/s², cos 8θ = 2 cos² 4θ − 1; at the centre itself
+            // (s = 0) q is taken as 0, and the angular terms vanish.
+            let inv_s = if s[l] > 1e-18 { 1.0 / s[l] } else { 0.0 };
+            let (uu, vv) = (u[l] * u[l], v[l] * v[l]);
+            let q = uu * vv * inv_s * inv_s;
+            let cos4 = 1.0 - 8.0 * q;
+            let cos8 = 2.0 * cos4 * cos4 - 1.0;
+            // ∂q/∂u = 2uv²(v² − u²)/s³, ∂q/∂v = 2vu²(u² − v²)/s³.
+            let k3 = 2.0 * (vv - uu) * inv_s * inv_s * inv_s;
+            let (dq_du, dq_dv) = (u[l] * vv * k3, -(v[l] * uu * k3));
+            // ∂/∂u at fixed θ: ∂/∂s · 2u.
+            let radial = 2.0 * (d0 + d4 * cos4 + d8 * cos8);
+            let angular = -8.0 * (c4 + 4.0 * c8 * cos4);
+            out[0][l] = c0 + c4 * cos4 + c8 * cos8;
+            out[1][l] = radial * u[l] + angular * dq_du;
+            out[2][l] = radial * v[l] + angular * dq_dv;
+        }
+        out
+    }
+}
+
+/// A spot of a known shape, fitted over the pixels within a pixel of its edge zone around the
+/// start (fixed for the fit, so that every pass sums the same pixels): beyond it the model and
+/// its gradient are zero and a pixel says nothing of the centre or the plateau, whatever it
+/// holds. (The free fit sums its whole window: its radii may grow.)
+struct Shaped<'s> {
+    shape: &'s SpotShape,
+    /// First and last column and row of the pixels fitted.
+    cols: (usize, usize),
+    rows: (usize, usize),
+}
+
+impl SpotModel<SHAPED> for Shaped<'_> {
+    /// [`evaluate`](super::evaluate)'s pass for `[x, y, A]`: the same zones, weights,
+    /// candidates and sums, each edge pixel's model from the table.
+    #[inline(always)]
+    fn evaluate(
+        &self,
+        win: &Win<'_>,
+        p: &[f64; SHAPED],
+        old_weights: Option<&[f64]>,
+        new_weights: &mut [f64],
+    ) -> Pass<SHAPED> {
+        let mut out = Pass {
+            jtj: [[0.0; SHAPED]; SHAPED],
+            jtr: [0.0; SHAPED],
+            chi2_old_weights: 0.0,
+            chi2: 0.0,
+            used: 0,
+            worst: (0.0, usize::MAX),
+        };
+        let sh = self.shape;
+        let a = p[2];
+        let outer2 = (sh.r + sh.b) * (sh.r + sh.b);
+        let d02 = sh.d0 * sh.d0;
+        let (w_dark, w_plateau) = (1.0 / win.var(0.0), 1.0 / win.var(a * sh.inner));
+        // A hot-pixel candidate's residual is positive, beyond 8σ and a tenth of the plateau
+        // (`evaluate`'s rule); on a dark pixel that is one threshold.
+        let dark_candidate = (8.0 * math::sqrt(win.var(0.0))).max(0.1 * a);
+        let plateau = a * sh.inner;
+        let x0 = self.cols.0 as f64 - p[0];
+        let (mut batch, mut bx, mut by) = ([0usize; LANES], [0.0f64; LANES], [0.0f64; LANES]);
+        let mut n_batch = 0;
+        for j in self.rows.0..=self.rows.1 {
+            let dy = j as f64 - p[1];
+            let ay = math::abs(dy);
+            let (ny, fy) = ((ay - 0.5).max(0.0), ay + 0.5);
+            let (ny2, fy2) = (ny * ny, fy * fy);
+            let row = j * win.w;
+            let mut dx = x0 - 1.0;
+            for i in self.cols.0..=self.cols.1 {
+                let k = row + i;
+                dx += 1.0;
+                if win.status[k] != 0.0 {
+                    continue;
+                }
+                let ax = math::abs(dx);
+                let nx = (ax - 0.5).max(0.0);
+                out.used += 1;
+                if nx * nx + ny2 >= outer2 {
+                    // Dark: the model and its gradient are 0.
+                    let r = win.raw[k];
+                    new_weights[k] = w_dark;
+                    if let Some(ow) = old_weights {
+                        out.chi2_old_weights += r * r * ow[k];
+                    }
+                    let z2 = r * r * w_dark;
+                    out.chi2 += z2;
+                    if r > dark_candidate && z2 > out.worst.0 {
+                        out.worst = (z2, k);
+                    }
+                    continue;
+                }
+                let fx = ax + 0.5;
+                if fx * fx + fy2 <= d02 {
+                    let d = [0.0, 0.0, sh.inner];
+                    add_pixel(
+                        &mut out,
+                        win,
+                        old_weights,
+                        new_weights,
+                        k,
+                        plateau,
+                        &d,
+                        w_plateau,
+                        a,
+                    );
+                    continue;
+                }
+                // Edge: `LANES` at a time.
+                (batch[n_batch], bx[n_batch], by[n_batch]) = (k, dx, dy);
+                n_batch += 1;
+                if n_batch == LANES {
+                    edge_batch(
+                        sh,
+                        &mut out,
+                        win,
+                        old_weights,
+                        new_weights,
+                        a,
+                        (&batch, &bx, &by),
+                        LANES,
+                    );
+                    n_batch = 0;
+                }
+            }
+        }
+        if n_batch > 0 {
+            // The spare lanes repeat the last pixel; their results are dropped.
+            for l in n_batch..LANES {
+                (batch[l], bx[l], by[l]) = (batch[n_batch - 1], bx[n_batch - 1], by[n_batch - 1]);
+            }
+            edge_batch(
+                sh,
+                &mut out,
+                win,
+                old_weights,
+                new_weights,
+                a,
+                (&batch, &bx, &by),
+                n_batch,
+            );
+        }
+        for c in 0..SHAPED {
+            for e in 0..c {
+                out.jtj[e][c] = out.jtj[c][e];
+            }
+        }
+        out
+    }
+
+    #[inline(always)]
+    fn constrain(&self, _: &mut [f64; SHAPED]) {}
+
+    #[inline(always)]
+    fn shape_step_small(&self, delta: &[f64; SHAPED], p: &[f64; SHAPED], last: LastStep) -> bool {
+        math::abs(delta[2]) < last.level * p[2]
+    }
+
+    fn outlier(&self, win: &Win<'_>, p: &[f64; SHAPED], k: usize) -> bool {
+        asymmetric_outlier(win, p[0], p[1], p[2], k, |i, j| {
+            p[2] * self.shape.pixel(i - p[0], j - p[1])
+        })
+    }
+}
+
+/// The models of a batch of edge pixels (indices and offsets), then the first `n` of them
+/// added to the pass in order. (A function, not a closure: a closure that is not inlined
+/// loses the caller's target features, and with them the vectors.)
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn edge_batch(
+    sh: &SpotShape,
+    out: &mut Pass<SHAPED>,
+    win: &Win<'_>,
+    old_weights: Option<&[f64]>,
+    new_weights: &mut [f64],
+    a: f64,
+    (batch, bx, by): (&[usize; LANES], &[f64; LANES], &[f64; LANES]),
+    n: usize,
+) {
+    let [g, gu, gv] = sh.at_lanes(bx, by);
+    let mut wgt = [0.0; LANES];
+    for l in 0..LANES {
+        wgt[l] = 1.0 / win.var(a * g[l]);
+    }
+    for l in 0..n {
+        // The centre moving is the offset moving the other way.
+        let d = [-(a * gu[l]), -(a * gv[l]), g[l]];
+        add_pixel(
+            out,
+            win,
+            old_weights,
+            new_weights,
+            batch[l],
+            a * g[l],
+            &d,
+            wgt[l],
+            a,
+        );
+    }
+}
+
+/// Adds pixel `k` of model `m`, gradient `d` and weight `wgt` to the pass (the plateau `a`):
+/// χ², the hot-pixel candidate (`evaluate`'s rule), the normal equations.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn add_pixel(
+    out: &mut Pass<SHAPED>,
+    win: &Win<'_>,
+    old_weights: Option<&[f64]>,
+    new_weights: &mut [f64],
+    k: usize,
+    m: f64,
+    d: &[f64; SHAPED],
+    wgt: f64,
+    a: f64,
+) {
+    let r = win.raw[k] - m;
+    new_weights[k] = wgt;
+    if let Some(ow) = old_weights {
+        out.chi2_old_weights += r * r * ow[k];
+    }
+    let z2 = r * r * wgt;
+    out.chi2 += z2;
+    if r > 0.0 && z2 > 64.0 && r > 0.1 * a && z2 > out.worst.0 {
+        out.worst = (z2, k);
+    }
+    for c in 0..SHAPED {
+        let dc = d[c] * wgt;
+        out.jtr[c] += dc * r;
+        for e in 0..=c {
+            out.jtj[c][e] += dc * d[e];
+        }
+    }
+}
+
+impl SpotShape {
+    /// The model of the pixel `(u, v)` from the centre, relative to the plateau, in every zone.
+    fn pixel(&self, u: f64, v: f64) -> f64 {
+        let (ax, ay) = (math::abs(u), math::abs(v));
+        let (nx, ny) = ((ax - 0.5).max(0.0), (ay - 0.5).max(0.0));
+        let (fx, fy) = (ax + 0.5, ay + 0.5);
+        let outer = self.r + self.b;
+        if nx * nx + ny * ny >= outer * outer {
+            0.0
+        } else if fx * fx + fy * fy <= self.d0 * self.d0 {
+            self.inner
+        } else {
+            self.at(u, v)[0]
+        }
+    }
+}
+
+/// The fit of a spot of this frame's shape: centre and plateau free, from the centre of mass
+/// and the plateau that the window's flux implies (`flux = A·πR²`). Inlined, as the free fit
+/// is, into the caller compiled for the CPU's vectors.
+#[inline(always)]
+pub(super) fn fit_shaped(
+    shape: &SpotShape,
+    win: &mut Win<'_>,
+    weights: &mut [f64],
+    spare: &mut [f64],
+    com: &Com,
+    max_iterations: u32,
+    last: LastStep,
+) -> Option<FitResult> {
+    if !(com.peak > 0.0) {
+        return None;
+    }
+    let area = core::f64::consts::PI * shape.r * shape.r;
+    let a0 = com.flux_window / area;
+    let a0 = if a0 > 0.0 && a0.is_finite() {
+        a0
+    } else {
+        com.peak
+    };
+    let start = [com.cx, com.cy, a0];
+    // The pixels within a pixel of the edge zone's outer circle around the start.
+    let reach = shape.r + shape.b + 1.0;
+    let span = |c: f64, n: usize| -> (usize, usize) {
+        let hi = (n - 1) as f64;
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in [0, n − 1]
+        let (lo, up) = (
+            math::ceil((c - reach).clamp(0.0, hi)) as usize,
+            math::floor((c + reach).clamp(0.0, hi)) as usize,
+        );
+        (lo, up)
+    };
+    let model = Shaped {
+        shape,
+        cols: span(com.cx, win.w),
+        rows: span(com.cy, win.h),
+    };
+    let m = levenberg_marquardt(&model, win, weights, spare, start, max_iterations, last)?;
+    let [vx, vy] = leading_variances(&m.pass.jtj)?;
+    Some(FitResult {
+        cx: m.p[0],
+        cy: m.p[1],
+        sx: math::sqrt(vx),
+        sy: math::sqrt(vy),
+        flux: m.p[2] * area,
+        iterations: m.iterations,
+        masked: m.masked,
+        radii: [shape.r, shape.b],
+        reduced_chi2: m.chi2 / (m.pass.used - SHAPED) as f64,
+        dof: m.pass.used - SHAPED,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{NP, Zone, lens, pixel_model};
+    use super::*;
+
+    /// The table against the pixel's integral of the exact lens profile (400 × 400 points), on
+    /// edge pixels of spots from a narrow to a wide edge and a hole smaller than the sun's
+    /// disk, relative to the plateau; its derivatives against its own finite differences.
+    /// Measured: 8.8·10⁻⁵, 2.0·10⁻⁴, 5.4·10⁻⁴, 2.2·10⁻⁴, the same with 32, 64 or 128
+    /// intervals (the three harmonics' truncation), each within the free fit's own model's
+    /// bound (`the_pixel_model_is_the_pixel_integral`: 4, 9, 7, 6·10⁻⁴).
+    #[test]
+    fn the_shape_table_is_the_pixel_model() {
+        let pi = core::f64::consts::PI;
+        let mut seed = 11u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24)
+        };
+        // (R, b, bound on the error)
+        for (r, b, bound) in [
+            (2.0, 0.555, 1.2e-4),
+            (3.0, 0.3, 2.6e-4),
+            (1.5, 1.0, 7e-4),
+            (0.8, 1.2, 3e-4),
+        ] {
+            let shape = SpotShape::new(r, b, 1.0).expect("a shape");
+            let prof = Profile::new(r, b);
+            let p = [0.0, 0.0, 1.0, r, b];
+            let plateau = shape.inner;
+            let (mut worst, mut tested) = (0.0f64, 0);
+            while tested < 80 {
+                let (u, v) = (
+                    2.0 * (r + b + 0.7) * (next() - 0.5),
+                    2.0 * (r + b + 0.7) * (next() - 0.5),
+                );
+                let mut g = [0.0; NP];
+                if pixel_model(&p, &prof, u, v, &mut g).1 != Zone::Edge {
+                    continue;
+                }
+                tested += 1;
+                let got = shape.at(u, v);
+                let n = 400;
+                let mut sum = 0.0;
+                for q in 0..n * n {
+                    let x = u - 0.5 + ((q % n) as f64 + 0.5) / n as f64;
+                    let y = v - 0.5 + ((q / n) as f64 + 0.5) / n as f64;
+                    sum += lens(r, b, crate::math::sqrt(x * x + y * y)).0;
+                }
+                let exact = sum / (n * n) as f64 / (pi * b * b);
+                worst = worst.max((got[0] - exact).abs() / plateau);
+                let h = 1e-6;
+                let du = (shape.at(u + h, v)[0] - shape.at(u - h, v)[0]) / (2.0 * h);
+                let dv = (shape.at(u, v + h)[0] - shape.at(u, v - h)[0]) / (2.0 * h);
+                assert!(
+                    (du - got[1]).abs() < 1e-5 && (dv - got[2]).abs() < 1e-5,
+                    "R {r} b {b} ({u}, {v}): {du} {dv} vs {} {}",
+                    got[1],
+                    got[2]
+                );
+            }
+            assert!(worst < bound, "R {r} b {b}: {worst:.2e}");
+        }
+    }
+}
