@@ -13,7 +13,8 @@
 //!
 //! `cargo bench -p sunline-core --bench centroid` (all); `-- --accuracy` (accuracy only,
 //! `SUNLINE_BENCH_FRAMES=N` frames, default 2000); `-- --passes` (accuracy and the speeds in
-//! passes, no criterion; `SUNLINE_BENCH_FRAMES=0` skips the accuracy).
+//! passes, no criterion; `SUNLINE_BENCH_FRAMES=0` skips the accuracy). `SUNLINE_BENCH_FREE_SHAPE=1`
+//! fits every spot's shape (`CentroidConfig::share_shape` off), for comparison.
 
 // Benchmark frames: positions and counts in range by construction.
 #![allow(
@@ -37,7 +38,21 @@ use sunline_sim::bench::{BenchFrame as Frame, grid_positions, single_position};
 /// One frame with spots at `positions` (`sunline_sim::bench::frame`); the environment can
 /// switch detector effects off for diagnostics.
 fn make_frame(seed: u64, positions: &[(f64, f64)], force_hot_near: bool, crb: bool) -> Frame {
+    make_frame_hot(seed, positions, force_hot_near, crb, None)
+}
+
+/// [`make_frame`] with `hot` hot pixels instead of the benchmark's dozen.
+fn make_frame_hot(
+    seed: u64,
+    positions: &[(f64, f64)],
+    force_hot_near: bool,
+    crb: bool,
+    hot: Option<usize>,
+) -> Frame {
     let mut det = DetectorModel::benchmark();
+    if let Some(n) = hot {
+        det.hot_pixels = n;
+    }
     if let Ok(v) = std::env::var("SUNLINE_BENCH_COLUMN_DN") {
         det.column_offset_dn = v.parse().expect("a number");
     }
@@ -73,6 +88,7 @@ impl Buffers {
 fn centroider(method: Method) -> Centroider {
     Centroider::new(CentroidConfig {
         method,
+        share_shape: std::env::var("SUNLINE_BENCH_FREE_SHAPE").is_err(),
         gain_e_per_dn: Some(5.0),
         saturation: Some(4095.0),
         ..CentroidConfig::default()
@@ -274,6 +290,45 @@ fn accuracy(n_frames: usize) {
             rx / grid_crb_x,
             ry / grid_crb_y,
             median_us(times)
+        );
+    }
+
+    // Hot pixels near many spots of a frame (400 a frame, ~3 in 10 spots' 15 × 15 px).
+    let hot_grids: Vec<Frame> = (0..n_grid as u64)
+        .map(|s| make_frame_hot(s + 6_000_000, &grid_positions(s), false, false, Some(400)))
+        .collect();
+    println!("== The same with 400 hot pixels a frame: {n_grid} frames");
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let c = centroider(method);
+        let f = finder(100);
+        let mut b = Buffers::new(512);
+        let (mut missing, mut near, mut over) = (0usize, 0usize, 0usize);
+        let (mut worst_near, mut worst_far) = (0.0f64, 0.0f64);
+        for fr in &hot_grids {
+            let img = ImageView::new(&fr.pixels, 512, 512).unwrap();
+            b.measure(&img, &f, &c);
+            let got = b.spots();
+            for (k, &(x, y)) in fr.truth.iter().enumerate() {
+                let Some(c) = got
+                    .iter()
+                    .find(|c| (c.x - x).abs() < 2.0 && (c.y - y).abs() < 2.0)
+                else {
+                    missing += 1;
+                    continue;
+                };
+                let e = (c.x - x).abs().max((c.y - y).abs());
+                if clean_spot(fr, k) {
+                    worst_far = worst_far.max(e);
+                } else {
+                    near += 1;
+                    worst_near = worst_near.max(e);
+                    over += usize::from(e > 0.02);
+                }
+            }
+        }
+        println!(
+            "   {:<5} missed {missing}; {near} spots with a hot pixel within 7 px: worst {worst_near:.5} px, {over} over 0.02 px; others worst {worst_far:.5} px",
+            method.name()
         );
     }
 }

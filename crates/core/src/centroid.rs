@@ -109,6 +109,11 @@ pub struct CentroidConfig {
     /// First guess of the sun disk's radius as the hole projects it, pixels
     /// (`F·tan(0.265°)/pitch`: 0.56 px for 3 mm and 25 µm). The fit adjusts it.
     pub sun_radius_px: f64,
+    /// In a frame of several spots ([`measure_frame`](crate::measure_frame)), fit them with one
+    /// shape: the first fitted cleanly gives `R` and `b`, the others' fits free their centre
+    /// and plateau only, and a spot whose χ² that shape does not explain is fitted free (module
+    /// `shape`). Off, every spot's fit frees its shape.
+    pub share_shape: bool,
 }
 
 impl Default for CentroidConfig {
@@ -123,6 +128,7 @@ impl Default for CentroidConfig {
             max_iterations: 30,
             reject_hot_pixels: true,
             sun_radius_px: 0.56,
+            share_shape: true,
         }
     }
 }
@@ -416,14 +422,46 @@ impl Centroider {
         if !resolved {
             flags.insert(Flags::UNRESOLVED);
         }
+        // With the frame's shape the fit comes first, from the centre of mass as it is: its
+        // residual test takes out the hot pixels (a start they pull costs a pass or two more),
+        // and a spot it fits to within the noise is neither blended nor out of round, so the
+        // tests for those are not needed. A spot it does not fit goes the whole way below, to a
+        // free fit. (No closures here: one that is not inlined loses this function's target
+        // features.)
+        let mut shared = None;
+        if cfg.method == Method::Fit
+            && resolved
+            && !cut
+            && let Some(sh) = shape.as_ref()
+        {
+            if let Some(f) = fit_shaped(
+                sh,
+                &mut win,
+                weights,
+                spare,
+                &com,
+                cfg.max_iterations,
+                ONE_STEP,
+            ) && f.reduced_chi2 <= sh.misfit_bound(f.dof)
+            {
+                shared = Some(f);
+            } else {
+                // Its residual test's pixels were the misfit's: the whole way tests them again.
+                for st in win.status.iter_mut() {
+                    if *st == HOT {
+                        *st = 0.0;
+                    }
+                }
+            }
+        }
         // Two spots in one region: neither the symmetry test (which would take the second
         // spot's pixels for hot ones) nor the one-spot profile applies.
-        let mut blended = resolved && second_peak(&win, peak);
+        let mut blended = shared.is_none() && resolved && second_peak(&win, peak);
 
         // The symmetry test needs a whole spot too: on one cut by a border the centre it mirrors
         // through is not the spot's, and what lies beyond the border is unknown. It took such
         // a spot's own pixels for hot ones (their mirrors, across the biased centre, dimmer).
-        if cfg.reject_hot_pixels && resolved && !cut && !blended {
+        if shared.is_none() && cfg.reject_hot_pixels && resolved && !cut && !blended {
             if clean_saturated_outliers(&mut win, &com, saturation, levels) {
                 flags.insert(Flags::HOT_PIXEL);
                 com = centre_of_mass(&win, t);
@@ -488,13 +526,13 @@ impl Centroider {
                 let r = run_iwc(&mut flags, &win);
                 (cx, cy, sx, sy, iterations) = (r.cx, r.cy, r.sx, r.sy, r.iterations);
             }
-            Method::Fit if !resolved || blended => {
+            Method::Fit if shared.is_none() && (!resolved || blended) => {
                 // Four free shape parameters on a handful of lit pixels are not determined; the
                 // centre of mass is the least biased estimate of such a spot.
                 method = Method::Com;
                 flags.insert(Flags::FIT_FALLBACK);
             }
-            Method::Fit if roundness(&win, &com, t) < MIN_ROUNDNESS => {
+            Method::Fit if shared.is_none() && roundness(&win, &com, t) < MIN_ROUNDNESS => {
                 // Not round: a thick mask's lens-shaped aperture off axis, or the sun's image
                 // stretched far off axis. The round profile misfits such a spot, and sampled
                 // at an off-centre pixel phase its fit moves by what the misfit allows (0.03
@@ -504,43 +542,9 @@ impl Centroider {
                 flags.insert(Flags::FIT_FALLBACK);
             }
             Method::Fit => {
-                // The centre of mass (hot pixels cleaned) is a close enough start. With the
-                // frame's shape: the centre and plateau alone, kept where the shape fits the
-                // spot to within the noise (its χ² no more beyond the degrees of freedom than
-                // chance makes it, on the noise model's scale from the shape's own fit).
-                // (No closures here: one that is not inlined loses this function's target
-                // features.)
-                let mut shared = None;
-                if let Some(sh) = shape.as_ref() {
-                    let f = fit_shaped(
-                        sh,
-                        &mut win,
-                        weights,
-                        spare,
-                        &com,
-                        cfg.max_iterations,
-                        ONE_STEP,
-                    );
-                    if let Some(f) = f {
-                        let dof = f.dof as f64;
-                        let bound =
-                            sh.reference_chi2 * (1.0 + SHAPE_MISFIT_SIGMAS * math::sqrt(2.0 / dof));
-                        if f.reduced_chi2 <= bound {
-                            shared = Some(f);
-                        }
-                    }
-                }
-                if shape.is_some() && shared.is_none() && !flags.contains(Flags::HOT_PIXEL) {
-                    // Misfit: the pixels its residual test left out were the misfit's, not hot
-                    // (no other pixel is: the symmetry test found none). The free fit tests
-                    // them again.
-                    for st in win.status.iter_mut() {
-                        if *st == HOT {
-                            *st = 0.0;
-                        }
-                    }
-                }
-                let free = if shared.is_none() {
+                // The centre of mass (hot pixels cleaned) is a close enough start.
+                let from_free = shared.is_none();
+                let free = if from_free {
                     fit(
                         &mut win,
                         weights,
@@ -553,7 +557,6 @@ impl Centroider {
                 } else {
                     None
                 };
-                let from_free = shared.is_none();
                 match shared.or(free) {
                     Some(f) => {
                         (cx, cy, sx, sy, iterations) = (f.cx, f.cy, f.sx, f.sy, f.iterations);

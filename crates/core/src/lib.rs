@@ -151,9 +151,12 @@ pub fn measure_frame<P: Pixel>(
     let mut written = 0;
     // The spots of one frame share one shape (one sun through holes alike): the fit frees it
     // on the first spot that shows it cleanly, then the centre and plateau only
-    // (`centroid::shape`).
+    // (`centroid::shape`; `CentroidConfig::share_shape`).
     let mut shape = None;
     for (slot, det) in out.iter_mut().zip(found.spots) {
+        if !centroider.config.share_shape {
+            shape = None;
+        }
         *slot = Some(centroider.measure_sharing(image, &found.background, det, work, &mut shape));
         written += 1;
     }

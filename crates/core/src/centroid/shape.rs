@@ -18,8 +18,8 @@
 //! exactly.
 
 use super::{
-    Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SpotModel, Win, asymmetric_outlier,
-    flux_through_sides_at, leading_variances, levenberg_marquardt,
+    Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Win,
+    asymmetric_outlier, flux_through_sides_at, leading_variances, levenberg_marquardt,
 };
 use crate::math;
 
@@ -31,7 +31,7 @@ pub(super) const SHAPED: usize = 3;
 
 /// Intervals of the table in `s = r²`, from the nearest distance of an edge pixel's centre to
 /// the farthest.
-pub(super) const INTERVALS: usize = 32;
+pub(super) const INTERVALS: usize = 24;
 /// Half a pixel's diagonal: how far a pixel reaches beyond its centre.
 const HALF_DIAGONAL: f64 = core::f64::consts::FRAC_1_SQRT_2;
 
@@ -124,6 +124,13 @@ impl SpotShape {
             inv_step: 1.0 / step,
             rows,
         })
+    }
+
+    /// The largest χ² per degree of freedom of a spot that this shape fits, with `dof` degrees
+    /// of freedom: the reference's, and [`SHAPE_MISFIT_SIGMAS`] standard deviations of χ²
+    /// (`√(2·dof)`) beyond it.
+    pub(super) fn misfit_bound(&self, dof: usize) -> f64 {
+        self.reference_chi2 * (1.0 + SHAPE_MISFIT_SIGMAS * math::sqrt(2.0 / dof as f64))
     }
 
     /// The model of a pixel whose centre is `(u, v)` from the spot's centre, relative to the
@@ -486,8 +493,8 @@ mod tests {
     /// The table against the pixel's integral of the exact lens profile (400 × 400 points), on
     /// edge pixels of spots from a narrow to a wide edge and a hole smaller than the sun's
     /// disk, relative to the plateau; its derivatives against its own finite differences.
-    /// Measured: 8.8·10⁻⁵, 2.0·10⁻⁴, 5.4·10⁻⁴, 2.2·10⁻⁴, the same with 32, 64 or 128
-    /// intervals (the three harmonics' truncation), each within the free fit's own model's
+    /// Measured: 9.0·10⁻⁵, 2.0·10⁻⁴, 5.7·10⁻⁴, 2.2·10⁻⁴ with 24 intervals, the same with
+    /// 32, 64 or 128 (the three harmonics' truncation), each within the free fit's own model's
     /// bound (`the_pixel_model_is_the_pixel_integral`: 4, 9, 7, 6·10⁻⁴).
     #[test]
     fn the_shape_table_is_the_pixel_model() {

@@ -885,3 +885,103 @@ fn every_method_reports_its_own_scatter() {
         );
     }
 }
+
+/// The benchmark's 10 × 10 grid measured with one shape for the frame and with every spot's
+/// shape free: the shared fit is as accurate (RMS within the bound's own scatter over 300
+/// spots) and within a fraction of its σ of the free one, spot by spot; its σ is its scatter.
+#[test]
+fn the_spots_of_a_grid_share_one_shape() {
+    let det = sunline_sim::DetectorModel::benchmark();
+    let finder = SpotFinder::new(FinderConfig {
+        saturation: Some(4095.0),
+        expected_spots: 100,
+        ..FinderConfig::default()
+    });
+    let config = |share_shape| {
+        Centroider::new(CentroidConfig {
+            method: Method::Fit,
+            gain_e_per_dn: Some(5.0),
+            saturation: Some(4095.0),
+            share_shape,
+            ..CentroidConfig::default()
+        })
+    };
+    let mut b = Buffers::new(512);
+    let (mut err2, mut crb2, mut diff2, mut sig2, mut n) = (0.0, 0.0, 0.0, 0.0, 0usize);
+    let mut worst_diff = 0.0f64;
+    for seed in 0..3u64 {
+        let truth = sunline_sim::bench::grid_positions(seed);
+        let f = sunline_sim::bench::frame(&det, seed + 7_000_000, &truth, false, true);
+        let img = ImageView::new(&f.pixels, 512, 512).unwrap();
+        let r = b.measure(&img, &finder, &config(true));
+        let shared = b.spots(&r);
+        let r = b.measure(&img, &finder, &config(false));
+        let free = b.spots(&r);
+        assert_eq!((shared.len(), free.len()), (100, 100));
+        for (k, &(x, y)) in truth.iter().enumerate() {
+            let near = |c: &&sunline_core::Centroid| (c.x - x).abs() < 2.0 && (c.y - y).abs() < 2.0;
+            let s = shared.iter().find(near).expect("found");
+            let e = free.iter().find(near).expect("found");
+            assert_eq!(s.method, Method::Fit, "{s:?}");
+            if f.hot
+                .iter()
+                .any(|&(hx, hy, _)| (hx - x).abs() <= 7.0 && (hy - y).abs() <= 7.0)
+            {
+                continue;
+            }
+            let (cx, cy) = f.crb[k];
+            err2 += (s.x - x).powi(2) + (s.y - y).powi(2);
+            crb2 += cx * cx + cy * cy;
+            sig2 += s.sigma_x.powi(2) + s.sigma_y.powi(2);
+            let d = ((s.x - e.x) / s.sigma_x).hypot((s.y - e.y) / s.sigma_y);
+            diff2 += d * d;
+            worst_diff = worst_diff.max(d);
+            // The plateau times the shared hole's area is the spot's flux.
+            assert!((s.flux / e.flux - 1.0).abs() < 0.01, "{s:?} {e:?}");
+            n += 1;
+        }
+    }
+    assert!(n > 250, "{n} spots without a hot pixel near");
+    let ratio = (err2 / crb2).sqrt();
+    let rms_diff = (diff2 / (2 * n) as f64).sqrt();
+    // Measured: RMS / bound 1.009, σ / RMS 0.983, differences 0.08 σ RMS, 0.37 σ at worst
+    // (297 spots).
+    assert!(ratio < 1.1, "RMS / Cramér–Rao bound {ratio:.3}");
+    assert!(
+        (0.9..1.1).contains(&(sig2 / err2).sqrt()),
+        "σ / RMS {:.3}",
+        (sig2 / err2).sqrt()
+    );
+    assert!(
+        rms_diff < 0.25 && worst_diff < 1.0,
+        "shared − free: {rms_diff:.3} σ RMS, {worst_diff:.3} σ at worst"
+    );
+}
+
+/// A spot of another shape in the frame (a hole 10 % larger) is fitted with its own shape: the
+/// first spot's would put its centre 0.013 px off (measured with the χ² test switched off: this
+/// test then fails).
+#[test]
+fn a_spot_of_another_shape_is_fitted_with_its_own() {
+    let small = frame(128, 96, BG, &[(30.3, 40.6, FLUX)], 1.0, 5);
+    let large = frame_scaled(128, 96, 0.0, &[(90.7, 50.2, FLUX)], 0.0, 6, 1.1);
+    let img: Vec<u16> = small
+        .iter()
+        .zip(&large)
+        .map(|(a, b)| (a + b).round() as u16)
+        .collect();
+    let view = ImageView::new(&img, 128, 96).unwrap();
+    let f = SpotFinder::new(FinderConfig {
+        expected_spots: 2,
+        ..FinderConfig::default()
+    });
+    let mut b = Buffers::new(128);
+    let r = b.measure(&view, &f, &centroider(Method::Fit));
+    let s = b.spots(&r);
+    assert_eq!(s.len(), 2);
+    for (c, (x, y)) in s.iter().zip([(30.3, 40.6), (90.7, 50.2)]) {
+        assert_eq!(c.method, Method::Fit, "{c:?}");
+        assert!((c.flux / FLUX - 1.0).abs() < 0.01, "{c:?}");
+        assert!((c.x - x).abs() < 0.002 && (c.y - y).abs() < 0.002, "{c:?}");
+    }
+}
