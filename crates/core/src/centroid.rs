@@ -602,7 +602,7 @@ impl Centroider {
         {
             let com = Com { cx, cy, ..com };
             *shape = None;
-            if let Some(mut sh) = SpotShape::new(f.radii[0], f.radii[1], 1.0)
+            if let Some(mut sh) = SpotShape::new(f.radii[0], f.radii[1], 1.0, win.avx512)
                 && let Some(g) = fit_shaped(
                     &sh,
                     &mut win,
@@ -1786,6 +1786,7 @@ unsafe fn edge_integrals_avx512(
     prof: &Profile,
     dx: &[f64; LANES],
     dy: &[f64; LANES],
+    nodes: &[(f64, f64)],
 ) -> [[f64; LANES]; NP] {
     use core::arch::x86_64::*;
     // SAFETY: unaligned loads and stores of whole `[f64; 8]` arrays.
@@ -1876,7 +1877,7 @@ unsafe fn edge_integrals_avx512(
         (_mm512_add_pd(dx, half), 1.0),
         (_mm512_sub_pd(dx, half), -1.0),
     ] {
-        for &(t, w) in &SIDE_NODES {
+        for &(t, w) in nodes {
             let y = _mm512_add_pd(dy, _mm512_set1_pd(t));
             let v = flux_at(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)));
             let ws = _mm512_set1_pd(sign * w);
@@ -1895,7 +1896,7 @@ unsafe fn edge_integrals_avx512(
         (_mm512_add_pd(dy, half), 1.0),
         (_mm512_sub_pd(dy, half), -1.0),
     ] {
-        for &(t, w) in &SIDE_NODES {
+        for &(t, w) in nodes {
             let x = _mm512_add_pd(dx, _mm512_set1_pd(t));
             let v = flux_at(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)));
             let ws = _mm512_set1_pd(sign * w);
@@ -2009,7 +2010,7 @@ fn evaluate(
             // SAFETY: `avx512` (the only way into `edge`) is set only by `measure_avx512`,
             // called only where the CPU has AVX-512 F.
             #[allow(unsafe_code)]
-            let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy) };
+            let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy, &SIDE_NODES) };
             for (l, &q) in block.iter().enumerate() {
                 // As `pixel_model`.
                 grad[q] = [
@@ -2510,7 +2511,8 @@ mod tests {
     }
 
     /// The AVX-512 integrals are `flux_through_sides`'s, to the bit, for pixels anywhere (their
-    /// sides inside the plateau, across the edge, beyond it), a narrow and a wide edge.
+    /// sides inside the plateau, across the edge, beyond it), a narrow and a wide edge, with
+    /// the fit's three nodes a side and the shape table's six.
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn the_avx512_integrals_are_the_scalar_ones() {
@@ -2529,11 +2531,18 @@ mod tests {
                 let dy: [f64; LANES] = core::array::from_fn(|_| 9.0 * next() - 4.5);
                 // SAFETY: the CPU has AVX-512 F (checked above).
                 #[allow(unsafe_code)]
-                let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy) };
-                for l in 0..LANES {
-                    let want = flux_through_sides(&prof, dx[l], dy[l]);
-                    for c in 0..NP {
-                        assert_eq!(acc[c][l].to_bits(), want[c].to_bits(), "R {r} b {b} ({c})");
+                for nodes in [&SIDE_NODES[..], &FINE_SIDE_NODES[..]] {
+                    let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy, nodes) };
+                    for l in 0..LANES {
+                        let want = flux_through_sides_at(&prof, dx[l], dy[l], nodes);
+                        for c in 0..NP {
+                            assert_eq!(
+                                acc[c][l].to_bits(),
+                                want[c].to_bits(),
+                                "R {r} b {b} ({c}, {} nodes)",
+                                nodes.len()
+                            );
+                        }
                     }
                 }
             }
@@ -2672,7 +2681,7 @@ mod tests {
                 assert_eq!(a, b, "{}", method.name());
                 assert_eq!(bits(&a), bits(&b), "{}", method.name());
                 // And with a frame's shape (the fit's centre and plateau only).
-                let shape = SpotShape::new(2.4, 0.6, 1.0).expect("a shape");
+                let shape = SpotShape::new(2.4, 0.6, 1.0, false).expect("a shape");
                 let sa = c.measure_sharing(
                     &img,
                     &found.background,

@@ -17,6 +17,8 @@
 //! slopes of the pixel model on three rays (θ = 0, π/8, π/4), which determine the three terms
 //! exactly.
 
+#[cfg(target_arch = "x86_64")]
+use super::edge_integrals_avx512;
 use super::{
     Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Win,
     asymmetric_outlier, flux_through_sides_at, leading_variances, levenberg_marquardt,
@@ -57,8 +59,10 @@ pub struct SpotShape {
 
 impl SpotShape {
     /// The shape of radii `r` (hole) and `b` (sun), with the reduced χ² of the fit that gave
-    /// them; `None` for radii that are not positive and finite.
-    pub(crate) fn new(r: f64, b: f64, reduced_chi2: f64) -> Option<Self> {
+    /// them; `None` for radii that are not positive and finite. The nodes' integrals in AVX-512
+    /// if `avx512` (only where the CPU has it).
+    #[inline(always)]
+    pub(crate) fn new(r: f64, b: f64, reduced_chi2: f64, avx512: bool) -> Option<Self> {
         if !(r > 0.0 && b > 0.0 && r.is_finite() && b.is_finite()) {
             return None;
         }
@@ -74,14 +78,54 @@ impl SpotShape {
             (0.923_879_532_511_286_7, 0.382_683_432_365_089_8),
             (HALF_DIAGONAL, HALF_DIAGONAL),
         ];
-        // Node k: [c₀, c₄, c₈] and their slopes in s = r² times the step.
-        let node = |k: usize| -> [[f64; 2]; 3] {
+        // The pixel model and its gradient at node k on ray q (lane `3k + q`), eight at a time
+        // with AVX-512 (the same bits: `the_avx512_integrals_are_the_scalar_ones`).
+        const POINTS: usize = 3 * (INTERVALS + 1);
+        let mut at = [[0.0f64; 3]; POINTS];
+        let point = |n: usize| -> (f64, f64, f64) {
+            let (k, q) = (n / 3, n % 3);
             // At s = 0 the slope in s is the limit, M''(0)/2: taken a hair away.
             let rk = math::sqrt(s_lo + step * k as f64).max(1e-4);
+            let (c, s) = rays[q];
+            (rk, c, s)
+        };
+        let mut n = 0;
+        #[cfg(target_arch = "x86_64")]
+        if avx512 {
+            while n < POINTS {
+                let lane = |l: usize| point((n + l).min(POINTS - 1));
+                let dx: [f64; LANES] = core::array::from_fn(|l| {
+                    let (rk, c, _) = lane(l);
+                    rk * c
+                });
+                let dy: [f64; LANES] = core::array::from_fn(|l| {
+                    let (rk, _, s) = lane(l);
+                    rk * s
+                });
+                // SAFETY: `avx512` is set only where the CPU has AVX-512 F (`Win::avx512`).
+                #[allow(unsafe_code)]
+                let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy, &FINE_SIDE_NODES) };
+                for l in 0..LANES.min(POINTS - n) {
+                    at[n + l] = [acc[0][l], acc[1][l], acc[2][l]];
+                }
+                n += LANES;
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = avx512;
+        while n < POINTS {
+            let (rk, c, s) = point(n);
+            let acc = flux_through_sides_at(&prof, rk * c, rk * s, &FINE_SIDE_NODES);
+            at[n] = [acc[0], acc[1], acc[2]];
+            n += 1;
+        }
+        // Node k: [c₀, c₄, c₈] and their slopes in s = r² times the step.
+        let node = |k: usize| -> [[f64; 2]; 3] {
             let mut v = [0.0; 3];
             let mut d = [0.0; 3];
             for (q, &(c, s)) in rays.iter().enumerate() {
-                let acc = flux_through_sides_at(&prof, rk * c, rk * s, &FINE_SIDE_NODES);
+                let (rk, ..) = point(3 * k + q);
+                let acc = at[3 * k + q];
                 v[q] = acc[0];
                 // `acc[1..3]` are the derivatives with the centre moving: minus the offset's;
                 // ∂/∂s = (∂/∂r) / 2r.
@@ -511,7 +555,16 @@ mod tests {
             (1.5, 1.0, 7e-4),
             (0.8, 1.2, 3e-4),
         ] {
-            let shape = SpotShape::new(r, b, 1.0).expect("a shape");
+            let shape = SpotShape::new(r, b, 1.0, false).expect("a shape");
+            // Its nodes' integrals in AVX-512 are the scalar ones, to the bit.
+            #[cfg(target_arch = "x86_64")]
+            if crate::cpu::level() >= crate::cpu::Level::Avx512 {
+                let lanes = SpotShape::new(r, b, 1.0, true).expect("a shape");
+                assert_eq!(
+                    lanes.rows.map(|row| row.map(f64::to_bits)),
+                    shape.rows.map(|row| row.map(f64::to_bits))
+                );
+            }
             let prof = Profile::new(r, b);
             let p = [0.0, 0.0, 1.0, r, b];
             let plateau = shape.inner;
