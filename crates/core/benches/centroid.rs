@@ -103,6 +103,57 @@ fn finder(expected: u32) -> SpotFinder {
     })
 }
 
+/// Two spots a frame, the second's hole larger by 0–5 %: how often the fit frees the second's
+/// shape (its χ² beyond the first's), and its RMS error with the shape shared and with every
+/// shape free (100 frames each; no hot pixels).
+fn shape_mismatch() {
+    println!("== Two spots a frame, the second's hole larger: its fit (100 frames each)");
+    let det = DetectorModel::benchmark();
+    let f = finder(2);
+    let mut b = Buffers::new(512);
+    for scale in [1.0, 1.005, 1.01, 1.02, 1.05] {
+        let (mut freed, mut n) = (0, 0);
+        let (mut e_shared, mut e_free) = (0.0f64, 0.0f64);
+        for seed in 0..100u64 {
+            let mut st = seed * 7 + 1;
+            let mut at = |o: f64| o + sunline_sim::bench::lcg(&mut st);
+            let (x1, y1, x2, y2) = (at(100.0), at(100.0), at(300.0), at(300.0));
+            let mut e = vec![0.0; 512 * 512];
+            sunline_sim::SpotRenderer::benchmark().add_spot(&mut e, 512, 512, x1, y1, 200e3);
+            let mut larger = sunline_sim::SpotRenderer::benchmark();
+            larger.hole_radius_px *= scale;
+            larger.add_spot(&mut e, 512, 512, x2, y2, 200e3 * scale * scale);
+            let mut pattern = det.fixed_pattern(seed ^ 0x9e37);
+            pattern.hot.clear();
+            let px = det.read_out(&e, &pattern, seed);
+            let img = ImageView::new(&px, 512, 512).unwrap();
+            let mut got = Vec::new();
+            for share_shape in [true, false] {
+                let c = Centroider::new(CentroidConfig {
+                    share_shape,
+                    ..centroider(Method::Fit).config
+                });
+                b.measure(&img, &f, &c);
+                if let [_, second] = b.spots() {
+                    got.push(*second);
+                }
+            }
+            let [shared, free] = got[..] else { continue };
+            n += 1;
+            freed += usize::from(shared.x.to_bits() == free.x.to_bits());
+            e_shared += (shared.x - x2).powi(2) + (shared.y - y2).powi(2);
+            e_free += (free.x - x2).powi(2) + (free.y - y2).powi(2);
+        }
+        let rms = |e: f64| (e / (2 * n) as f64).sqrt();
+        println!(
+            "   larger by {:>4.1} %: fitted free {freed} of {n}; RMS shared {:.5} px, free {:.5} px",
+            (scale - 1.0) * 100.0,
+            rms(e_shared),
+            rms(e_free)
+        );
+    }
+}
+
 fn median_us(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2] * 1e6
@@ -292,6 +343,8 @@ fn accuracy(n_frames: usize) {
             median_us(times)
         );
     }
+
+    shape_mismatch();
 
     // Hot pixels near many spots of a frame (400 a frame, ~3 in 10 spots' 15 × 15 px).
     let hot_grids: Vec<Frame> = (0..n_grid as u64)

@@ -31,7 +31,14 @@
 //!   over the window (a one-step estimator, 3·10⁻⁵ px RMS from the iterated minimum on the
 //!   benchmark spot); larger ones are iterated. If it fails it falls back to `Iwc` and
 //!   says so ([`Flags::FIT_FALLBACK`]); on an unresolved spot ([`Flags::UNRESOLVED`]) it does
-//!   not try, and reports `Com`.
+//!   not try, and reports `Com`. In a frame of several spots
+//!   ([`measure_frame`](crate::measure_frame), [`CentroidConfig::share_shape`]) the spots share
+//!   one shape, as the spots of one sun through alike holes do: the first spot fitted cleanly
+//!   gives `R` and `b`, and the others are fitted for their centre and plateau alone, each
+//!   pixel's model read from a table of that shape's pixel model built once (`shape`); a spot
+//!   whose χ² the shared shape does not explain is fitted free, and gives the next spots its
+//!   shape. On the benchmark's 10 × 10 grid: the same accuracy as free fits (RMS 0.99 / 1.02 ×
+//!   the Cramér–Rao bound), in a fifth of the instructions.
 //!
 //! Hot pixels inside the window (a defect adjacent to the spot, which the finder cannot
 //! separate) are removed for `Com` and `Iwc` by a symmetry test: a pixel far brighter than the

@@ -72,10 +72,16 @@
 //!   benchmark spot binned 4×, up to 0.03 binned px), the fit is not attempted and hot pixels
 //!   cannot be told from it.
 //! - The spot finder costs about 1.3 passes over the frame (a plain streaming sum over it
-//!   being one), `com` then ~0.6 µs per spot and the profile fit ~6–9 µs per spot on a
-//!   2026 x86-64 server core with AVX-512 (`cargo bench -p sunline-core --bench centroid`
-//!   prints them in passes). On x86-64 hosts both run compiled for AVX-512 or AVX2 where the
-//!   CPU has them, with the same bits.
+//!   being one), `com` then ~0.6 µs per spot, the profile fit ~3 µs for a spot with its shape
+//!   free and ~0.5 µs for each further spot of a frame that shares it, on a 2026 x86-64 server
+//!   core with AVX-512 (`cargo bench -p sunline-core --bench centroid` prints them in passes).
+//!   On x86-64 hosts both run compiled for AVX-512 or AVX2 where the CPU has them, with the
+//!   same bits.
+//! - The shared shape assumes the spots of a frame alike. A spot that is not (another hole's
+//!   size, a ghost) is fitted free when its χ² says so (5 standard deviations of χ² beyond the
+//!   first spot's): on the benchmark's spots, a hole 1 % larger in 94 frames of 100, 2 % in
+//!   all; one 0.5 % larger is kept in 89 of 100, its RMS error 2 % above the free fit's (the
+//!   bench's "two spots a frame" lines).
 
 #![no_std]
 #![deny(unsafe_code)]
