@@ -621,7 +621,7 @@ impl Centroider {
                 )
                 && g.masked == 0
             {
-                sh.reference_chi2 = g.reduced_chi2.max(1.0);
+                sh.reference_chi2 = g.reduced_chi2.max(MIN_REFERENCE_CHI2);
                 *shape = Some(sh);
             }
         }
@@ -1313,6 +1313,8 @@ struct FitResult {
 /// How far beyond the degrees of freedom, in standard deviations of χ² (`√(2·dof)`), a spot's
 /// χ² with the frame's shape may lie before its shape is fitted too.
 const SHAPE_MISFIT_SIGMAS: f64 = 5.0;
+/// The least reduced χ² a shared shape's reference takes (a noise-free frame's is ~0).
+const MIN_REFERENCE_CHI2: f64 = 1e-6;
 
 const NP: usize = 5; // x, y, A (plateau level, DN), R (hole image radius, px), b (sun radius, px)
 

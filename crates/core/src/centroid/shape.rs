@@ -20,8 +20,9 @@
 #[cfg(target_arch = "x86_64")]
 use super::edge_integrals_avx512;
 use super::{
-    Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Win,
-    asymmetric_outlier, flux_through_sides_at, leading_variances, levenberg_marquardt,
+    Com, FINE_SIDE_NODES, FitResult, LastStep, MIN_REFERENCE_CHI2, Pass, Profile,
+    SHAPE_MISFIT_SIGMAS, SpotModel, Win, asymmetric_outlier, flux_through_sides_at,
+    leading_variances, levenberg_marquardt,
 };
 use crate::math;
 
@@ -47,8 +48,9 @@ pub struct SpotShape {
     pub(super) d0: f64,
     /// The plateau's value (1, or `R²/b²` for a hole smaller than the sun's disk).
     pub(super) inner: f64,
-    /// The reduced χ² of the fit that gave the shape (at least 1): the scale of the noise
-    /// model's misfit, which a spot fitted with this shape may share.
+    /// The reduced χ² of the shared fit on the spot that gave the shape: the scale of the noise
+    /// model's misfit, which the frame's other spots share (below 1 where the model overstates
+    /// the noise, above where it understates it, as without a gain).
     pub(super) reference_chi2: f64,
     /// The table's start in `s = r²`, and its intervals per unit of `s`.
     s_lo: f64,
@@ -163,7 +165,7 @@ impl SpotShape {
             b,
             d0,
             inner: prof.inner[0],
-            reference_chi2: reduced_chi2.max(1.0),
+            reference_chi2: reduced_chi2.max(MIN_REFERENCE_CHI2),
             s_lo,
             inv_step: 1.0 / step,
             rows,

@@ -985,3 +985,59 @@ fn a_spot_of_another_shape_is_fitted_with_its_own() {
         assert!((c.x - x).abs() < 0.002 && (c.y - y).abs() < 0.002, "{c:?}");
     }
 }
+
+/// After a spot that gives the frame its shape, a blended pair and a lens-shaped spot are
+/// measured as they are with every shape free: the shared shape's χ² sends them the whole way,
+/// to the blend and roundness tests (a blend is flagged and measured by the centre of mass; a
+/// lens 0.6 px long is round enough for the free fit, one 1.2 px long is not).
+#[test]
+fn the_shared_shape_does_not_hide_a_blend_or_a_lens() {
+    let finder = SpotFinder::new(FinderConfig {
+        saturation: Some(60_000.0),
+        ..FinderConfig::default()
+    });
+    let first = (20.4, 15.3, FLUX);
+    let both = |spots: &[(f64, f64, f64)], seed: u64| {
+        let img = frame(96, 96, BG, spots, 1.0, seed);
+        let d = to_type(&img, |v| v.round() as u16);
+        let view = ImageView::new(&d, 96, 96).unwrap();
+        let mut b = Buffers::new(96);
+        let mut out = Vec::new();
+        for share_shape in [true, false] {
+            let c = Centroider::new(CentroidConfig {
+                share_shape,
+                ..centroider(Method::Fit).config
+            });
+            let r = b.measure(&view, &finder, &c);
+            out.push(b.spots(&r));
+        }
+        let free = out.pop().unwrap();
+        (out.pop().unwrap(), free)
+    };
+    let mut one_region = 0;
+    for (k, sep) in [5.0, 5.5, 6.0, 6.5].into_iter().enumerate() {
+        for ratio in [1.0, 0.7, 0.5, 0.3, 0.2] {
+            let spots = [first, (40.3, 67.6, FLUX), (40.3 + sep, 68.1, FLUX * ratio)];
+            let (got, free) = both(&spots, 60 + k as u64);
+            assert!((got[0].x - first.0).abs() < 0.002, "{:?}", got[0]);
+            if got.len() != 2 {
+                continue;
+            }
+            one_region += 1;
+            assert!(
+                got[1].flags.contains(Flags::BLENDED) && got[1].method == Method::Com,
+                "{sep} px, ratio {ratio}: {:?}",
+                got[1]
+            );
+            assert_eq!(got[1], free[1], "{sep} px, ratio {ratio}");
+        }
+    }
+    assert!(one_region >= 15, "{one_region} cases of one region");
+    for (long, method) in [(0.6, Method::Fit), (1.2, Method::Com)] {
+        let lens = [first, (50.7, 60.2, FLUX), (50.7 + long, 60.4, FLUX)];
+        let (got, free) = both(&lens, 70);
+        assert_eq!(got.len(), 2);
+        assert_eq!(got[1].method, method, "{long}: {:?}", got[1]);
+        assert_eq!(got[1], free[1], "{long}");
+    }
+}
