@@ -80,8 +80,8 @@
 //! - The shared shape assumes the spots of a frame alike. A spot that is not (another hole's
 //!   size, a ghost) is fitted free when its χ² says so (5 standard deviations of χ² beyond the
 //!   first spot's): on the benchmark's spots, a hole 1 % larger in 94 frames of 100, 2 % in
-//!   all; one 0.5 % larger is kept in 89 of 100, its RMS error 2 % above the free fit's (the
-//!   bench's "two spots a frame" lines).
+//!   all; one 0.5 % larger is kept in 79 of 100, its RMS error 1 % above the free fit's (the
+//!   bench's "two spots a frame" lines; one of the same size is kept in 98).
 
 #![no_std]
 #![deny(unsafe_code)]
