@@ -12,10 +12,15 @@
 //! The pixel model of a round profile is a function of the pixel's offset `(u, v)` from the
 //! centre with the square's symmetry: even in `u` and `v` and in their exchange, so in polar
 //! coordinates a cosine series in `4θ`. Three terms, `M = c₀(r) + c₄(r) cos 4θ + c₈(r) cos 8θ`,
-//! hold it to 8·10⁻⁵ of the plateau on the benchmark's spot (4·10⁻⁴ with two), measured against
-//! 48 × 48-point Gauss integrals; each `c` is a cubic Hermite in `s = r²` (no square root per pixel) from the values and radial
-//! slopes of the pixel model on three rays (θ = 0, π/8, π/4), which determine the three terms
-//! exactly.
+//! hold it to 9·10⁻⁵ of the plateau of the exact pixel integral on the benchmark's spot (test
+//! `the_shape_table_is_the_pixel_model`; 4·10⁻⁴ with two terms); each `c` is a cubic Hermite in
+//! `s = r²` (no square root per pixel) from the values and radial slopes of the pixel model on
+//! three rays (θ = 0, π/8, π/4), which determine the three terms exactly, integrated with six
+//! Gauss points a side once a frame where the free fit's model takes three a pixel.
+//!
+//! A spot's fit sums the pixels within a pixel of the edge zone around its start (7 × 7 on the
+//! benchmark's spot, where the free fit sums its whole window): beyond, the model and its
+//! gradient are zero and a pixel says nothing of the centre or the plateau.
 
 #[cfg(target_arch = "x86_64")]
 use super::edge_integrals_avx512;
@@ -183,7 +188,6 @@ impl SpotShape {
     /// plateau's level, and its derivatives with respect to `u` and `v` ([`at_lanes`]'s).
     ///
     /// [`at_lanes`]: Self::at_lanes
-    #[cfg_attr(not(test), allow(dead_code))]
     pub(super) fn at(&self, u: f64, v: f64) -> [f64; 3] {
         let [m, mu, mv] = self.at_lanes(&[u; LANES], &[v; LANES]);
         [m[0], mu[0], mv[0]]
@@ -516,6 +520,11 @@ pub(super) fn fit_shaped(
         rows: span(com.cy, win.h),
     };
     let m = levenberg_marquardt(&model, win, weights, spare, start, max_iterations, last)?;
+    // The pixels summed reach half a pixel beyond the edge zone of a centre this close to the
+    // start; one that moved farther (a start pulled by a defect) may have edge pixels outside.
+    if !(math::abs(m.p[0] - start[0]) <= 0.5 && math::abs(m.p[1] - start[1]) <= 0.5) {
+        return None;
+    }
     let [vx, vy] = leading_variances(&m.pass.jtj)?;
     Some(FitResult {
         cx: m.p[0],
