@@ -286,8 +286,18 @@ impl SpotModel<SHAPED> for Shaped<'_> {
         let dark_candidate = (8.0 * math::sqrt(win.var(0.0))).max(0.1 * a);
         let plateau = a * sh.inner;
         let x0 = self.cols.0 as f64 - p[0];
-        let (mut batch, mut bx, mut by) = ([0usize; LANES], [0.0f64; LANES], [0.0f64; LANES]);
-        let mut n_batch = 0;
+        let inputs = PassInputs {
+            shape: sh,
+            win,
+            old_weights,
+            a,
+        };
+        let mut batch = EdgeBatch {
+            k: [0; LANES],
+            u: [0.0; LANES],
+            v: [0.0; LANES],
+            n: 0,
+        };
         for j in self.rows.0..=self.rows.1 {
             let dy = j as f64 - p[1];
             let ay = math::abs(dy);
@@ -321,52 +331,19 @@ impl SpotModel<SHAPED> for Shaped<'_> {
                 let fx = ax + 0.5;
                 if fx * fx + fy2 <= d02 {
                     let d = [0.0, 0.0, sh.inner];
-                    add_pixel(
-                        &mut out,
-                        win,
-                        old_weights,
-                        new_weights,
-                        k,
-                        plateau,
-                        &d,
-                        w_plateau,
-                        a,
-                    );
+                    add_pixel(&inputs, &mut out, new_weights, k, plateau, &d, w_plateau);
                     continue;
                 }
                 // Edge: `LANES` at a time.
-                (batch[n_batch], bx[n_batch], by[n_batch]) = (k, dx, dy);
-                n_batch += 1;
-                if n_batch == LANES {
-                    edge_batch(
-                        sh,
-                        &mut out,
-                        win,
-                        old_weights,
-                        new_weights,
-                        a,
-                        (&batch, &bx, &by),
-                        LANES,
-                    );
-                    n_batch = 0;
+                let q = batch.n;
+                (batch.k[q], batch.u[q], batch.v[q], batch.n) = (k, dx, dy, q + 1);
+                if batch.n == LANES {
+                    batch.flush(&inputs, &mut out, new_weights);
                 }
             }
         }
-        if n_batch > 0 {
-            // The spare lanes repeat the last pixel; their results are dropped.
-            for l in n_batch..LANES {
-                (batch[l], bx[l], by[l]) = (batch[n_batch - 1], bx[n_batch - 1], by[n_batch - 1]);
-            }
-            edge_batch(
-                sh,
-                &mut out,
-                win,
-                old_weights,
-                new_weights,
-                a,
-                (&batch, &bx, &by),
-                n_batch,
-            );
+        if batch.n > 0 {
+            batch.flush(&inputs, &mut out, new_weights);
         }
         for c in 0..SHAPED {
             for e in 0..c {
@@ -391,66 +368,69 @@ impl SpotModel<SHAPED> for Shaped<'_> {
     }
 }
 
-/// The models of a batch of edge pixels (indices and offsets), then the first `n` of them
-/// added to the pass in order. (A function, not a closure: a closure that is not inlined
-/// loses the caller's target features, and with them the vectors.)
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn edge_batch(
-    sh: &SpotShape,
-    out: &mut Pass<SHAPED>,
-    win: &Win<'_>,
-    old_weights: Option<&[f64]>,
-    new_weights: &mut [f64],
+/// What every pixel of one pass reads: the shape, the window, the previous pass's weights (for
+/// the step test) and the plateau level.
+struct PassInputs<'p, 'w> {
+    shape: &'p SpotShape,
+    win: &'p Win<'w>,
+    old_weights: Option<&'p [f64]>,
     a: f64,
-    (batch, bx, by): (&[usize; LANES], &[f64; LANES], &[f64; LANES]),
+}
+
+/// Edge pixels waiting for their models, `LANES` at a time: indices and offsets.
+struct EdgeBatch {
+    k: [usize; LANES],
+    u: [f64; LANES],
+    v: [f64; LANES],
     n: usize,
-) {
-    let [g, gu, gv] = sh.at_lanes(bx, by);
-    let mut wgt = [0.0; LANES];
-    for l in 0..LANES {
-        wgt[l] = 1.0 / win.var(a * g[l]);
-    }
-    for l in 0..n {
-        // The centre moving is the offset moving the other way.
-        let d = [-(a * gu[l]), -(a * gv[l]), g[l]];
-        add_pixel(
-            out,
-            win,
-            old_weights,
-            new_weights,
-            batch[l],
-            a * g[l],
-            &d,
-            wgt[l],
-            a,
-        );
+}
+
+impl EdgeBatch {
+    /// The batch's models, then its pixels added to the pass in order, and the batch emptied;
+    /// spare lanes repeat the last pixel and their results are dropped. (Functions, not
+    /// closures: a closure that is not inlined loses its caller's target features, and with
+    /// them the vectors.)
+    #[inline(always)]
+    fn flush(&mut self, inputs: &PassInputs<'_, '_>, out: &mut Pass<SHAPED>, weights: &mut [f64]) {
+        let n = self.n;
+        for l in n..LANES {
+            (self.k[l], self.u[l], self.v[l]) = (self.k[n - 1], self.u[n - 1], self.v[n - 1]);
+        }
+        let a = inputs.a;
+        let [g, gu, gv] = inputs.shape.at_lanes(&self.u, &self.v);
+        let mut wgt = [0.0; LANES];
+        for l in 0..LANES {
+            wgt[l] = 1.0 / inputs.win.var(a * g[l]);
+        }
+        for l in 0..n {
+            // The centre moving is the offset moving the other way.
+            let d = [-(a * gu[l]), -(a * gv[l]), g[l]];
+            add_pixel(inputs, out, weights, self.k[l], a * g[l], &d, wgt[l]);
+        }
+        self.n = 0;
     }
 }
 
-/// Adds pixel `k` of model `m`, gradient `d` and weight `wgt` to the pass (the plateau `a`):
-/// χ², the hot-pixel candidate (`evaluate`'s rule), the normal equations.
+/// Adds pixel `k` of model `m`, gradient `d` and weight `wgt` to the pass: χ², the hot-pixel
+/// candidate (`evaluate`'s rule), the normal equations.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn add_pixel(
+    inputs: &PassInputs<'_, '_>,
     out: &mut Pass<SHAPED>,
-    win: &Win<'_>,
-    old_weights: Option<&[f64]>,
-    new_weights: &mut [f64],
+    weights: &mut [f64],
     k: usize,
     m: f64,
     d: &[f64; SHAPED],
     wgt: f64,
-    a: f64,
 ) {
-    let r = win.raw[k] - m;
-    new_weights[k] = wgt;
-    if let Some(ow) = old_weights {
+    let r = inputs.win.raw[k] - m;
+    weights[k] = wgt;
+    if let Some(ow) = inputs.old_weights {
         out.chi2_old_weights += r * r * ow[k];
     }
     let z2 = r * r * wgt;
     out.chi2 += z2;
-    if r > 0.0 && z2 > 64.0 && r > 0.1 * a && z2 > out.worst.0 {
+    if r > 0.0 && z2 > 64.0 && r > 0.1 * inputs.a && z2 > out.worst.0 {
         out.worst = (z2, k);
     }
     for c in 0..SHAPED {
