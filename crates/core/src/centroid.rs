@@ -609,7 +609,7 @@ impl Centroider {
         {
             let com = Com { cx, cy, ..com };
             *shape = None;
-            if let Some(mut sh) = SpotShape::new(f.radii[0], f.radii[1], 1.0, win.avx512)
+            if let Some(mut sh) = SpotShape::new(f.radii[0], f.radii[1], win.avx512)
                 && let Some(g) = fit_shaped(
                     &sh,
                     &mut win,
@@ -1952,14 +1952,7 @@ fn evaluate(
     new_weights: &mut [f64],
 ) -> Pass<NP> {
     let prof = Profile::new(p[3], p[4]);
-    let mut out = Pass {
-        jtj: [[0.0; NP]; NP],
-        jtr: [0.0; NP],
-        chi2_old_weights: 0.0,
-        chi2: 0.0,
-        used: 0,
-        worst: (0.0, usize::MAX),
-    };
+    let mut out = Pass::empty();
     let a = p[2];
     let n = win.w * win.h;
     let outer = prof.r + prof.b;
@@ -2046,17 +2039,8 @@ fn evaluate(
                 Zone::Edge => 1.0 / win.var(m),
             };
             new_weights[k] = wgt;
-            if let Some(ow) = old_weights {
-                out.chi2_old_weights += r * r * ow[k];
-            }
-            out.chi2 += r * r * wgt;
-            out.used += 1;
-            // Hot-pixel candidate: far beyond the noise and a real fraction of the plateau.
-            // (z² = r²·w for z = r·√w > 0: no square root.)
-            let z2 = r * r * wgt;
-            if r > 0.0 && z2 > 64.0 && r > 0.1 * p[2] && z2 > out.worst.0 {
-                out.worst = (z2, k);
-            }
+            let old = old_weights.map(|ow| ow[k]);
+            out.add_residual(k, r, wgt, old, p[2]);
             // A dark pixel's gradient is zero. The plateau's is zero for `x` and `y`, and is
             // summed whole all the same: a sum plus `0.0` is the sum, to the bit, and loops of
             // fixed length unroll, where the bounds by zone were a mispredicted branch at each
@@ -2064,22 +2048,64 @@ fn evaluate(
             if zone[q] == Zone::Dark {
                 continue;
             }
-            for a in 0..NP {
-                let da = d[a] * wgt;
-                out.jtr[a] += da * r;
-                for b in 0..=a {
-                    out.jtj[a][b] += da * d[b];
-                }
-            }
+            out.add_gradient(d, wgt, r);
         }
         start += len;
     }
-    for a in 0..NP {
-        for b in 0..a {
-            out.jtj[b][a] = out.jtj[a][b];
+    out.mirror();
+    out
+}
+
+impl<const N: usize> Pass<N> {
+    /// A pass with nothing summed yet.
+    fn empty() -> Self {
+        Self {
+            jtj: [[0.0; N]; N],
+            jtr: [0.0; N],
+            chi2_old_weights: 0.0,
+            chi2: 0.0,
+            used: 0,
+            worst: (0.0, usize::MAX),
         }
     }
-    out
+
+    /// Pixel `k`'s residual `r` (weight `wgt`, and `old` in the previous pass) into χ², and
+    /// the hot-pixel candidate: far beyond the noise (8σ) and a real fraction of the plateau.
+    /// (z² = r²·w for z = r·√w > 0: no square root.)
+    #[inline(always)]
+    fn add_residual(&mut self, k: usize, r: f64, wgt: f64, old: Option<f64>, plateau: f64) {
+        if let Some(ow) = old {
+            self.chi2_old_weights += r * r * ow;
+        }
+        self.chi2 += r * r * wgt;
+        self.used += 1;
+        let z2 = r * r * wgt;
+        if r > 0.0 && z2 > 64.0 && r > 0.1 * plateau && z2 > self.worst.0 {
+            self.worst = (z2, k);
+        }
+    }
+
+    /// A pixel's gradient `d` (weight `wgt`, residual `r`) into the normal equations' lower
+    /// triangle.
+    #[inline(always)]
+    fn add_gradient(&mut self, d: &[f64; N], wgt: f64, r: f64) {
+        for a in 0..N {
+            let da = d[a] * wgt;
+            self.jtr[a] += da * r;
+            for b in 0..=a {
+                self.jtj[a][b] += da * d[b];
+            }
+        }
+    }
+
+    /// The upper triangle from the lower.
+    fn mirror(&mut self) {
+        for a in 0..N {
+            for b in 0..a {
+                self.jtj[b][a] = self.jtj[a][b];
+            }
+        }
+    }
 }
 
 /// A spot model that [`levenberg_marquardt`] fits: `N` free parameters, the centre first and
@@ -2690,7 +2716,7 @@ mod tests {
                 assert_eq!(a, b, "{}", method.name());
                 assert_eq!(bits(&a), bits(&b), "{}", method.name());
                 // And with a frame's shape (the fit's centre and plateau only).
-                let shape = SpotShape::new(2.4, 0.6, 1.0, false).expect("a shape");
+                let shape = SpotShape::new(2.4, 0.6, false).expect("a shape");
                 let sa = c.measure_sharing(
                     &img,
                     &found.background,

@@ -25,9 +25,8 @@
 #[cfg(target_arch = "x86_64")]
 use super::edge_integrals_avx512;
 use super::{
-    Com, FINE_SIDE_NODES, FitResult, LastStep, MIN_REFERENCE_CHI2, Pass, Profile,
-    SHAPE_MISFIT_SIGMAS, SpotModel, Win, asymmetric_outlier, flux_through_sides_at,
-    leading_variances, levenberg_marquardt,
+    Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Win,
+    asymmetric_outlier, flux_through_sides_at, leading_variances, levenberg_marquardt,
 };
 use crate::math;
 
@@ -65,11 +64,11 @@ pub struct SpotShape {
 }
 
 impl SpotShape {
-    /// The shape of radii `r` (hole) and `b` (sun), with the reduced χ² of the fit that gave
-    /// them; `None` for radii that are not positive and finite. The nodes' integrals in AVX-512
-    /// if `avx512` (only where the CPU has it).
+    /// The shape of radii `r` (hole) and `b` (sun), its reference χ² 1 until its own spot's
+    /// shared fit gives it; `None` for radii that are not positive and finite. The nodes'
+    /// integrals in AVX-512 if `avx512` (only where the CPU has it).
     #[inline(always)]
-    pub(crate) fn new(r: f64, b: f64, reduced_chi2: f64, avx512: bool) -> Option<Self> {
+    pub(crate) fn new(r: f64, b: f64, avx512: bool) -> Option<Self> {
         if !(r > 0.0 && b > 0.0 && r.is_finite() && b.is_finite()) {
             return None;
         }
@@ -170,7 +169,7 @@ impl SpotShape {
             b,
             d0,
             inner: prof.inner[0],
-            reference_chi2: reduced_chi2.max(MIN_REFERENCE_CHI2),
+            reference_chi2: 1.0,
             s_lo,
             inv_step: 1.0 / step,
             rows,
@@ -268,22 +267,12 @@ impl SpotModel<SHAPED> for Shaped<'_> {
         old_weights: Option<&[f64]>,
         new_weights: &mut [f64],
     ) -> Pass<SHAPED> {
-        let mut out = Pass {
-            jtj: [[0.0; SHAPED]; SHAPED],
-            jtr: [0.0; SHAPED],
-            chi2_old_weights: 0.0,
-            chi2: 0.0,
-            used: 0,
-            worst: (0.0, usize::MAX),
-        };
+        let mut out = Pass::empty();
         let sh = self.shape;
         let a = p[2];
         let outer2 = (sh.r + sh.b) * (sh.r + sh.b);
         let d02 = sh.d0 * sh.d0;
         let (w_dark, w_plateau) = (1.0 / win.var(0.0), 1.0 / win.var(a * sh.inner));
-        // A hot-pixel candidate's residual is positive, beyond 8σ and a tenth of the plateau
-        // (`evaluate`'s rule); on a dark pixel that is one threshold.
-        let dark_candidate = (8.0 * math::sqrt(win.var(0.0))).max(0.1 * a);
         let plateau = a * sh.inner;
         let x0 = self.cols.0 as f64 - p[0];
         let inputs = PassInputs {
@@ -313,19 +302,11 @@ impl SpotModel<SHAPED> for Shaped<'_> {
                 }
                 let ax = math::abs(dx);
                 let nx = (ax - 0.5).max(0.0);
-                out.used += 1;
                 if nx * nx + ny2 >= outer2 {
                     // Dark: the model and its gradient are 0.
-                    let r = win.raw[k];
                     new_weights[k] = w_dark;
-                    if let Some(ow) = old_weights {
-                        out.chi2_old_weights += r * r * ow[k];
-                    }
-                    let z2 = r * r * w_dark;
-                    out.chi2 += z2;
-                    if r > dark_candidate && z2 > out.worst.0 {
-                        out.worst = (z2, k);
-                    }
+                    let old = old_weights.map(|ow| ow[k]);
+                    out.add_residual(k, win.raw[k], w_dark, old, a);
                     continue;
                 }
                 let fx = ax + 0.5;
@@ -345,11 +326,7 @@ impl SpotModel<SHAPED> for Shaped<'_> {
         if batch.n > 0 {
             batch.flush(&inputs, &mut out, new_weights);
         }
-        for c in 0..SHAPED {
-            for e in 0..c {
-                out.jtj[e][c] = out.jtj[c][e];
-            }
-        }
+        out.mirror();
         out
     }
 
@@ -411,8 +388,8 @@ impl EdgeBatch {
     }
 }
 
-/// Adds pixel `k` of model `m`, gradient `d` and weight `wgt` to the pass: χ², the hot-pixel
-/// candidate (`evaluate`'s rule), the normal equations.
+/// Adds pixel `k` of model `m`, gradient `d` and weight `wgt` to the pass (`evaluate`'s rules:
+/// [`Pass::add_residual`], [`Pass::add_gradient`]).
 #[inline(always)]
 fn add_pixel(
     inputs: &PassInputs<'_, '_>,
@@ -425,21 +402,9 @@ fn add_pixel(
 ) {
     let r = inputs.win.raw[k] - m;
     weights[k] = wgt;
-    if let Some(ow) = inputs.old_weights {
-        out.chi2_old_weights += r * r * ow[k];
-    }
-    let z2 = r * r * wgt;
-    out.chi2 += z2;
-    if r > 0.0 && z2 > 64.0 && r > 0.1 * inputs.a && z2 > out.worst.0 {
-        out.worst = (z2, k);
-    }
-    for c in 0..SHAPED {
-        let dc = d[c] * wgt;
-        out.jtr[c] += dc * r;
-        for e in 0..=c {
-            out.jtj[c][e] += dc * d[e];
-        }
-    }
+    let old = inputs.old_weights.map(|ow| ow[k]);
+    out.add_residual(k, r, wgt, old, inputs.a);
+    out.add_gradient(d, wgt, r);
 }
 
 impl SpotShape {
@@ -546,11 +511,11 @@ mod tests {
             (1.5, 1.0, 7e-4),
             (0.8, 1.2, 3e-4),
         ] {
-            let shape = SpotShape::new(r, b, 1.0, false).expect("a shape");
+            let shape = SpotShape::new(r, b, false).expect("a shape");
             // Its nodes' integrals in AVX-512 are the scalar ones, to the bit.
             #[cfg(target_arch = "x86_64")]
             if crate::cpu::level() >= crate::cpu::Level::Avx512 {
-                let lanes = SpotShape::new(r, b, 1.0, true).expect("a shape");
+                let lanes = SpotShape::new(r, b, true).expect("a shape");
                 assert_eq!(
                     lanes.rows.map(|row| row.map(f64::to_bits)),
                     shape.rows.map(|row| row.map(f64::to_bits))
