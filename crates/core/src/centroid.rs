@@ -520,17 +520,10 @@ impl Centroider {
         let mut flux = com.flux_window;
         // A free fit's result, whose shape the frame's next spots may share.
         let mut fitted: Option<FitResult> = None;
-        let run_iwc = |flags: &mut Flags, win: &Win<'_>| {
-            let r = iwc(win, &com, cfg.max_iterations);
-            if !r.converged {
-                flags.insert(Flags::NOT_CONVERGED);
-            }
-            r
-        };
         match cfg.method {
             Method::Com => {}
             Method::Iwc => {
-                let r = run_iwc(&mut flags, &win);
+                let r = iwc_flagged(&win, &com, cfg.max_iterations, &mut flags);
                 (cx, cy, sx, sy, iterations) = (r.cx, r.cy, r.sx, r.sy, r.iterations);
             }
             Method::Fit if shared.is_none() && (!resolved || blended) => {
@@ -578,7 +571,7 @@ impl Centroider {
                     None => {
                         method = Method::Iwc;
                         flags.insert(Flags::FIT_FALLBACK);
-                        let r = run_iwc(&mut flags, &win);
+                        let r = iwc_flagged(&win, &com, cfg.max_iterations, &mut flags);
                         (cx, cy, sx, sy, iterations) = (r.cx, r.cy, r.sx, r.sy, r.iterations);
                     }
                 }
@@ -750,6 +743,7 @@ struct Com {
     peak: f64,
 }
 
+#[inline(always)]
 fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
     let peak = math::max_of(win.clean);
     let half = 0.5 * peak;
@@ -1156,10 +1150,58 @@ struct Estimate {
     converged: bool,
 }
 
+/// `g[i] = exp(−(i − c)²·k)` for every `i`, from three exponentials instead of one per sample:
+/// from the sample nearest `c` outwards, each the last times the ratio of neighbours,
+/// `exp(−k·(2·|i − c| + 1))`, which itself changes by `step = exp(−2k)` a sample. (Anchored at
+/// the centre, no factor overflows and the samples that underflow are the ones that would.)
+/// Each product adds a rounding: a sample `n` from the anchor is within ~`n·(1 + (i − c)²k)`
+/// ulps of its exponential (test `the_gaussian_samples_are_the_exponentials`).
+#[inline(always)]
+fn gaussian_samples(g: &mut [f64], c: f64, k: f64, step: f64) {
+    let n = g.len();
+    if n == 0 {
+        return;
+    }
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in [0, n − 1]
+    let m = math::floor(c + 0.5).clamp(0.0, (n - 1) as f64) as usize;
+    let d = m as f64 - c;
+    g[m] = math::exp(-d * d * k);
+    // Outwards to the right: the ratio g[i + 1]/g[i] = exp(−k·(2(i − c) + 1)); to the left,
+    // g[i − 1]/g[i] = exp(−k·(2(c − i) + 1)).
+    let (right, left) = (
+        math::exp(-k * (2.0 * d + 1.0)),
+        math::exp(-k * (1.0 - 2.0 * d)),
+    );
+    let (mut v, mut r) = (g[m], right);
+    for x in &mut g[m + 1..] {
+        v *= r;
+        r *= step;
+        *x = v;
+    }
+    let (mut v, mut r) = (g[m], left);
+    for x in g[..m].iter_mut().rev() {
+        v *= r;
+        r *= step;
+        *x = v;
+    }
+}
+
 /// Longest window side for which `iwc` keeps its separable weights on the stack; longer
 /// windows compute the weights per pixel.
 const IWC_SIDE: usize = 128;
 
+/// [`iwc`], flagged [`Flags::NOT_CONVERGED`] when it did not converge. (A function, not a
+/// closure in the caller: a closure that is not inlined loses the caller's target features.)
+#[inline(always)]
+fn iwc_flagged(win: &Win<'_>, com: &Com, max_iterations: u32, flags: &mut Flags) -> Estimate {
+    let r = iwc(win, com, max_iterations);
+    if !r.converged {
+        flags.insert(Flags::NOT_CONVERGED);
+    }
+    r
+}
+
+#[inline(always)]
 fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
     // Gaussian window of the spot's size: FWHM from the area above half maximum.
     let r_half = math::sqrt(f64::from(com.n_half.max(1)) / core::f64::consts::PI);
@@ -1168,69 +1210,25 @@ fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
     // The weight exp(−(dx² + dy²)/2σ²) is a product of a column and a row factor.
     let (mut gx, mut gy) = ([0.0f64; IWC_SIDE], [0.0f64; IWC_SIDE]);
     let separable = win.w <= IWC_SIDE && win.h <= IWC_SIDE;
-    let weights = |cx: f64, cy: f64, gx: &mut [f64; IWC_SIDE], gy: &mut [f64; IWC_SIDE]| {
-        if separable {
-            for (i, g) in gx.iter_mut().enumerate().take(win.w) {
-                let dx = i as f64 - cx;
-                *g = math::exp(-dx * dx * inv2s2);
-            }
-            for (j, g) in gy.iter_mut().enumerate().take(win.h) {
-                let dy = j as f64 - cy;
-                *g = math::exp(-dy * dy * inv2s2);
-            }
-        }
-    };
-    let weight =
-        |i: usize, j: usize, cx: f64, cy: f64, gx: &[f64; IWC_SIDE], gy: &[f64; IWC_SIDE]| {
-            if separable {
-                gx[i] * gy[j]
-            } else {
-                let (dx, dy) = (i as f64 - cx, j as f64 - cy);
-                math::exp(-(dx * dx + dy * dy) * inv2s2)
-            }
-        };
+    let step = math::exp(-2.0 * inv2s2);
     // The centre solves F(c) = Σ w(x − c)·(x − c)·e = 0. Its Jacobian, with ∂w/∂c = w·(x − c)/s²,
     // is J = −Σ w·e·(1 − (x − c)(x − c)ᵀ/s²): a Newton step `c − J⁻¹F` converges in a few
     // passes, and the same J carries the noise into the centre's covariance. (SExtractor's
     // step `2·Σ w·e·(x − c)/Σ w·e` takes J as −Σ w·e/2, which holds for a Gaussian spot of
     // the window's own width; a flat-topped pinhole spot is not one: its fixed-point
     // iteration crawls and its σ from that J was 1.29 times the scatter on the benchmark.)
-    let inv_s2 = 2.0 * inv2s2;
-    let sums = |cx: f64, cy: f64, gx: &[f64; IWC_SIDE], gy: &[f64; IWC_SIDE]| {
-        let mut m = IwcSums::default();
-        for j in 0..win.h {
-            let dy = j as f64 - cy;
-            for i in 0..win.w {
-                let dx = i as f64 - cx;
-                let wt = weight(i, j, cx, cy, gx, gy);
-                let e = win.clean[j * win.w + i];
-                let we = wt * e;
-                m.s += we;
-                m.sx += we * dx;
-                m.sy += we * dy;
-                m.sxx += we * dx * dx;
-                m.sxy += we * dx * dy;
-                m.syy += we * dy * dy;
-                let wwv = wt * wt * win.var(e);
-                m.vxx += wwv * dx * dx;
-                m.vxy += wwv * dx * dy;
-                m.vyy += wwv * dy * dy;
-            }
-        }
-        // −J, symmetric.
-        m.jxx = m.s - m.sxx * inv_s2;
-        m.jxy = -m.sxy * inv_s2;
-        m.jyy = m.s - m.syy * inv_s2;
-        m
-    };
+    let gauss = IwcWeights { separable, inv2s2 };
     let (mut cx, mut cy) = (com.cx, com.cy);
     let mut converged = false;
     let mut iterations = 0;
     let mut last = None;
     while iterations < max_iterations {
         iterations += 1;
-        weights(cx, cy, &mut gx, &mut gy);
-        let m = sums(cx, cy, &gx, &gy);
+        if separable {
+            gaussian_samples(&mut gx[..win.w], cx, inv2s2, step);
+            gaussian_samples(&mut gy[..win.h], cy, inv2s2, step);
+        }
+        let m = gauss.sums(win, cx, cy, &gx, &gy);
         if !(m.s > 0.0) {
             break;
         }
@@ -1273,6 +1271,56 @@ fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
         sy,
         iterations,
         converged,
+    }
+}
+
+/// `iwc`'s Gaussian weights: from the per-column and per-row factors when the window is
+/// `separable` (no longer than [`IWC_SIDE`]), else per pixel. (Methods, not closures: a
+/// closure that is not inlined loses its caller's target features, and with them the vectors.)
+struct IwcWeights {
+    separable: bool,
+    inv2s2: f64,
+}
+
+impl IwcWeights {
+    #[inline(always)]
+    fn at(&self, i: usize, j: usize, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> f64 {
+        if self.separable {
+            gx[i] * gy[j]
+        } else {
+            let (dx, dy) = (i as f64 - cx, j as f64 - cy);
+            math::exp(-(dx * dx + dy * dy) * self.inv2s2)
+        }
+    }
+
+    /// The weighted sums of one pass about `(cx, cy)`, and −J from them.
+    #[inline(always)]
+    fn sums(&self, win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> IwcSums {
+        let mut m = IwcSums::default();
+        for j in 0..win.h {
+            let dy = j as f64 - cy;
+            for i in 0..win.w {
+                let dx = i as f64 - cx;
+                let wt = self.at(i, j, cx, cy, gx, gy);
+                let e = win.clean[j * win.w + i];
+                let we = wt * e;
+                m.s += we;
+                m.sx += we * dx;
+                m.sy += we * dy;
+                m.sxx += we * dx * dx;
+                m.sxy += we * dx * dy;
+                m.syy += we * dy * dy;
+                let wwv = wt * wt * win.var(e);
+                m.vxx += wwv * dx * dx;
+                m.vxy += wwv * dx * dy;
+                m.vyy += wwv * dy * dy;
+            }
+        }
+        let inv_s2 = 2.0 * self.inv2s2;
+        m.jxx = m.s - m.sxx * inv_s2;
+        m.jxy = -m.sxy * inv_s2;
+        m.jyy = m.s - m.syy * inv_s2;
+        m
     }
 }
 
@@ -2756,6 +2804,39 @@ mod tests {
                 }
             }
         });
+    }
+
+    /// `iwc`'s weights from the ratio recurrence against one exponential per sample: within a
+    /// few ulps of the exponent per sample from the centre, whatever the centre (inside the samples, at either
+    /// end, off them) and the width (`iwc`'s narrowest, 0.5 px, to a wide spot's).
+    #[test]
+    fn the_gaussian_samples_are_the_exponentials() {
+        let mut g = [0.0; 40];
+        for &n in &[1i32, 2, 7, 15, 40] {
+            for &sw in &[0.5, 1.0, 1.7, 4.0, 12.0] {
+                let k = 1.0 / (2.0 * sw * sw);
+                let step = math::exp(-2.0 * k);
+                for c10 in -20..(10 * n + 20) {
+                    let c = f64::from(c10) * 0.1 + 0.037;
+                    let n = n as usize;
+                    gaussian_samples(&mut g[..n], c, k, step);
+                    for (i, &got) in g[..n].iter().enumerate() {
+                        let d = i as f64 - c;
+                        let want = math::exp(-d * d * k);
+                        // A product per sample from the anchor, each rounded, and each ratio
+                        // as close as an exponential of a rounded argument is: |d²k| ulps
+                        // (which the direct exponential's own argument costs too).
+                        let far = (i as f64 - math::floor(c + 0.5)).abs() + 3.0;
+                        let tol =
+                            4.0 * far * (1.0 + d * d * k) * f64::EPSILON * want + f64::MIN_POSITIVE;
+                        assert!(
+                            (got - want).abs() <= tol,
+                            "n {n}, σ {sw}, c {c}, sample {i}: {got:e} against {want:e}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]
