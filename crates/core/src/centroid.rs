@@ -2128,7 +2128,9 @@ impl<const N: usize> Pass<N> {
         self.chi2 += r * r * wgt;
         self.used += 1;
         let z2 = r * r * wgt;
-        if r > 0.0 && z2 > 64.0 && r > 0.1 * plateau && z2 > self.worst.0 {
+        // `&`, not `&&`: `r > 0` is a coin toss on the noise, a branch the CPU mispredicts
+        // half the time; the whole test is almost always false.
+        if (r > 0.0) & (z2 > 64.0) & (r > 0.1 * plateau) & (z2 > self.worst.0) {
             self.worst = (z2, k);
         }
     }
