@@ -429,23 +429,37 @@ fn paired(n: usize, mut pass: impl FnMut(), mut f: impl FnMut()) -> (f64, f64, f
     (median_us(tp), median_us(tf), ratio[ratio.len() / 2])
 }
 
+/// `n` benchmark frames that differ (seeds 5000 on): one spot each, or a 10 × 10 grid each,
+/// every spot at its own sub-pixel phase and with its own noise.
+fn distinct_frames(n: usize, grid: bool) -> Vec<Vec<u16>> {
+    (0..n as u64)
+        .map(|k| {
+            let seed = 5000 + k;
+            let positions = if grid {
+                grid_positions(seed)
+            } else {
+                vec![single_position(seed)]
+            };
+            make_frame(seed, &positions, false, false).pixels
+        })
+        .collect()
+}
+
+/// Frames that differ, visited in turn: the CPU's branch predictors learn one frame timed again
+/// and again (its spots' pixels, row by row), which a camera's next frame never is. On the grid
+/// that made `fit` ~25 µs faster than it is on a new frame.
+const DISTINCT: usize = 16;
+
 /// The speeds in units of one streaming pass over the frame, measured side by side: the
 /// issue's targets were set on a machine whose pass took ~37 µs (55 µs ≈ 1.49 passes for one
 /// spot, 150 µs ≈ 4.05 for the grid), and machines differ by more than the margins. Each case
-/// alternates with the pass (`paired`).
+/// alternates with the pass over the same frame (`paired`), which brings it into the cache;
+/// the frames are [`DISTINCT`] that differ, in turn.
 fn passes() -> Vec<Row> {
-    let single = make_frame(42, &[(200.3, 301.7)], false, false);
-    let grid = make_frame(43, &grid_positions(43), false, false);
-    let pass = || {
-        black_box(
-            black_box(&single.pixels)
-                .iter()
-                .map(|&p| u32::from(p))
-                .sum::<u32>(),
-        );
-    };
+    let singles = distinct_frames(DISTINCT, false);
+    let grids = distinct_frames(DISTINCT, true);
     println!(
-        "== Speed in passes (one streaming pass over the frame, timed in alternation with each case)"
+        "== Speed in passes ({DISTINCT} frames that differ, in turn; one streaming pass over the frame, timed in alternation with each case)"
     );
     println!(
         "   method   one spot: pass µs, µs, passes (target 1.49)   10 × 10 grid: pass µs, µs, passes (target 4.05)"
@@ -455,21 +469,22 @@ fn passes() -> Vec<Row> {
         let cen = centroider(method);
         let (f1, f100) = (finder(1), finder(100));
         let mut b = Buffers::new(512);
-        let img1 = ImageView::new(&single.pixels, 512, 512).unwrap();
-        let img100 = ImageView::new(&grid.pixels, 512, 512).unwrap();
-        let (p1, t1, r1) = paired(2000, pass, || {
-            black_box(b.measure(black_box(&img1), &f1, &cen));
-        });
-        let (p100, t100, r100) =
-            paired(if method == Method::Fit { 200 } else { 1000 }, pass, || {
-                black_box(b.measure(black_box(&img100), &f100, &cen));
-            });
-        rows.push(Row::printed(
-            method,
-            false,
-            (p1, t1, r1),
-            (p100, t100, r100),
-        ));
+        let n_grid = if method == Method::Fit { 400 } else { 1000 };
+        let mut row = Vec::new();
+        for (frames, f, n) in [(&singles, &f1, 2000), (&grids, &f100, n_grid)] {
+            // The pass takes the next frame, and the case the same one.
+            let k = std::cell::Cell::new(0);
+            let pass = || {
+                k.set((k.get() + 1) % frames.len());
+                let px = &frames[k.get()];
+                black_box(black_box(px).iter().map(|&p| u32::from(p)).sum::<u32>());
+            };
+            row.push(paired(n, pass, || {
+                let img = ImageView::new(&frames[k.get()], 512, 512).unwrap();
+                black_box(b.measure(black_box(&img), f, &cen));
+            }));
+        }
+        rows.push(Row::printed(method, false, row[0], row[1]));
     }
     rows
 }
@@ -519,27 +534,25 @@ fn verdict(rows: &[Row]) {
 }
 
 /// The same on frames that are in no cache, as a camera's frames arrive (written to memory by
-/// DMA): 96 copies of each frame (48 MB, beyond a 32 MB L3), visited in turn, the pass over
-/// one copy alternating with the case on the next.
+/// DMA): 96 frames that differ (48 MB, beyond a 32 MB L3), visited in turn, the pass over one
+/// alternating with the case on the next.
 fn cold_passes() -> Vec<Row> {
-    const COPIES: usize = 96;
-    let single = make_frame(42, &[(200.3, 301.7)], false, false);
-    let grid = make_frame(43, &grid_positions(43), false, false);
-    let singles: Vec<Vec<u16>> = (0..COPIES).map(|_| single.pixels.clone()).collect();
-    let grids: Vec<Vec<u16>> = (0..COPIES).map(|_| grid.pixels.clone()).collect();
-    println!("== The same on frames in no cache ({COPIES} copies visited in turn)");
+    const FRAMES: usize = 96;
+    let singles = distinct_frames(FRAMES, false);
+    let grids = distinct_frames(FRAMES, true);
+    println!("== The same on frames in no cache ({FRAMES} frames that differ, visited in turn)");
     let mut rows = Vec::new();
     for method in [Method::Com, Method::Iwc, Method::Fit] {
         let cen = centroider(method);
         let (f1, f100) = (finder(1), finder(100));
         let mut b = Buffers::new(512);
-        let n_grid = if method == Method::Fit { 200 } else { 1000 };
+        let n_grid = if method == Method::Fit { 400 } else { 1000 };
         let mut row = Vec::new();
         for (frames, f, n) in [(&singles, &f1, 1000), (&grids, &f100, n_grid)] {
-            // The pass and the case each take the next copy.
+            // The pass and the case each take the next frame.
             let k = std::cell::Cell::new(0);
             let next = || {
-                k.set((k.get() + 1) % COPIES);
+                k.set((k.get() + 1) % FRAMES);
                 &frames[k.get()]
             };
             let pass = || {
@@ -550,8 +563,7 @@ fn cold_passes() -> Vec<Row> {
                 black_box(b.measure(black_box(&img), f, &cen));
             }));
         }
-        let [(p1, t1, r1), (p100, t100, r100)] = [row[0], row[1]];
-        rows.push(Row::printed(method, true, (p1, t1, r1), (p100, t100, r100)));
+        rows.push(Row::printed(method, true, row[0], row[1]));
     }
     rows
 }

@@ -1283,45 +1283,156 @@ struct IwcWeights {
 }
 
 impl IwcWeights {
-    #[inline(always)]
-    fn at(&self, i: usize, j: usize, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> f64 {
-        if self.separable {
-            gx[i] * gy[j]
-        } else {
-            let (dx, dy) = (i as f64 - cx, j as f64 - cy);
-            math::exp(-(dx * dx + dy * dy) * self.inv2s2)
-        }
-    }
-
     /// The weighted sums of one pass about `(cx, cy)`, and −J from them.
     #[inline(always)]
     fn sums(&self, win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> IwcSums {
-        let mut m = IwcSums::default();
+        let [s, sx, sy, sxx, sxy, syy, vxx, vxy, vyy] = if self.separable {
+            separable_sums(win, cx, cy, gx, gy)
+        } else {
+            self.pixel_sums(win, cx, cy)
+        };
+        let inv_s2 = 2.0 * self.inv2s2;
+        IwcSums {
+            s,
+            sx,
+            sy,
+            vxx,
+            vxy,
+            vyy,
+            jxx: s - sxx * inv_s2,
+            jxy: -sxy * inv_s2,
+            jyy: s - syy * inv_s2,
+        }
+    }
+
+    /// The sums with each pixel's weight its own exponential (a window too long for the
+    /// factors), pixel by pixel.
+    fn pixel_sums(&self, win: &Win<'_>, cx: f64, cy: f64) -> [f64; 9] {
+        let mut acc = [[0.0; 1]; 9];
         for j in 0..win.h {
             let dy = j as f64 - cy;
             for i in 0..win.w {
                 let dx = i as f64 - cx;
-                let wt = self.at(i, j, cx, cy, gx, gy);
-                let e = win.clean[j * win.w + i];
-                let we = wt * e;
-                m.s += we;
-                m.sx += we * dx;
-                m.sy += we * dy;
-                m.sxx += we * dx * dx;
-                m.sxy += we * dx * dy;
-                m.syy += we * dy * dy;
-                let wwv = wt * wt * win.var(e);
-                m.vxx += wwv * dx * dx;
-                m.vxy += wwv * dx * dy;
-                m.vyy += wwv * dy * dy;
+                let wt = math::exp(-(dx * dx + dy * dy) * self.inv2s2);
+                add_iwc_pixel(&mut acc, 0, wt, win.clean[j * win.w + i], dx, dy, win);
             }
         }
-        let inv_s2 = 2.0 * self.inv2s2;
-        m.jxx = m.s - m.sxx * inv_s2;
-        m.jxy = -m.sxy * inv_s2;
-        m.jyy = m.s - m.syy * inv_s2;
-        m
+        acc.map(|a| a[0])
     }
+}
+
+/// `iwc`'s sums over a window whose weights are the products of a column's factor `gx` and a
+/// row's `gy`: each row `LANES` pixels at a time into `LANES` partial sums (its last pixels
+/// into the first lanes), added up in a fixed order at the end, so that every build adds the
+/// same numbers in the same order. Loops of one operation over the lanes, over contiguous
+/// pixels, which the compiler makes vector instructions.
+#[inline(always)]
+fn separable_sums(win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> [f64; 9] {
+    let w = win.w;
+    let mut acc = [[0.0; LANES]; 9];
+    for (j, row) in win.clean.chunks_exact(w).enumerate() {
+        let dy = j as f64 - cy;
+        let gyj = gy[j];
+        let mut e_chunks = row.chunks_exact(LANES);
+        let mut g_chunks = gx[..w].chunks_exact(LANES);
+        let mut i0 = 0;
+        for (e, g) in (&mut e_chunks).zip(&mut g_chunks) {
+            add_iwc_lanes(&mut acc, e, g, gyj, i0 as f64 - cx, dy, win);
+            i0 += LANES;
+        }
+        for (l, (&e, &g)) in e_chunks.remainder().iter().zip(g_chunks.remainder()).enumerate() {
+            let dx = (i0 + l) as f64 - cx;
+            add_iwc_pixel(&mut acc, l, g * gyj, e, dx, dy, win);
+        }
+    }
+    acc.map(|a| lane_sum(&a))
+}
+
+/// `LANES` contiguous pixels of one row (values `e`, column factors `g`, the row's factor
+/// `gy`; the first `dx0` from the centre in x, all `dy` in y) into the lanes of `iwc`'s nine
+/// sums ([`add_iwc_pixel`]'s terms, to the bit): each a loop of one operation over the lanes.
+#[inline(always)]
+fn add_iwc_lanes(
+    acc: &mut [[f64; LANES]; 9],
+    e: &[f64],
+    g: &[f64],
+    gy: f64,
+    dx0: f64,
+    dy: f64,
+    win: &Win<'_>,
+) {
+    let (e, g): (&[f64; LANES], &[f64; LANES]) = match (e.try_into(), g.try_into()) {
+        (Ok(e), Ok(g)) => (e, g),
+        _ => return,
+    };
+    let (mut dx, mut we, mut wwv) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        dx[l] = dx0 + l as f64;
+    }
+    for l in 0..LANES {
+        let wt = g[l] * gy;
+        we[l] = wt * e[l];
+        wwv[l] = wt * wt * win.var(e[l]);
+    }
+    for l in 0..LANES {
+        acc[0][l] += we[l];
+    }
+    for l in 0..LANES {
+        acc[1][l] += we[l] * dx[l];
+    }
+    for l in 0..LANES {
+        acc[2][l] += we[l] * dy;
+    }
+    for l in 0..LANES {
+        acc[3][l] += we[l] * dx[l] * dx[l];
+    }
+    for l in 0..LANES {
+        acc[4][l] += we[l] * dx[l] * dy;
+    }
+    for l in 0..LANES {
+        acc[5][l] += we[l] * dy * dy;
+    }
+    for l in 0..LANES {
+        acc[6][l] += wwv[l] * dx[l] * dx[l];
+    }
+    for l in 0..LANES {
+        acc[7][l] += wwv[l] * dx[l] * dy;
+    }
+    for l in 0..LANES {
+        acc[8][l] += wwv[l] * dy * dy;
+    }
+}
+
+/// One pixel (weight `wt`, value `e`, offset `dx, dy` from the centre) into lane `l` of
+/// `iwc`'s nine sums: Σ w·e, its first and second moments, and Σ w²·var(e) times the second
+/// moments.
+#[inline(always)]
+fn add_iwc_pixel<const L: usize>(
+    acc: &mut [[f64; L]; 9],
+    l: usize,
+    wt: f64,
+    e: f64,
+    dx: f64,
+    dy: f64,
+    win: &Win<'_>,
+) {
+    let we = wt * e;
+    acc[0][l] += we;
+    acc[1][l] += we * dx;
+    acc[2][l] += we * dy;
+    acc[3][l] += we * dx * dx;
+    acc[4][l] += we * dx * dy;
+    acc[5][l] += we * dy * dy;
+    let wwv = wt * wt * win.var(e);
+    acc[6][l] += wwv * dx * dx;
+    acc[7][l] += wwv * dx * dy;
+    acc[8][l] += wwv * dy * dy;
+}
+
+/// The `LANES` partial sums added pairwise, in the same order in every build.
+#[inline(always)]
+fn lane_sum(a: &[f64; LANES]) -> f64 {
+    ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
 }
 
 /// The weighted sums of one `iwc` pass about its centre, and −J from them.
@@ -1330,9 +1441,6 @@ struct IwcSums {
     s: f64,
     sx: f64,
     sy: f64,
-    sxx: f64,
-    sxy: f64,
-    syy: f64,
     vxx: f64,
     vxy: f64,
     vyy: f64,
