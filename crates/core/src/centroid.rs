@@ -1340,7 +1340,12 @@ fn separable_sums(win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> [f
             add_iwc_lanes(&mut acc, e, g, gyj, i0 as f64 - cx, dy, win);
             i0 += LANES;
         }
-        for (l, (&e, &g)) in e_chunks.remainder().iter().zip(g_chunks.remainder()).enumerate() {
+        for (l, (&e, &g)) in e_chunks
+            .remainder()
+            .iter()
+            .zip(g_chunks.remainder())
+            .enumerate()
+        {
             let dx = (i0 + l) as f64 - cx;
             add_iwc_pixel(&mut acc, l, g * gyj, e, dx, dy, win);
         }
