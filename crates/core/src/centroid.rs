@@ -214,7 +214,9 @@ const HOT: f64 = 2.0;
 impl Win<'_> {
     #[inline]
     fn var(&self, e: f64) -> f64 {
-        e.max(0.0) * self.inv_gain + self.sigma2
+        // `e.max(0.0)` but for the sign of a zero (which the product and sum drop): a compare
+        // and a select, where `max`'s NaN rule costs a third instruction in every lane.
+        (if e > 0.0 { e } else { 0.0 }) * self.inv_gain + self.sigma2
     }
 }
 
@@ -421,7 +423,8 @@ impl Centroider {
         let t = cfg.com_sigma * bg.sigma;
 
         // Centre of mass, then hot-pixel cleaning by symmetry, then again.
-        let mut com = centre_of_mass(&win, t);
+        // `clean` is `raw` so far: its peak is the one just found.
+        let mut com = centre_of_mass_peaked(&win, t, peak);
         // The symmetry test needs a resolved spot: on one a pixel or two across (a binned or
         // defocus-free spot), no pixel has a mirror image and the test would cut the spot.
         let resolved = f64::from(com.n_half)
@@ -745,7 +748,12 @@ struct Com {
 
 #[inline(always)]
 fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
-    let peak = math::max_of(win.clean);
+    centre_of_mass_peaked(win, t, math::max_of(win.clean))
+}
+
+/// [`centre_of_mass`] of a window whose clean values' highest is `peak`.
+#[inline(always)]
+fn centre_of_mass_peaked(win: &Win<'_>, t: f64, peak: f64) -> Com {
     let half = 0.5 * peak;
     // One pass: the variance of the centre, Σ (x − c)²·v, from the moments Σ v, Σ x·v, Σ x²·v.
     let (mut s, mut sx, mut sy, mut fw, mut lit) = (0.0, 0.0, 0.0, 0.0, 0.0);

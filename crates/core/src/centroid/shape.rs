@@ -59,8 +59,10 @@ pub struct SpotShape {
     /// The table's start in `s = r²`, and its intervals per unit of `s`.
     s_lo: f64,
     inv_step: f64,
-    /// Per interval, for `c₀`, `c₄`, `c₈` in turn: `c = a + t (b + t (c + t d))`, `t ∈ [0, 1]`.
-    rows: [[f64; 12]; INTERVALS],
+    /// For `c₀`, `c₄`, `c₈` in turn, the cubic `c = a + t (b + t (c + t d))`, `t ∈ [0, 1]`, of
+    /// each interval: coefficient `o` of interval `k` is `cols[o][k]` (a coefficient's
+    /// intervals side by side, three vectors of eight for the permutes of [`coefficients_avx512`]).
+    cols: [[f64; INTERVALS]; 12],
 }
 
 impl SpotShape {
@@ -149,18 +151,21 @@ impl SpotShape {
             let (cv, cd) = (split(v), split(d));
             [[cv[0], cd[0]], [cv[1], cd[1]], [cv[2], cd[2]]]
         };
-        let mut rows = [[0.0; 12]; INTERVALS];
+        let mut cols = [[0.0; INTERVALS]; 12];
         let mut lo = node(0);
-        for (k, row) in rows.iter_mut().enumerate() {
+        for k in 0..INTERVALS {
             let hi = node(k + 1);
             for h in 0..3 {
                 let ([v0, m0], [v1, m1]) = (lo[h], hi[h]);
-                row[4 * h..4 * h + 4].copy_from_slice(&[
+                let cubic = [
                     v0,
                     m0,
                     3.0 * (v1 - v0) - 2.0 * m0 - m1,
                     2.0 * (v0 - v1) + m0 + m1,
-                ]);
+                ];
+                for (q, &c) in cubic.iter().enumerate() {
+                    cols[4 * h + q][k] = c;
+                }
             }
             lo = hi;
         }
@@ -172,7 +177,7 @@ impl SpotShape {
             reference_chi2: 1.0,
             s_lo,
             inv_step: 1.0 / step,
-            rows,
+            cols,
         })
     }
 
@@ -188,30 +193,46 @@ impl SpotShape {
     ///
     /// [`at_lanes`]: Self::at_lanes
     pub(super) fn at(&self, u: f64, v: f64) -> [f64; 3] {
-        let [m, mu, mv] = self.at_lanes(&[u; LANES], &[v; LANES]);
+        let [m, mu, mv] = self.at_lanes(&[u; LANES], &[v; LANES], false);
         [m[0], mu[0], mv[0]]
     }
 
     /// [`at`](Self::at) for `LANES` pixels, lane by lane (loops the compiler vectorises:
     /// the same operations in every lane, so the same bits in every build).
     #[inline(always)]
-    pub(super) fn at_lanes(&self, u: &[f64; LANES], v: &[f64; LANES]) -> [[f64; LANES]; 3] {
+    pub(super) fn at_lanes(
+        &self,
+        u: &[f64; LANES],
+        v: &[f64; LANES],
+        avx512: bool,
+    ) -> [[f64; LANES]; 3] {
         let mut s = [0.0; LANES];
         let mut f = [0.0; LANES];
-        let mut k = [0usize; LANES];
+        let mut k = [0i32; LANES];
         for l in 0..LANES {
             s[l] = u[l] * u[l] + v[l] * v[l];
             let t = ((s[l] - self.s_lo) * self.inv_step).clamp(0.0, INTERVALS as f64);
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in [0, INTERVALS]
-            let kl = (t as i32 as usize).min(INTERVALS - 1);
+            #[allow(clippy::cast_possible_truncation, clippy::cast_possible_wrap)] // in [0, 24]
+            let kl = (t as i32).min(INTERVALS as i32 - 1);
             k[l] = kl;
-            f[l] = t - kl as f64;
+            f[l] = t - f64::from(kl);
         }
         let mut c = [[0.0; LANES]; 12];
-        for l in 0..LANES {
-            let row = &self.rows[k[l]];
+        #[cfg(target_arch = "x86_64")]
+        if avx512 {
+            // SAFETY: `avx512` is set only by `measure_avx512` (through `Win::avx512`), called
+            // only where the CPU has AVX-512 F, and by the tests where it has.
+            #[allow(unsafe_code)]
+            let fetched = unsafe { coefficients_avx512(&self.cols, &k) };
+            c = fetched;
+        }
+        if !(cfg!(target_arch = "x86_64") && avx512) {
             for o in 0..12 {
-                c[o][l] = row[o];
+                for l in 0..LANES {
+                    #[allow(clippy::cast_sign_loss)] // in [0, 24)
+                    let kl = k[l] as usize;
+                    c[o][l] = self.cols[o][kl];
+                }
             }
         }
         let mut out = [[0.0; LANES]; 3];
@@ -245,6 +266,44 @@ impl SpotShape {
     }
 }
 
+/// The twelve coefficients of the intervals `k` (each below [`INTERVALS`]) of eight lanes,
+/// with AVX-512: each coefficient's 24 intervals are three vectors, and a lane's value comes by
+/// permutes from them (two for the first sixteen, one for the last eight, a mask between),
+/// not by gathers or lane-by-lane loads: the same values, moved.
+///
+/// # Safety
+/// The CPU must have AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn coefficients_avx512(
+    cols: &[[f64; INTERVALS]; 12],
+    k: &[i32; LANES],
+) -> [[f64; LANES]; 12] {
+    use core::arch::x86_64::*;
+    const _: () = assert!(INTERVALS == 3 * LANES);
+    // SAFETY: unaligned loads and stores of whole `[_; 8]` arrays.
+    let idx = _mm512_cvtepi32_epi64(unsafe { _mm256_loadu_si256(k.as_ptr().cast()) });
+    let high = _mm512_test_epi64_mask(idx, _mm512_set1_epi64(16));
+    let mut out = [[0.0; LANES]; 12];
+    for (o, col) in cols.iter().enumerate() {
+        // SAFETY: as above; `col` holds 24 values.
+        let (a, b, c) = unsafe {
+            (
+                _mm512_loadu_pd(col.as_ptr()),
+                _mm512_loadu_pd(col.as_ptr().add(8)),
+                _mm512_loadu_pd(col.as_ptr().add(16)),
+            )
+        };
+        let lo = _mm512_permutex2var_pd(a, idx, b);
+        let hi = _mm512_permutexvar_pd(idx, c);
+        // SAFETY: as above.
+        unsafe { _mm512_storeu_pd(out[o].as_mut_ptr(), _mm512_mask_blend_pd(high, lo, hi)) };
+    }
+    out
+}
+
 /// A spot of a known shape, fitted over the pixels within a pixel of its edge zone around the
 /// start (fixed for the fit, so that every pass sums the same pixels): beyond it the model and
 /// its gradient are zero and a pixel says nothing of the centre or the plateau, whatever it
@@ -257,8 +316,13 @@ struct Shaped<'s> {
 }
 
 impl SpotModel<SHAPED> for Shaped<'_> {
-    /// [`evaluate`](super::evaluate)'s pass for `[x, y, A]`: the same zones, weights,
-    /// candidates and sums, each edge pixel's model from the table.
+    /// [`evaluate`](super::evaluate)'s pass for `[x, y, A]`: the same zones, weights and
+    /// candidates, each edge pixel's model from the table. Each row goes `LANES` pixels at a
+    /// time through the same operations whatever their zone (every pixel's table model is
+    /// computed, and the zone selects it, 0 or the plateau), into `LANES` partial sums added
+    /// in a fixed order at the end: no branch on a pixel's zone, which moves with the spot's
+    /// sub-pixel phase and was mispredicted on every new spot (on frames that differ, not on
+    /// one frame timed again: the grid frame with `fit` ~140 → ~110 µs).
     #[inline(always)]
     fn evaluate(
         &self,
@@ -267,67 +331,78 @@ impl SpotModel<SHAPED> for Shaped<'_> {
         old_weights: Option<&[f64]>,
         new_weights: &mut [f64],
     ) -> Pass<SHAPED> {
-        let mut out = Pass::empty();
         let sh = self.shape;
         let a = p[2];
         let outer2 = (sh.r + sh.b) * (sh.r + sh.b);
         let d02 = sh.d0 * sh.d0;
-        let (w_dark, w_plateau) = (1.0 / win.var(0.0), 1.0 / win.var(a * sh.inner));
-        let plateau = a * sh.inner;
-        let x0 = self.cols.0 as f64 - p[0];
-        let inputs = PassInputs {
-            shape: sh,
-            win,
-            old_weights,
-            a,
-        };
-        let mut batch = EdgeBatch {
-            k: [0; LANES],
-            u: [0.0; LANES],
-            v: [0.0; LANES],
-            n: 0,
-        };
+        let n = win.w * win.h;
+        let mut sums = LaneSums::default();
         for j in self.rows.0..=self.rows.1 {
             let dy = j as f64 - p[1];
             let ay = math::abs(dy);
             let (ny, fy) = ((ay - 0.5).max(0.0), ay + 0.5);
             let (ny2, fy2) = (ny * ny, fy * fy);
-            let row = j * win.w;
-            let mut dx = x0 - 1.0;
-            for i in self.cols.0..=self.cols.1 {
-                let k = row + i;
-                dx += 1.0;
-                if win.status[k] != 0.0 {
-                    continue;
+            let mut i0 = self.cols.0;
+            while i0 <= self.cols.1 {
+                // `LANES` contiguous pixels from column `i0` (the last of the window's pixels
+                // if it ends before): those past the last column, and those left out, are
+                // computed and not counted.
+                let at = j * win.w + i0;
+                let start = at.min(n - LANES);
+                let first = at - start;
+                let chunk = |v: &[f64]| -> [f64; LANES] {
+                    let mut out = [0.0; LANES];
+                    out.copy_from_slice(&v[start..start + LANES]);
+                    out
+                };
+                let (raw, status) = (chunk(win.raw), chunk(win.status));
+                let old = old_weights.map(chunk);
+                let mut u = [0.0; LANES];
+                let mut counted = [false; LANES];
+                for l in 0..LANES {
+                    let i = i0 + l - first;
+                    u[l] = i as f64 - p[0];
+                    counted[l] = l >= first && i <= self.cols.1 && status[l] == 0.0;
                 }
-                let ax = math::abs(dx);
-                let nx = (ax - 0.5).max(0.0);
-                if nx * nx + ny2 >= outer2 {
-                    // Dark: the model and its gradient are 0.
-                    new_weights[k] = w_dark;
-                    let old = old_weights.map(|ow| ow[k]);
-                    out.add_residual(k, win.raw[k], w_dark, old, a);
-                    continue;
+                let [gt, gu, gv] = sh.at_lanes(&u, &[dy; LANES], win.avx512);
+                let (mut r, mut wgt) = ([0.0; LANES], [0.0; LANES]);
+                let mut d = [[0.0; LANES]; SHAPED];
+                for l in 0..LANES {
+                    let ax = math::abs(u[l]);
+                    let nx = (ax - 0.5).max(0.0);
+                    let fx = ax + 0.5;
+                    let dark = nx * nx + ny2 >= outer2;
+                    let inside = fx * fx + fy2 <= d02;
+                    let edge = !dark & !inside;
+                    // Dark: model and gradient 0; plateau: the plateau, gradient 0 but in A.
+                    let g = if dark {
+                        0.0
+                    } else if inside {
+                        sh.inner
+                    } else {
+                        gt[l]
+                    };
+                    let m = a * g;
+                    r[l] = raw[l] - m;
+                    wgt[l] = 1.0 / win.var(m);
+                    // The centre moving is the offset moving the other way.
+                    d[0][l] = if edge { -(a * gu[l]) } else { 0.0 };
+                    d[1][l] = if edge { -(a * gv[l]) } else { 0.0 };
+                    d[2][l] = g;
                 }
-                let fx = ax + 0.5;
-                if fx * fx + fy2 <= d02 {
-                    let d = [0.0, 0.0, sh.inner];
-                    add_pixel(&inputs, &mut out, new_weights, k, plateau, &d, w_plateau);
-                    continue;
+                let mut k = [0usize; LANES];
+                for (l, k) in k.iter_mut().enumerate() {
+                    *k = start + l;
                 }
-                // Edge: `LANES` at a time.
-                let q = batch.n;
-                (batch.k[q], batch.u[q], batch.v[q], batch.n) = (k, dx, dy, q + 1);
-                if batch.n == LANES {
-                    batch.flush(&inputs, &mut out, new_weights);
+                sums.add(&counted, &k, &r, &wgt, old.as_ref(), a, &d);
+                let w = &mut new_weights[start..start + LANES];
+                for l in 0..LANES {
+                    w[l] = if counted[l] { wgt[l] } else { w[l] };
                 }
+                i0 += LANES - first;
             }
         }
-        if batch.n > 0 {
-            batch.flush(&inputs, &mut out, new_weights);
-        }
-        out.mirror();
-        out
+        sums.pass()
     }
 
     #[inline(always)]
@@ -345,66 +420,101 @@ impl SpotModel<SHAPED> for Shaped<'_> {
     }
 }
 
-/// What every pixel of one pass reads: the shape, the window, the previous pass's weights (for
-/// the step test) and the plateau level.
-struct PassInputs<'p, 'w> {
-    shape: &'p SpotShape,
-    win: &'p Win<'w>,
-    old_weights: Option<&'p [f64]>,
-    a: f64,
+/// A pass's sums in `LANES` partial sums, one a lane ([`Pass`]'s, for [`Shaped`]).
+#[derive(Default)]
+struct LaneSums {
+    jtj: [[[f64; LANES]; SHAPED]; SHAPED],
+    jtr: [[f64; LANES]; SHAPED],
+    chi2_old_weights: [f64; LANES],
+    chi2: [f64; LANES],
+    used: [usize; LANES],
+    /// Each lane's worst hot-pixel candidate: squared normalised residual and pixel.
+    worst_z2: [f64; LANES],
+    worst_k: [usize; LANES],
 }
 
-/// Edge pixels waiting for their models, `LANES` at a time: indices and offsets.
-struct EdgeBatch {
-    k: [usize; LANES],
-    u: [f64; LANES],
-    v: [f64; LANES],
-    n: usize,
-}
-
-impl EdgeBatch {
-    /// The batch's models, then its pixels added to the pass in order, and the batch emptied;
-    /// spare lanes repeat the last pixel and their results are dropped. (Functions, not
-    /// closures: a closure that is not inlined loses its caller's target features, and with
-    /// them the vectors.)
+impl LaneSums {
+    /// `LANES` pixels `k`, those `counted`: residuals `r`, weights `wgt` (`old` in the
+    /// previous pass), gradients `d`, for a plateau `a` ([`Pass::add_residual`] and
+    /// [`Pass::add_gradient`]'s rules, each lane's terms selected rather than branched on).
+    /// Loops of one operation over the lanes, which the compiler makes vector instructions.
     #[inline(always)]
-    fn flush(&mut self, inputs: &PassInputs<'_, '_>, out: &mut Pass<SHAPED>, weights: &mut [f64]) {
-        let n = self.n;
-        for l in n..LANES {
-            (self.k[l], self.u[l], self.v[l]) = (self.k[n - 1], self.u[n - 1], self.v[n - 1]);
+    #[allow(clippy::too_many_arguments)] // one pass's terms for eight pixels
+    fn add(
+        &mut self,
+        counted: &[bool; LANES],
+        k: &[usize; LANES],
+        r: &[f64; LANES],
+        wgt: &[f64; LANES],
+        old: Option<&[f64; LANES]>,
+        a: f64,
+        d: &[[f64; LANES]; SHAPED],
+    ) {
+        if let Some(ow) = old {
+            for l in 0..LANES {
+                let t = r[l] * r[l] * ow[l];
+                self.chi2_old_weights[l] += if counted[l] { t } else { 0.0 };
+            }
         }
-        let a = inputs.a;
-        let [g, gu, gv] = inputs.shape.at_lanes(&self.u, &self.v);
-        let mut wgt = [0.0; LANES];
+        let mut z2 = [0.0; LANES];
         for l in 0..LANES {
-            wgt[l] = 1.0 / inputs.win.var(a * g[l]);
+            z2[l] = r[l] * r[l] * wgt[l];
+            self.chi2[l] += if counted[l] { z2[l] } else { 0.0 };
+            self.used[l] += usize::from(counted[l]);
         }
-        for l in 0..n {
-            // The centre moving is the offset moving the other way.
-            let d = [-(a * gu[l]), -(a * gv[l]), g[l]];
-            add_pixel(inputs, out, weights, self.k[l], a * g[l], &d, wgt[l]);
+        for l in 0..LANES {
+            let worse = counted[l]
+                & (r[l] > 0.0)
+                & (z2[l] > 64.0)
+                & (r[l] > 0.1 * a)
+                & (z2[l] > self.worst_z2[l]);
+            self.worst_z2[l] = if worse { z2[l] } else { self.worst_z2[l] };
+            self.worst_k[l] = if worse { k[l] } else { self.worst_k[l] };
         }
-        self.n = 0;
+        let mut dw = [[0.0; LANES]; SHAPED];
+        for b in 0..SHAPED {
+            for l in 0..LANES {
+                dw[b][l] = if counted[l] { d[b][l] * wgt[l] } else { 0.0 };
+            }
+        }
+        for b in 0..SHAPED {
+            for l in 0..LANES {
+                self.jtr[b][l] += dw[b][l] * r[l];
+            }
+            for c in 0..=b {
+                for l in 0..LANES {
+                    self.jtj[b][c][l] += dw[b][l] * d[c][l];
+                }
+            }
+        }
     }
-}
 
-/// Adds pixel `k` of model `m`, gradient `d` and weight `wgt` to the pass (`evaluate`'s rules:
-/// [`Pass::add_residual`], [`Pass::add_gradient`]).
-#[inline(always)]
-fn add_pixel(
-    inputs: &PassInputs<'_, '_>,
-    out: &mut Pass<SHAPED>,
-    weights: &mut [f64],
-    k: usize,
-    m: f64,
-    d: &[f64; SHAPED],
-    wgt: f64,
-) {
-    let r = inputs.win.raw[k] - m;
-    weights[k] = wgt;
-    let old = inputs.old_weights.map(|ow| ow[k]);
-    out.add_residual(k, r, wgt, old, inputs.a);
-    out.add_gradient(d, wgt, r);
+    /// The lanes added up (pairwise, in the same order in every build) into one pass; the
+    /// worst candidate is the lanes' largest (the lowest pixel index of equals).
+    #[inline(always)]
+    fn pass(&self) -> Pass<SHAPED> {
+        let sum =
+            |v: &[f64; LANES]| ((v[0] + v[4]) + (v[2] + v[6])) + ((v[1] + v[5]) + (v[3] + v[7]));
+        let mut out = Pass::empty();
+        for b in 0..SHAPED {
+            out.jtr[b] = sum(&self.jtr[b]);
+            for c in 0..=b {
+                out.jtj[b][c] = sum(&self.jtj[b][c]);
+            }
+        }
+        out.chi2_old_weights = sum(&self.chi2_old_weights);
+        out.chi2 = sum(&self.chi2);
+        out.used = self.used.iter().sum();
+        for l in 0..LANES {
+            let (z2, k) = (self.worst_z2[l], self.worst_k[l]);
+            let tie = z2 > 0.0 && z2.total_cmp(&out.worst.0).is_eq() && k < out.worst.1;
+            if z2 > out.worst.0 || tie {
+                out.worst = (z2, k);
+            }
+        }
+        out.mirror();
+        out
+    }
 }
 
 impl SpotShape {
@@ -464,6 +574,10 @@ pub(super) fn fit_shaped(
         cols: span(com.cx, win.w),
         rows: span(com.cy, win.h),
     };
+    if win.w * win.h < LANES {
+        // Fewer pixels than a pass's lanes read at once.
+        return None;
+    }
     let m = levenberg_marquardt(&model, win, weights, spare, start, max_iterations, last)?;
     // The pixels summed reach half a pixel beyond the edge zone of a centre this close to the
     // start; one that moved farther (a start pulled by a defect) may have edge pixels outside.
@@ -517,9 +631,21 @@ mod tests {
             if crate::cpu::level() >= crate::cpu::Level::Avx512 {
                 let lanes = SpotShape::new(r, b, true).expect("a shape");
                 assert_eq!(
-                    lanes.rows.map(|row| row.map(f64::to_bits)),
-                    shape.rows.map(|row| row.map(f64::to_bits))
+                    lanes.cols.map(|col| col.map(f64::to_bits)),
+                    shape.cols.map(|col| col.map(f64::to_bits))
                 );
+                // And its coefficients fetched by permutes are the ones loaded lane by lane,
+                // over the whole table and beyond it.
+                for q in 0..64usize {
+                    let u: [f64; LANES] =
+                        core::array::from_fn(|l| (r + b + 1.5) * ((q * 8 + l) as f64 / 512.0));
+                    let v: [f64; LANES] = core::array::from_fn(|l| 0.37 * u[(l + 3) % LANES]);
+                    let bits = |m: [[f64; LANES]; 3]| m.map(|a| a.map(f64::to_bits));
+                    assert_eq!(
+                        bits(shape.at_lanes(&u, &v, true)),
+                        bits(shape.at_lanes(&u, &v, false))
+                    );
+                }
             }
             let prof = Profile::new(r, b);
             let p = [0.0, 0.0, 1.0, r, b];
