@@ -1345,28 +1345,35 @@ fn separable_sums(win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> [f
         let mut g_chunks = gx[..w].chunks_exact(LANES);
         let mut i0 = 0;
         for (e, g) in (&mut e_chunks).zip(&mut g_chunks) {
-            add_iwc_lanes(&mut acc, e, g, gyj, i0 as f64 - cx, dy, win);
+            add_iwc_lanes(&mut acc, 0, e, g, gyj, i0 as f64 - cx, dy, win);
             i0 += LANES;
         }
-        for (l, (&e, &g)) in e_chunks
-            .remainder()
-            .iter()
-            .zip(g_chunks.remainder())
-            .enumerate()
-        {
-            let dx = (i0 + l) as f64 - cx;
-            add_iwc_pixel(&mut acc, l, g * gyj, e, dx, dy, win);
+        let rest = e_chunks.remainder().len();
+        if rest > 0 && w >= LANES {
+            // The row's last `LANES` pixels, of which those not added yet.
+            let at = w - LANES;
+            let (e, g) = (&row[at..], &gx[at..w]);
+            add_iwc_lanes(&mut acc, LANES - rest, e, g, gyj, at as f64 - cx, dy, win);
+        } else if rest > 0 {
+            // A row shorter than the lanes.
+            for (l, (&e, &g)) in row.iter().zip(&gx[..w]).enumerate() {
+                let dx = l as f64 - cx;
+                add_iwc_pixel(&mut acc, l, g * gyj, e, dx, dy, win);
+            }
         }
     }
     acc.map(|a| lane_sum(&a))
 }
 
 /// `LANES` contiguous pixels of one row (values `e`, column factors `g`, the row's factor
-/// `gy`; the first `dx0` from the centre in x, all `dy` in y) into the lanes of `iwc`'s nine
-/// sums ([`add_iwc_pixel`]'s terms, to the bit): each a loop of one operation over the lanes.
+/// `gy`; the first `dx0` from the centre in x, all `dy` in y), those from lane `first` on, into
+/// the lanes of `iwc`'s nine sums ([`add_iwc_pixel`]'s terms, to the bit): each a loop of one
+/// operation over the lanes.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)] // one pass's terms for eight pixels
 fn add_iwc_lanes(
     acc: &mut [[f64; LANES]; 9],
+    first: usize,
     e: &[f64],
     g: &[f64],
     gy: f64,
@@ -1383,7 +1390,8 @@ fn add_iwc_lanes(
         dx[l] = dx0 + l as f64;
     }
     for l in 0..LANES {
-        let wt = g[l] * gy;
+        // The lanes before `first` weigh 0.
+        let wt = if l >= first { g[l] * gy } else { 0.0 };
         we[l] = wt * e[l];
         wwv[l] = wt * wt * win.var(e[l]);
     }
