@@ -774,7 +774,9 @@ struct RunBuilder<'r> {
 
 impl RunBuilder<'_> {
     /// Scans row `y` for runs above `thr`; for integer pixels it also takes those pixels
-    /// out of the background sums and counts them as excluded.
+    /// out of the background sums and counts them as excluded. Inlined into the finder's
+    /// dispatched builds, its chunk test in their vectors.
+    #[inline(always)]
     fn scan<P: Pixel>(
         &mut self,
         row: &[P],
