@@ -30,7 +30,7 @@ use super::{
 };
 use crate::math;
 
-/// Edge pixels whose models are computed together.
+/// Pixels of a row that a pass takes together (and edge models computed together).
 const LANES: usize = 8;
 
 /// Free parameters of a spot of a known shape: `[x, y, A]`.
@@ -321,8 +321,9 @@ impl SpotModel<SHAPED> for Shaped<'_> {
     /// time through the same operations whatever their zone (every pixel's table model is
     /// computed, and the zone selects it, 0 or the plateau), into `LANES` partial sums added
     /// in a fixed order at the end: no branch on a pixel's zone, which moves with the spot's
-    /// sub-pixel phase and was mispredicted on every new spot (on frames that differ, not on
-    /// one frame timed again: the grid frame with `fit` ~140 → ~110 µs).
+    /// sub-pixel phase and was mispredicted on every new spot (the grid frame with `fit` on
+    /// frames that differ ~116 → ~104 µs; on one frame timed again, whose branches the CPU
+    /// learns, 100 → 92 µs).
     #[inline(always)]
     fn evaluate(
         &self,
