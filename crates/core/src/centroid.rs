@@ -1395,32 +1395,24 @@ fn add_iwc_lanes(
         we[l] = wt * e[l];
         wwv[l] = wt * wt * win.var(e[l]);
     }
+    // Each sum's terms (as `add_iwc_pixel` forms them), then each sum's lanes.
+    let mut terms = [[0.0; LANES]; 9];
     for l in 0..LANES {
-        acc[0][l] += we[l];
+        let (we, wwv, dx) = (we[l], wwv[l], dx[l]);
+        terms[0][l] = we;
+        terms[1][l] = we * dx;
+        terms[2][l] = we * dy;
+        terms[3][l] = we * dx * dx;
+        terms[4][l] = we * dx * dy;
+        terms[5][l] = we * dy * dy;
+        terms[6][l] = wwv * dx * dx;
+        terms[7][l] = wwv * dx * dy;
+        terms[8][l] = wwv * dy * dy;
     }
-    for l in 0..LANES {
-        acc[1][l] += we[l] * dx[l];
-    }
-    for l in 0..LANES {
-        acc[2][l] += we[l] * dy;
-    }
-    for l in 0..LANES {
-        acc[3][l] += we[l] * dx[l] * dx[l];
-    }
-    for l in 0..LANES {
-        acc[4][l] += we[l] * dx[l] * dy;
-    }
-    for l in 0..LANES {
-        acc[5][l] += we[l] * dy * dy;
-    }
-    for l in 0..LANES {
-        acc[6][l] += wwv[l] * dx[l] * dx[l];
-    }
-    for l in 0..LANES {
-        acc[7][l] += wwv[l] * dx[l] * dy;
-    }
-    for l in 0..LANES {
-        acc[8][l] += wwv[l] * dy * dy;
+    for (sum, term) in acc.iter_mut().zip(&terms) {
+        for l in 0..LANES {
+            sum[l] += term[l];
+        }
     }
 }
 
