@@ -2249,9 +2249,7 @@ impl<const N: usize> Pass<N> {
         self.chi2 += r * r * wgt;
         self.used += 1;
         let z2 = r * r * wgt;
-        // `&`, not `&&`: `r > 0` is a coin toss on the noise, a branch the CPU mispredicts
-        // half the time; the whole test is almost always false.
-        if (r > 0.0) & (z2 > 64.0) & (r > 0.1 * plateau) & (z2 > self.worst.0) {
+        if hot_candidate(r, z2, plateau) & (z2 > self.worst.0) {
             self.worst = (z2, k);
         }
     }
@@ -2277,6 +2275,15 @@ impl<const N: usize> Pass<N> {
             }
         }
     }
+}
+
+/// Whether a pixel of residual `r` (`z2` its square over its variance) is a hot-pixel
+/// candidate on a spot of plateau `plateau`: far beyond the noise (8σ) and a real fraction of
+/// the plateau. (`&`, not `&&`: `r > 0` is a coin toss on the noise, a branch the CPU
+/// mispredicts half the time; the whole test is almost always false.)
+#[inline(always)]
+fn hot_candidate(r: f64, z2: f64, plateau: f64) -> bool {
+    (r > 0.0) & (z2 > 64.0) & (r > 0.1 * plateau)
 }
 
 /// A spot model that [`levenberg_marquardt`] fits: `N` free parameters, the centre first and

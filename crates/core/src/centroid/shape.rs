@@ -26,7 +26,8 @@
 use super::edge_integrals_avx512;
 use super::{
     Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Win,
-    asymmetric_outlier, flux_through_sides_at, leading_variances, levenberg_marquardt,
+    asymmetric_outlier, flux_through_sides_at, hot_candidate, leading_variances,
+    levenberg_marquardt,
 };
 use crate::math;
 
@@ -351,13 +352,8 @@ impl SpotModel<SHAPED> for Shaped<'_> {
                 let at = j * win.w + i0;
                 let start = at.min(n - LANES);
                 let first = at - start;
-                let chunk = |v: &[f64]| -> [f64; LANES] {
-                    let mut out = [0.0; LANES];
-                    out.copy_from_slice(&v[start..start + LANES]);
-                    out
-                };
-                let (raw, status) = (chunk(win.raw), chunk(win.status));
-                let old = old_weights.map(chunk);
+                let (raw, status) = (lanes_at(win.raw, start), lanes_at(win.status, start));
+                let old = old_weights.map(|ow| lanes_at(ow, start));
                 let mut u = [0.0; LANES];
                 let mut counted = [false; LANES];
                 for l in 0..LANES {
@@ -421,6 +417,14 @@ impl SpotModel<SHAPED> for Shaped<'_> {
     }
 }
 
+/// `v[start..start + LANES]` as an array.
+#[inline(always)]
+fn lanes_at(v: &[f64], start: usize) -> [f64; LANES] {
+    let mut out = [0.0; LANES];
+    out.copy_from_slice(&v[start..start + LANES]);
+    out
+}
+
 /// A pass's sums in `LANES` partial sums, one a lane ([`Pass`]'s, for [`Shaped`]).
 #[derive(Default)]
 struct LaneSums {
@@ -464,11 +468,7 @@ impl LaneSums {
             self.used[l] += usize::from(counted[l]);
         }
         for l in 0..LANES {
-            let worse = counted[l]
-                & (r[l] > 0.0)
-                & (z2[l] > 64.0)
-                & (r[l] > 0.1 * a)
-                & (z2[l] > self.worst_z2[l]);
+            let worse = counted[l] & hot_candidate(r[l], z2[l], a) & (z2[l] > self.worst_z2[l]);
             self.worst_z2[l] = if worse { z2[l] } else { self.worst_z2[l] };
             self.worst_k[l] = if worse { k[l] } else { self.worst_k[l] };
         }
