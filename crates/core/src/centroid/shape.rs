@@ -357,7 +357,9 @@ impl SpotModel<SHAPED> for Shaped<'_> {
                 let mut u = [0.0; LANES];
                 let mut counted = [false; LANES];
                 for l in 0..LANES {
-                    let i = i0 + l - first;
+                    // (Lanes before `first` are pixels of the row before, or of this one before
+                    // `i0`: not counted, their column whatever.)
+                    let i = (i0 + l).saturating_sub(first);
                     u[l] = i as f64 - p[0];
                     counted[l] = l >= first && i <= self.cols.1 && status[l] == 0.0;
                 }
