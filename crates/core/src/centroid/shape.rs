@@ -26,7 +26,7 @@
 use super::edge_integrals_avx512;
 use super::{
     Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Win,
-    asymmetric_outlier, flux_through_sides_at, hot_candidate, leading_variances,
+    asymmetric_outlier, flux_through_sides_at, hot_candidate, lane_sum, leading_variances,
     levenberg_marquardt,
 };
 use crate::math;
@@ -496,17 +496,15 @@ impl LaneSums {
     /// worst candidate is the lanes' largest (the lowest pixel index of equals).
     #[inline(always)]
     fn pass(&self) -> Pass<SHAPED> {
-        let sum =
-            |v: &[f64; LANES]| ((v[0] + v[4]) + (v[2] + v[6])) + ((v[1] + v[5]) + (v[3] + v[7]));
         let mut out = Pass::empty();
         for b in 0..SHAPED {
-            out.jtr[b] = sum(&self.jtr[b]);
+            out.jtr[b] = lane_sum(&self.jtr[b]);
             for c in 0..=b {
-                out.jtj[b][c] = sum(&self.jtj[b][c]);
+                out.jtj[b][c] = lane_sum(&self.jtj[b][c]);
             }
         }
-        out.chi2_old_weights = sum(&self.chi2_old_weights);
-        out.chi2 = sum(&self.chi2);
+        out.chi2_old_weights = lane_sum(&self.chi2_old_weights);
+        out.chi2 = lane_sum(&self.chi2);
         out.used = self.used.iter().sum();
         for l in 0..LANES {
             let (z2, k) = (self.worst_z2[l], self.worst_k[l]);
