@@ -152,7 +152,7 @@ impl Default for Detection {
 pub struct ScratchSizes {
     /// Length of each per-column slice (the view's width).
     pub columns: usize,
-    /// Length of the sample slice.
+    /// Length of the sample slice (the noise grid's samples, and as many to select them in).
     pub samples: usize,
 }
 
@@ -162,7 +162,7 @@ impl ScratchSizes {
     pub const fn for_width(width: usize) -> Self {
         Self {
             columns: width,
-            samples: NOISE_GRID * NOISE_GRID,
+            samples: 2 * NOISE_GRID * NOISE_GRID,
         }
     }
 }
@@ -303,7 +303,7 @@ impl SpotFinder {
             crate::cpu::Level::Avx2 => return unsafe { self.find_avx2(image, scratch) },
             crate::cpu::Level::Baseline => {}
         }
-        self.find_body(image, scratch)
+        self.find_body(image, scratch, false)
     }
 
     /// [`find`](Self::find) compiled for AVX2.
@@ -314,7 +314,7 @@ impl SpotFinder {
         image: &ImageView<'_, P>,
         scratch: &'s mut Scratch<'_>,
     ) -> Result<Spots<'s>, FindError> {
-        self.find_body(image, scratch)
+        self.find_body(image, scratch, false)
     }
 
     /// [`find`](Self::find) compiled for AVX-512 (F, BW, VL).
@@ -325,15 +325,17 @@ impl SpotFinder {
         image: &ImageView<'_, P>,
         scratch: &'s mut Scratch<'_>,
     ) -> Result<Spots<'s>, FindError> {
-        self.find_body(image, scratch)
+        self.find_body(image, scratch, true)
     }
 
-    /// [`find`](Self::find) without dispatch (the baseline build, and the tests' reference).
+    /// [`find`](Self::find) without dispatch (the baseline build, and the tests' reference);
+    /// `avx512`: the caller is compiled for AVX-512 F (the noise's median takes its compress).
     #[inline(always)]
     pub(crate) fn find_body<'s, P: Pixel>(
         &self,
         image: &ImageView<'_, P>,
         scratch: &'s mut Scratch<'_>,
+        avx512: bool,
     ) -> Result<Spots<'s>, FindError> {
         let cfg = &self.config;
         if !(cfg.detect_sigma.is_finite() && cfg.detect_sigma > 0.0) {
@@ -351,14 +353,20 @@ impl SpotFinder {
 
         let mut flags = Flags::NONE;
 
+        // The pass's first rows, asked for while the first guess is made (a frame in no cache).
+        #[cfg(target_arch = "x86_64")]
+        for y in (0..EARLY_ROWS.min(h.saturating_sub(1))).step_by(2) {
+            prefetch_rows(image, y);
+        }
         // 1. First guess from a sample grid.
-        let n_samples = sample_grid(image, scratch.samples, SAMPLE_GRID, None);
-        let samples = &mut scratch.samples[..n_samples];
+        let (grid, work) = scratch.samples.split_at_mut(NOISE_GRID * NOISE_GRID);
+        let n_samples = sample_grid(image, grid, SAMPLE_GRID, None);
+        let samples = &mut grid[..n_samples];
         let quantum = cfg
             .quantum
             .unwrap_or(if P::INTEGER { 1.0 } else { 0.0 })
             .max(0.0);
-        let (level0, mad0) = median_mad(samples);
+        let (level0, mad0) = median_mad(samples, f64::NAN, work, false);
         let sigma0 = noise_sigma(samples, mad0, quantum);
         let threshold = level0 + cfg.detect_sigma * sigma0;
         let thr = P::threshold_below(threshold);
@@ -449,8 +457,9 @@ impl SpotFinder {
             counts,
             scratch.column_level,
             scratch.samples,
-            level0,
+            (level0, sigma0),
             quantum,
+            avx512,
         );
         if !background_ok {
             flags.insert(Flags::BACKGROUND_UNRELIABLE);
@@ -612,6 +621,8 @@ impl SpotFinder {
 /// Rows ahead of the streaming pass whose memory it asks for (see `prefetch_rows`).
 #[cfg(target_arch = "x86_64")]
 const PREFETCH_ROWS: usize = 8;
+#[cfg(target_arch = "x86_64")]
+const EARLY_ROWS: usize = 24;
 
 /// Asks the memory system for rows `y` and `y + 1` of `image`, a hint with no effect on the
 /// results: a frame fresh from the camera (written to memory by DMA, in no cache) otherwise
@@ -724,27 +735,171 @@ fn sample_grid<P: Pixel>(
     n
 }
 
-/// Median and median absolute deviation; leaves `v` holding the signed deviations from the
-/// median, reordered. NaNs sort last.
-fn median_mad(v: &mut [f64]) -> (f64, f64) {
+/// Median and median absolute deviation of `v` (finite values), which it leaves in their
+/// order less the median: what is summed from them next ([`noise_sigma`]) is then summed in
+/// the grid's order, not in the order a selection left them in (which the next release of a
+/// quickselect may change). Each is selected among the values near where it is expected for
+/// noise of about `spread` about 0 ([`middle_of`]; the noise grid's samples, pixels less their
+/// column's level), or among all of them where `spread` is NaN. `work` holds at least
+/// `v.len()` values.
+fn median_mad(v: &mut [f64], spread: f64, work: &mut [f64], avx512: bool) -> (f64, f64) {
     if v.is_empty() {
         return (0.0, 0.0);
     }
-    let med = select_median(v);
+    let med = middle_of(v, Key::Value, (0.0, 0.3 * spread), work, avx512);
     for x in v.iter_mut() {
         *x -= med;
     }
+    // The MAD of Gaussian noise is 0.6745 σ.
+    let near = (0.6745 * spread, 0.25 * spread);
+    (med, middle_of(v, Key::Magnitude, near, work, avx512))
+}
+
+/// What [`middle_of`] takes the middle of.
+#[derive(Clone, Copy)]
+enum Key {
+    /// The values.
+    Value,
+    /// Their magnitudes.
+    Magnitude,
+}
+
+impl Key {
+    #[inline(always)]
+    fn of(self, x: f64) -> f64 {
+        match self {
+            Key::Value => x,
+            Key::Magnitude => crate::math::abs(x),
+        }
+    }
+}
+
+/// The median of the keys of `v` (finite values), as [`select_median`] gives it, `v`
+/// unchanged (0 if it is empty); `work` holds at least `v.len()` values.
+///
+/// A quickselect over all of them costs ~1.3 µs for the noise grid's 1024 samples, its
+/// comparisons coin tosses on noise. So the keys within `near` (a centre and a half-width:
+/// where the median is expected) are copied to `work` first, with a count of those below, in
+/// one pass without branches (AVX-512's compress, eight at a time, or scalar code that copies
+/// the same keys in the same order), and only they are selected, if the middle ranks are
+/// among them; otherwise those within four times the half-width; otherwise all of them.
+/// Selected among fewer, the same middle: its rank among all is its rank among those
+/// selected plus the count below (a key below the bracket is below every key in it).
+fn middle_of(v: &[f64], key: Key, near: (f64, f64), work: &mut [f64], avx512: bool) -> f64 {
     let n = v.len();
-    let by_abs = |a: &f64, b: &f64| crate::math::abs(*a).total_cmp(&crate::math::abs(*b));
-    let (_, hi, _) = v.select_nth_unstable_by(n / 2, by_abs);
-    let hi = crate::math::abs(*hi);
-    let mad = if n % 2 == 1 {
-        hi
+    if n == 0 {
+        return 0.0;
+    }
+    let (k, even) = (n / 2, n.is_multiple_of(2));
+    // The lowest rank needed: the lower middle of an even count too.
+    let lowest = if even { k.saturating_sub(1) } else { k };
+    let (centre, half) = near;
+    for half in [half, 4.0 * half] {
+        let (lo, hi) = (centre - half, centre + half);
+        if !(lo <= hi) {
+            break;
+        }
+        let (below, m) = keys_within(v, key, (lo, hi), work, avx512);
+        if below <= lowest && k < below + m {
+            return middle_rank(&mut work[..m], k - below, even);
+        }
+    }
+    for (w, &x) in work.iter_mut().zip(v) {
+        *w = key.of(x);
+    }
+    middle_rank(&mut work[..n], k, even)
+}
+
+/// The key of rank `k` of `w` (reordering it), or for `even` the mean of it and the one below.
+fn middle_rank(w: &mut [f64], k: usize, even: bool) -> f64 {
+    let (_, hi, _) = w.select_nth_unstable_by(k, f64::total_cmp);
+    let hi = *hi;
+    if even {
+        // The lower middle is the largest of those below.
+        0.5 * (crate::math::max_of(&w[..k]) + hi)
     } else {
-        let lo = crate::math::max_abs_of(&v[..n / 2]);
-        0.5 * (lo + hi)
-    };
-    (med, mad)
+        hi
+    }
+}
+
+/// Copies the keys of `v` within `lo..=hi` to the front of `work` in their order; returns
+/// how many keys are below `lo` and how many were copied.
+fn keys_within(
+    v: &[f64],
+    key: Key,
+    (lo, hi): (f64, f64),
+    work: &mut [f64],
+    avx512: bool,
+) -> (usize, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if avx512 {
+        // SAFETY: `avx512` says the caller runs compiled for AVX-512 F, on a CPU that has it.
+        #[allow(unsafe_code)]
+        return unsafe { keys_within_avx512(v, key, (lo, hi), work) };
+    }
+    let _ = avx512;
+    keys_within_from(v, key, (lo, hi), work, 0, 0)
+}
+
+/// [`keys_within`] from `v`'s start, `below` and `m` already counted (the keys before it).
+#[inline(always)]
+fn keys_within_from(
+    v: &[f64],
+    key: Key,
+    (lo, hi): (f64, f64),
+    work: &mut [f64],
+    mut below: usize,
+    mut m: usize,
+) -> (usize, usize) {
+    for &x in v {
+        let x = key.of(x);
+        // Written whatever it is, kept only if within: no branch.
+        work[m] = x;
+        m += usize::from((lo <= x) & (x <= hi));
+        below += usize::from(x < lo);
+    }
+    (below, m)
+}
+
+/// [`keys_within`] eight keys at a time: compares to masks, the keys within compressed to the
+/// front of a vector, the whole vector stored at the next free place (later stores overwrite
+/// what is past the kept keys).
+///
+/// # Safety
+/// The CPU must have AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(unsafe_code)]
+unsafe fn keys_within_avx512(
+    v: &[f64],
+    key: Key,
+    (lo, hi): (f64, f64),
+    work: &mut [f64],
+) -> (usize, usize) {
+    use core::arch::x86_64::*;
+    const LANES: usize = 8;
+    let (vlo, vhi) = (_mm512_set1_pd(lo), _mm512_set1_pd(hi));
+    let (mut below, mut m) = (0usize, 0usize);
+    let mut chunks = v.chunks_exact(LANES);
+    for c in &mut chunks {
+        // SAFETY: an unaligned load of the eight values of `c`.
+        let mut x = unsafe { _mm512_loadu_pd(c.as_ptr()) };
+        if let Key::Magnitude = key {
+            x = _mm512_abs_pd(x);
+        }
+        // Ordered comparisons, as the scalar ones (a NaN is neither below nor within).
+        let is_below = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, vlo);
+        let within =
+            _mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, vlo) & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(x, vhi);
+        // `m` is at most the count of keys before `c`, so the eight places are in `work`
+        // (bounds-checked all the same).
+        let dst = &mut work[m..m + LANES];
+        // SAFETY: an unaligned store of eight values to `dst`, eight values long.
+        unsafe { _mm512_storeu_pd(dst.as_mut_ptr(), _mm512_maskz_compress_pd(within, x)) };
+        m += within.count_ones() as usize;
+        below += is_below.count_ones() as usize;
+    }
+    keys_within_from(chunks.remainder(), key, (lo, hi), work, below, m)
 }
 
 fn select_median(v: &mut [f64]) -> f64 {
@@ -932,9 +1087,12 @@ fn column_levels<P: Pixel>(
     counts: &[u32],
     out: &mut [f64],
     samples: &mut [f64],
-    level0: f64,
+    (level0, sigma0): (f64, f64),
     quantum: f64,
+    avx512: bool,
 ) -> (bool, Option<f64>) {
+    // The grid's samples, and room to select them in.
+    let (samples, work) = samples.split_at_mut(NOISE_GRID * NOISE_GRID);
     let w = image.width();
     let mut ok = true;
     let mut dev_sq = 0.0;
@@ -1002,8 +1160,9 @@ fn column_levels<P: Pixel>(
     // pixels among the samples are few, and the MAD ignores them.
     let n_s = sample_grid(image, samples, NOISE_GRID, Some(&out[..w]));
     let sigma = if n_s > 0 {
-        let (_, mad) = median_mad(&mut samples[..n_s]);
-        Some(noise_sigma(&samples[..n_s], mad, quantum))
+        let grid = &mut samples[..n_s];
+        let (_, mad) = median_mad(grid, sigma0, work, avx512);
+        Some(noise_sigma(grid, mad, quantum))
     } else {
         None
     };
@@ -1036,7 +1195,7 @@ pub(crate) fn with_test_scratch<R>(f: impl FnOnce(&mut Scratch<'_>) -> R) -> R {
     let mut sum = [0u32; 64];
     let mut count = [0u32; 64];
     let mut level = [0f64; 64];
-    let mut samples = [0f64; 1024];
+    let mut samples = [0f64; 2048];
     let mut runs = [Run::default(); 256];
     let mut regions = [Detection::default(); 32];
     f(&mut Scratch {
@@ -1167,6 +1326,133 @@ mod tests {
         });
     }
 
+    /// Median and MAD by a quickselect over all the values, in place (what the finder did
+    /// before [`middle_of`]): the reference.
+    fn median_mad_by_quickselect(v: &mut [f64]) -> (f64, f64) {
+        if v.is_empty() {
+            return (0.0, 0.0);
+        }
+        let med = select_median(v);
+        for x in v.iter_mut() {
+            *x -= med;
+        }
+        let n = v.len();
+        let by_abs = |a: &f64, b: &f64| a.abs().total_cmp(&b.abs());
+        let (_, hi, _) = v.select_nth_unstable_by(n / 2, by_abs);
+        let hi = hi.abs();
+        let mad = if n % 2 == 1 {
+            hi
+        } else {
+            let lo = v[..n / 2]
+                .iter()
+                .map(|x| x.abs())
+                .fold(f64::NEG_INFINITY, f64::max);
+            0.5 * (lo + hi)
+        };
+        (med, mad)
+    }
+
+    /// The selections among the keys near where the middle is expected give the median and
+    /// MAD of the quickselect over all (`median_mad_by_quickselect`) to the bit, in the scalar build and with
+    /// AVX-512's compress (the same keys copied, in the same order): for counts 0 to 70 and
+    /// 1024; noise, whole-DN noise (ties), outliers and all-equal values; brackets that hold
+    /// the middle, miss it on either side, hold one of an even count's two middles only, or
+    /// are empty or NaN.
+    #[test]
+    #[allow(clippy::cast_precision_loss)] // counts below 2^53
+    fn the_middle_of_the_keys_near_it_is_the_median() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            f64::from((seed >> 40) as u32) / f64::from(1u32 << 24)
+        };
+        #[cfg(target_arch = "x86_64")]
+        let avx512 = crate::cpu::level() == crate::cpu::Level::Avx512;
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx512 = false;
+        let (mut v, mut work) = ([0.0f64; 1024], [0.0f64; 1024]);
+        let (mut hits, mut misses) = (0, 0);
+        for case in 0..4000 {
+            let n = if case % 10 == 9 { 1024 } else { case % 71 };
+            for x in &mut v[..n] {
+                let noise = 4.0 * (next() + next() + next() - 1.5);
+                *x = match case % 4 {
+                    0 => noise,
+                    1 => noise.round(),
+                    2 if next() < 0.1 => 500.0 * next(),
+                    2 => noise,
+                    _ => 3.0,
+                };
+            }
+            // The reference: the quickselect over all, on a copy.
+            let mut reference = v;
+            let (med, mad) = median_mad_by_quickselect(&mut reference[..n]);
+            let spread = match case % 6 {
+                0 => 4.0,
+                1 => 0.5 + 8.0 * next(),
+                2 => 0.0,
+                3 => f64::NAN,
+                4 => 0.05,
+                _ => 40.0 * next(),
+            };
+            for simd in [false, avx512] {
+                let mut u = v;
+                let got = median_mad(&mut u[..n], spread, &mut work, simd);
+                assert_eq!(
+                    got.0.to_bits(),
+                    med.to_bits(),
+                    "case {case}, n {n}, simd {simd}"
+                );
+                assert_eq!(
+                    got.1.to_bits(),
+                    mad.to_bits(),
+                    "case {case}, n {n}, simd {simd}"
+                );
+                for (a, b) in u[..n].iter().zip(&v[..n]) {
+                    assert_eq!(a.to_bits(), (b - med).to_bits(), "case {case}: order kept");
+                }
+            }
+            // Brackets about the median, beside it and on its edge, for both keys.
+            let offset = [0.0, 0.3, -0.3, 3.0, -3.0][case % 5];
+            let half = [0.5, 0.05, 0.0, 2.0][case % 4];
+            for key in [Key::Value, Key::Magnitude] {
+                let mut keys = [0.0f64; 1024];
+                for (k, &x) in keys.iter_mut().zip(&v[..n]) {
+                    *k = key.of(x);
+                }
+                let want = if n == 0 {
+                    f64::NAN
+                } else {
+                    select_median(&mut keys[..n])
+                };
+                let mut lanes = (0, 0, [0.0f64; 1024]);
+                for simd in [false, avx512] {
+                    let got = middle_of(&v[..n], key, (want + offset, half), &mut work, simd);
+                    if n > 0 {
+                        assert_eq!(got.to_bits(), want.to_bits(), "case {case}, simd {simd}");
+                    }
+                    let (lo, hi) = (want + offset - half, want + offset + half);
+                    let (below, m) = keys_within(&v[..n], key, (lo, hi), &mut work, simd);
+                    if simd {
+                        assert_eq!((below, m), (lanes.0, lanes.1), "case {case}: the counts");
+                        assert_eq!(work[..m], lanes.2[..m], "case {case}: the keys copied");
+                    } else {
+                        lanes = (below, m, work);
+                        let holds = below <= (n / 2).saturating_sub(1 - n % 2) && n / 2 < below + m;
+                        if holds { hits += 1 } else { misses += 1 }
+                    }
+                }
+            }
+        }
+        // Both ways were taken, many times each.
+        assert!(
+            hits > 1000 && misses > 1000,
+            "{hits} brackets held the middle, {misses} not"
+        );
+    }
+
     /// What a find returned, as bits: background level, σ, threshold, column levels, the
     /// spots, the flags and the rejected count.
     type Fingerprint = ([u64; 3], [u64; 64], [Detection; 8], usize, u32, u32);
@@ -1216,7 +1502,7 @@ mod tests {
                     });
                     let spots = match build {
                         Build::Dispatched => f.find(&img, scratch),
-                        Build::Baseline => f.find_body(&img, scratch),
+                        Build::Baseline => f.find_body(&img, scratch, false),
                         // SAFETY: only asked for where the CPU has AVX2 (below).
                         #[cfg(target_arch = "x86_64")]
                         #[allow(unsafe_code)]

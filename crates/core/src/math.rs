@@ -81,29 +81,18 @@ pub(crate) fn ceil(x: f64) -> f64 {
 /// same value as the fold but for the sign of a zero maximum.
 #[inline]
 pub(crate) fn max_of(v: &[f64]) -> f64 {
-    max_in_lanes(v, |x| x)
-}
-
-/// [`max_of`] of the magnitudes.
-#[inline]
-pub(crate) fn max_abs_of(v: &[f64]) -> f64 {
-    max_in_lanes(v, abs)
-}
-
-#[inline(always)]
-fn max_in_lanes(v: &[f64], f: impl Fn(f64) -> f64) -> f64 {
     const LANES: usize = 8;
     let mut lanes = [f64::NEG_INFINITY; LANES];
     let mut chunks = v.chunks_exact(LANES);
     for c in &mut chunks {
         for (l, &x) in lanes.iter_mut().zip(c) {
-            *l = l.max(f(x));
+            *l = l.max(x);
         }
     }
     let tail = chunks
         .remainder()
         .iter()
-        .map(|&x| f(x))
+        .copied()
         .fold(f64::NEG_INFINITY, f64::max);
     lanes.iter().copied().fold(tail, f64::max)
 }
@@ -121,11 +110,6 @@ mod tests {
         for n in 0..v.len() {
             let fold = v[..n].iter().copied().fold(f64::NEG_INFINITY, f64::max);
             assert_eq!(max_of(&v[..n]).to_bits(), fold.to_bits(), "{n}");
-            let fold = v[..n]
-                .iter()
-                .map(|x| x.abs())
-                .fold(f64::NEG_INFINITY, f64::max);
-            assert_eq!(max_abs_of(&v[..n]).to_bits(), fold.to_bits(), "{n}");
         }
         v[3] = f64::NAN;
         v[20] = f64::NAN;
