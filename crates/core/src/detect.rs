@@ -353,10 +353,14 @@ impl SpotFinder {
 
         let mut flags = Flags::NONE;
 
-        // The pass's first rows, asked for while the first guess is made (a frame in no cache).
+        // The first guess's pixels, asked for all at once, and the pass's first rows, while
+        // the first guess is made (a frame in no cache).
         #[cfg(target_arch = "x86_64")]
-        for y in (0..EARLY_ROWS.min(h.saturating_sub(1))).step_by(2) {
-            prefetch_rows(image, y);
+        {
+            grid_pixels(image, SAMPLE_GRID, |row, x| prefetch_at(&row[x]));
+            for y in (0..EARLY_ROWS.min(h.saturating_sub(1))).step_by(2) {
+                prefetch_rows(image, y);
+            }
         }
         // 1. First guess from a sample grid.
         let (grid, work) = scratch.samples.split_at_mut(NOISE_GRID * NOISE_GRID);
@@ -535,19 +539,7 @@ impl SpotFinder {
             d.y_min = d.y_min.min(r.y);
             d.y_max = d.y_max.max(r.y);
             d.npix += r.x1 - r.x0 + 1;
-            let row = image.row(r.y as usize);
-            for x in r.x0..=r.x1 {
-                let v = row[x as usize].to_f64();
-                d.sum += v - levels[x as usize];
-                if v > d.peak {
-                    d.peak = v;
-                    d.peak_x = x;
-                    d.peak_y = r.y;
-                }
-                if v >= saturation {
-                    d.n_saturated += 1;
-                }
-            }
+            add_run(d, image.row(r.y as usize), levels, r, saturation);
         }
         if regions_full {
             flags.insert(Flags::TRUNCATED);
@@ -649,6 +641,18 @@ fn prefetch_rows<P: Pixel>(image: &ImageView<'_, P>, y: usize) {
     }
 }
 
+/// Asks the memory system for the cache line of `p` (into L1: it is read next).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn prefetch_at<P>(p: &P) {
+    use core::arch::x86_64::{_MM_HINT_T1, _mm_prefetch};
+    // SAFETY: a prefetch reads nothing architecturally and cannot fault.
+    #[allow(unsafe_code)]
+    unsafe {
+        _mm_prefetch::<_MM_HINT_T1>(core::ptr::from_ref(p).cast::<i8>());
+    }
+}
+
 /// `v` as `u32`, for values the view bounds: widths, heights and row indices (≤ `u32::MAX`,
 /// checked by [`ImageView`]) and run/region indices (capped below 2³¹ by [`SpotFinder::find`]).
 #[inline]
@@ -707,6 +711,21 @@ fn sample_grid<P: Pixel>(
     grid: usize,
     levels: Option<&[f64]>,
 ) -> usize {
+    let mut n = 0;
+    grid_pixels(image, grid, |row, x| {
+        let v = row[x].to_f64() - levels.map_or(0.0, |l| l[x]);
+        if v.is_finite() {
+            out[n] = v;
+            n += 1;
+        }
+    });
+    n
+}
+
+/// Calls `f(row, x)` for the pixels of a sample grid of up to `grid × grid` ([`sample_grid`]),
+/// in its order.
+#[inline(always)]
+fn grid_pixels<P: Pixel>(image: &ImageView<'_, P>, grid: usize, mut f: impl FnMut(&[P], usize)) {
     let (w, h) = (image.width(), image.height());
     let nx = w.min(grid);
     let ny = h.min(grid);
@@ -715,7 +734,6 @@ fn sample_grid<P: Pixel>(
     for (i, b) in base.iter_mut().enumerate().take(nx) {
         *b = (2 * i + 1) * w / (2 * nx);
     }
-    let mut n = 0;
     for j in 0..ny {
         let y = (2 * j + 1) * h / (2 * ny);
         let row = image.row(y);
@@ -724,15 +742,9 @@ fn sample_grid<P: Pixel>(
         // columns, ADC channels) is then sampled, not aliased away.
         let shift = (j * 7 % ny) * w / (nx * ny);
         for &b in &base[..nx] {
-            let x = (b + shift).min(w - 1);
-            let v = row[x].to_f64() - levels.map_or(0.0, |l| l[x]);
-            if v.is_finite() {
-                out[n] = v;
-                n += 1;
-            }
+            f(row, (b + shift).min(w - 1));
         }
     }
-    n
 }
 
 /// Median and median absolute deviation of `v` (finite values), which it leaves in their
@@ -941,41 +953,81 @@ impl RunBuilder<'_> {
         partial: &mut [u32],
         counts: &mut [u32],
     ) {
+        // Sixty-four pixels at a time: their "above the threshold" as the bits of a word (one
+        // vector compare), the runs from its bits (`trailing_zeros`), the lit pixels taken out
+        // of the background sums by masks, all without a branch per pixel. Walking the pixels
+        // one by one branched on where each run starts and ends, which the branch predictor
+        // cannot learn from one frame to the next.
+        const WORD: usize = 64;
         let w = row.len();
         let yy = to_u32(y);
         let start = self.n;
+        // The first pixel of a run still open at the end of the last word.
+        let mut open: Option<usize> = None;
         let mut x = 0usize;
         while x < w {
-            // Skip whole chunks with no pixel above threshold (most of a lit row); 16 pixels
-            // is one vector of u16, and leaves few pixels to scan one by one beside a spot.
-            const CHUNK: usize = 16;
-            if x.is_multiple_of(CHUNK)
-                && x + CHUNK <= w
-                && !row[x..x + CHUNK]
-                    .iter()
-                    .fold(false, |any, &v| any | (v > thr) | !v.finite())
-            {
-                x += CHUNK;
+            let len = WORD.min(w - x);
+            let px = &row[x..x + len];
+            let (mut above, mut bad) = (0u64, 0u64);
+            for (l, &v) in px.iter().enumerate() {
+                // Non-finite pixels (floats only) are never above threshold: ±∞ is no signal.
+                above |= u64::from((v > thr) & v.finite()) << l;
+                bad |= u64::from(!v.finite()) << l;
+            }
+            self.non_finite |= bad != 0;
+            if above == 0 {
+                if let Some(x0) = open.take() {
+                    self.push(yy, x0, x - 1);
+                }
+                x += len;
                 continue;
             }
-            // Non-finite pixels (floats only) are never above threshold: ±∞ is no signal.
-            if row[x] > thr && row[x].finite() {
-                let x0 = x;
-                while x < w && row[x] > thr && row[x].finite() {
-                    if P::INTEGER && summed {
-                        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-                        let v = row[x].to_f64() as u32; // exact: an integer pixel
-                        partial[x] -= v;
-                        counts[x] += 1;
-                    }
-                    x += 1;
+            if P::INTEGER && summed {
+                let (partial, counts) = (&mut partial[x..x + len], &mut counts[x..x + len]);
+                for (l, ((p, c), &v)) in partial
+                    .iter_mut()
+                    .zip(counts.iter_mut())
+                    .zip(px)
+                    .enumerate()
+                {
+                    let bit = u32::from((above >> l) & 1 == 1);
+                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                    let v = v.to_f64() as u32; // exact: an integer pixel
+                    *p -= v & bit.wrapping_neg();
+                    *c += bit;
+                }
+            }
+            let mut m = above;
+            if let Some(x0) = open.take() {
+                // The open run goes on through this word's first lit pixels, if any.
+                let lit = (!m).trailing_zeros() as usize;
+                if lit == len {
+                    open = Some(x0);
+                    x += len;
+                    continue;
+                }
+                // (None: it ended with the last word; `x` is past that word, so `x + lit ≥ 1`.)
+                self.push(yy, x0, x + lit - 1);
+                if lit > 0 {
+                    m = clear_lowest_run(m);
+                }
+            }
+            while m != 0 {
+                let s = m.trailing_zeros() as usize;
+                let lit = (!(m >> s)).trailing_zeros() as usize;
+                if s + lit == len {
+                    // To the word's end: it may go on in the next word (or ends the row).
+                    open = Some(x + s);
+                    break;
                 }
                 // Out of run records: the background sums stay right, the run is dropped.
-                self.push(yy, x0, x - 1);
-            } else {
-                self.non_finite |= !row[x].finite();
-                x += 1;
+                self.push(yy, x + s, x + s + lit - 1);
+                m = clear_lowest_run(m);
             }
+            x += len;
+        }
+        if let Some(x0) = open {
+            self.push(yy, x0, w - 1);
         }
         self.end_row(yy, start);
     }
@@ -1026,6 +1078,51 @@ impl RunBuilder<'_> {
         }
         self.end_row(yy, start);
     }
+}
+
+/// Adds run `r` of `row` to its region `d`: its pixels above their column's level to the sum,
+/// its brightest pixel (the first of equals, in raster order) to the peak, its saturated pixels
+/// to their count. The peak by selects, not a branch: "brighter than the peak so far" is true
+/// and false in no pattern on a spot's rising edge, which a branch mispredicts on every frame.
+#[inline(always)]
+fn add_run<P: Pixel>(d: &mut Detection, row: &[P], levels: &[f64], r: Run, saturation: f64) {
+    let (mut peak, mut peak_x) = (d.peak, d.peak_x);
+    let (x0, x1) = (r.x0 as usize, r.x1 as usize);
+    let (row, levels) = (&row[x0..=x1], &levels[x0..=x1]);
+    // Two partial sums, even and odd pixels: half the chain of additions.
+    let (mut even, mut odd) = (0.0, 0.0);
+    let mut saturated = 0u32;
+    let mut pixel = |i: usize, sum: &mut f64| {
+        let v = row[i].to_f64();
+        *sum += v - levels[i];
+        let brighter = v > peak;
+        peak = if brighter { v } else { peak };
+        peak_x = if brighter { to_u32(x0 + i) } else { peak_x };
+        saturated += u32::from(v >= saturation);
+    };
+    let n = row.len();
+    let mut i = 0;
+    while i + 1 < n {
+        pixel(i, &mut even);
+        pixel(i + 1, &mut odd);
+        i += 2;
+    }
+    if i < n {
+        pixel(i, &mut even);
+    }
+    d.sum += even + odd;
+    d.n_saturated += saturated;
+    if peak > d.peak {
+        d.peak_y = r.y;
+    }
+    d.peak = peak;
+    d.peak_x = peak_x;
+}
+
+/// `m` without its lowest run of set bits (adding the lowest set bit carries through the run).
+#[inline(always)]
+fn clear_lowest_run(m: u64) -> u64 {
+    m & m.wrapping_add(m & m.wrapping_neg())
 }
 
 fn flush(partial: &mut [u32], totals: &mut [f64]) {
@@ -1081,7 +1178,9 @@ fn union(runs: &mut [Run], a: usize, b: usize) {
 /// Per-column background levels with empirical-Bayes shrinkage towards the global level.
 /// `out` holds the column totals on entry and the levels on return. Returns whether every
 /// column had background pixels, and the noise of the pixels about their column's level
-/// ([`noise_sigma`]), if any sample was usable.
+/// ([`noise_sigma`]), if any sample was usable. Inlined into the finder's dispatched builds:
+/// its divisions, eight columns at a time, in their vectors.
+#[inline(always)]
 fn column_levels<P: Pixel>(
     image: &ImageView<'_, P>,
     counts: &[u32],
@@ -1324,6 +1423,98 @@ mod tests {
                     .contains(Flags::NO_SPOT | Flags::HOT_PIXELS_REJECTED)
             );
         });
+    }
+
+    /// The scan as it was, pixel by pixel: the reference of the next test. Returns the runs
+    /// of row 0 (`(x0, x1)`) and whether a non-finite pixel was seen.
+    fn runs_by_pixel<P: Pixel>(
+        row: &[P],
+        thr: P,
+        summed: bool,
+        partial: &mut [u32],
+        counts: &mut [u32],
+    ) -> ([(u32, u32); 160], usize, bool) {
+        let (mut runs, mut n, mut non_finite) = ([(0, 0); 160], 0, false);
+        let mut x = 0;
+        while x < row.len() {
+            if row[x] > thr && row[x].finite() {
+                let x0 = x;
+                while x < row.len() && row[x] > thr && row[x].finite() {
+                    if P::INTEGER && summed {
+                        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                        let v = row[x].to_f64() as u32;
+                        partial[x] -= v;
+                        counts[x] += 1;
+                    }
+                    x += 1;
+                }
+                runs[n] = (to_u32(x0), to_u32(x - 1));
+                n += 1;
+            } else {
+                non_finite |= !row[x].finite();
+                x += 1;
+            }
+        }
+        (runs, n, non_finite)
+    }
+
+    /// The scan by 64-pixel words finds the runs the pixel-by-pixel scan finds and takes the
+    /// same pixels out of the background sums: rows of every width from 1 to 300 pixels (runs
+    /// across words, words wholly lit, short last words), lit at random densities, for `u16`
+    /// and `f32` with NaN and ±∞ among the pixels, summed or not.
+    #[test]
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // pixels 0..1000
+    fn the_scan_by_words_is_the_scan_by_pixels() {
+        fn check<P: Pixel>(row: &[P], thr: P, summed: bool, case: usize) {
+            let w = row.len();
+            let (mut partial, mut counts) = ([1u32 << 20; 300], [0u32; 300]);
+            let (mut p2, mut c2) = (partial, counts);
+            let (want, n, non_finite) = runs_by_pixel(row, thr, summed, &mut p2, &mut c2);
+            let mut records = [Run::default(); 160];
+            let mut b = RunBuilder {
+                runs: &mut records,
+                n: 0,
+                prev: (0, 0),
+                prev_y: u32::MAX,
+                full: false,
+                non_finite: false,
+            };
+            b.scan(row, 0, thr, summed, &mut partial[..w], &mut counts[..w]);
+            let (got_n, got_non_finite) = (b.n, b.non_finite);
+            assert_eq!(got_n, n, "case {case}, width {w}: the count of runs");
+            for (r, &(x0, x1)) in records[..n].iter().zip(&want[..n]) {
+                assert_eq!((r.x0, r.x1, r.y), (x0, x1, 0), "case {case}, width {w}");
+            }
+            assert_eq!(got_non_finite, non_finite, "case {case}");
+            assert_eq!(partial, p2, "case {case}: the column sums");
+            assert_eq!(counts, c2, "case {case}: the excluded counts");
+        }
+        let mut seed = 3u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            f64::from((seed >> 40) as u32) / f64::from(1u32 << 24)
+        };
+        let (mut ints, mut floats) = ([0u16; 300], [0f32; 300]);
+        for case in 0..6000 {
+            let w = 1 + case % 300;
+            let density = [0.02, 0.3, 0.7, 0.97, 1.0][case % 5];
+            for x in 0..w {
+                let lit = next() < density;
+                ints[x] = if lit {
+                    100 + (next() * 900.0) as u16
+                } else {
+                    (next() * 100.0) as u16
+                };
+                floats[x] = f32::from(ints[x]);
+                if case % 7 == 0 && next() < 0.05 {
+                    floats[x] = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY][case % 3];
+                }
+            }
+            check(&ints[..w], 99u16, case % 2 == 0, case);
+            check(&floats[..w], 99.5f32, false, case);
+        }
     }
 
     /// Median and MAD by a quickselect over all the values, in place (what the finder did
