@@ -393,6 +393,7 @@ impl SpotFinder {
             prev_y: u32::MAX,
             full: false,
             non_finite: false,
+            avx512,
         };
         // Integer frames sum one pair of rows in `pair_stride` into the column levels, so
         // that at least BACKGROUND_ROWS rows are summed (all of them in a frame with fewer);
@@ -498,6 +499,7 @@ impl SpotFinder {
                 prev_y: u32::MAX,
                 full: false,
                 non_finite: false,
+                avx512,
             };
             for y in 0..h {
                 again.scan_levels(image.row(y), y, levels, margin);
@@ -937,6 +939,8 @@ struct RunBuilder<'r> {
     full: bool,
     /// A non-finite pixel was seen (float frames).
     non_finite: bool,
+    /// The scan runs compiled for AVX-512 (F, BW).
+    avx512: bool,
 }
 
 impl RunBuilder<'_> {
@@ -968,11 +972,30 @@ impl RunBuilder<'_> {
         while x < w {
             let len = WORD.min(w - x);
             let px = &row[x..x + len];
+            // Most words of a lit row are dark: one vector test says so, before the bits.
+            let dark = !px
+                .iter()
+                .fold(false, |any, &v| any | (v > thr) | !v.finite());
             let (mut above, mut bad) = (0u64, 0u64);
-            for (l, &v) in px.iter().enumerate() {
-                // Non-finite pixels (floats only) are never above threshold: ±∞ is no signal.
-                above |= u64::from((v > thr) & v.finite()) << l;
-                bad |= u64::from(!v.finite()) << l;
+            if !dark {
+                // A whole word of u16 pixels in the AVX-512 build: two compares.
+                #[cfg(target_arch = "x86_64")]
+                if let (true, Some(p), Some(&[t])) = (self.avx512, P::as_u16(px), P::as_u16(&[thr]))
+                    && let Ok(p) = <&[u16; WORD]>::try_from(p)
+                {
+                    // SAFETY: `avx512` says the caller runs compiled for AVX-512 (F, BW).
+                    #[allow(unsafe_code)]
+                    let bits = unsafe { above_u16_avx512(p, t) };
+                    above = bits;
+                }
+                if above == 0 {
+                    for (l, &v) in px.iter().enumerate() {
+                        // Non-finite pixels (floats only) are never above threshold: ±∞ is no
+                        // signal.
+                        above |= u64::from((v > thr) & v.finite()) << l;
+                        bad |= u64::from(!v.finite()) << l;
+                    }
+                }
             }
             self.non_finite |= bad != 0;
             if above == 0 {
@@ -991,9 +1014,7 @@ impl RunBuilder<'_> {
                     .enumerate()
                 {
                     let bit = u32::from((above >> l) & 1 == 1);
-                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-                    let v = v.to_f64() as u32; // exact: an integer pixel
-                    *p -= v & bit.wrapping_neg();
+                    *p -= v.to_u32() & bit.wrapping_neg();
                     *c += bit;
                 }
             }
@@ -1117,6 +1138,29 @@ fn add_run<P: Pixel>(d: &mut Detection, row: &[P], levels: &[f64], r: Run, satur
     }
     d.peak = peak;
     d.peak_x = peak_x;
+}
+
+/// The bits of the pixels of `px` above `thr`, by two AVX-512 compares (the portable loop's
+/// bits, which the compiler built by shifts and ors of eight lanes of 64 bits).
+///
+/// # Safety
+/// The CPU must have AVX-512 F and BW.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn above_u16_avx512(px: &[u16; 64], thr: u16) -> u64 {
+    use core::arch::x86_64::*;
+    #[allow(clippy::cast_possible_wrap)] // the same 16 bits, compared as unsigned
+    let t = _mm512_set1_epi16(thr as i16);
+    // SAFETY: unaligned loads of the 32 + 32 pixels of `px`.
+    let (a, b) = unsafe {
+        (
+            _mm512_loadu_si512(px.as_ptr().cast()),
+            _mm512_loadu_si512(px.as_ptr().add(32).cast()),
+        )
+    };
+    u64::from(_mm512_cmpgt_epu16_mask(a, t)) | (u64::from(_mm512_cmpgt_epu16_mask(b, t)) << 32)
 }
 
 /// `m` without its lowest run of set bits (adding the lowest set bit carries through the run).
@@ -1461,11 +1505,30 @@ mod tests {
     /// The scan by 64-pixel words finds the runs the pixel-by-pixel scan finds and takes the
     /// same pixels out of the background sums: rows of every width from 1 to 300 pixels (runs
     /// across words, words wholly lit, short last words), lit at random densities, for `u16`
-    /// and `f32` with NaN and ±∞ among the pixels, summed or not.
+    /// and `f32` with NaN and ±∞ among the pixels, summed or not; in the baseline build and
+    /// in AVX-512's (its `u16` compares).
     #[test]
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // pixels 0..1000
     fn the_scan_by_words_is_the_scan_by_pixels() {
         fn check<P: Pixel>(row: &[P], thr: P, summed: bool, case: usize) {
+            #[cfg(target_arch = "x86_64")]
+            if crate::cpu::level() == crate::cpu::Level::Avx512 {
+                // SAFETY: the CPU has AVX-512 F, BW and VL (checked just above).
+                #[allow(unsafe_code)]
+                unsafe {
+                    check_avx512(row, thr, summed, case);
+                }
+            }
+            check_with(row, thr, summed, case, false);
+        }
+        /// The scan compiled for AVX-512, as in the finder's build for it.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+        fn check_avx512<P: Pixel>(row: &[P], thr: P, summed: bool, case: usize) {
+            check_with(row, thr, summed, case, true);
+        }
+        #[inline(always)]
+        fn check_with<P: Pixel>(row: &[P], thr: P, summed: bool, case: usize, avx512: bool) {
             let w = row.len();
             let (mut partial, mut counts) = ([1u32 << 20; 300], [0u32; 300]);
             let (mut p2, mut c2) = (partial, counts);
@@ -1478,6 +1541,7 @@ mod tests {
                 prev_y: u32::MAX,
                 full: false,
                 non_finite: false,
+                avx512,
             };
             b.scan(row, 0, thr, summed, &mut partial[..w], &mut counts[..w]);
             let (got_n, got_non_finite) = (b.n, b.non_finite);

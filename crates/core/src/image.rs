@@ -31,6 +31,16 @@ pub trait Pixel: Copy + PartialOrd + Send + Sync + 'static + sealed::Sealed {
     /// Whether the type is an integer (exact sums; every value finite).
     #[doc(hidden)]
     const INTEGER: bool;
+    /// An integer pixel's value as `u32` (exact); 0 for floats, which are never summed so.
+    #[doc(hidden)]
+    fn to_u32(self) -> u32;
+    /// The pixels as `u16`, if they are (for code written for them alone).
+    #[doc(hidden)]
+    #[inline]
+    fn as_u16(pixels: &[Self]) -> Option<&[u16]> {
+        let _ = pixels;
+        None
+    }
     /// Whether the value is a finite number (always, for integers).
     #[doc(hidden)]
     #[inline]
@@ -86,8 +96,9 @@ mod sealed {
 }
 
 macro_rules! int_pixel {
-    ($t:ty) => {
+    ($t:ty $(, $extra:item)*) => {
         impl Pixel for $t {
+            $($extra)*
             const FULL_SCALE: f64 = <$t>::MAX as f64;
             #[inline]
             fn to_f64(self) -> f64 {
@@ -109,6 +120,10 @@ macro_rules! int_pixel {
                 }
             }
             const INTEGER: bool = true;
+            #[inline]
+            fn to_u32(self) -> u32 {
+                u32::from(self)
+            }
             #[inline]
             fn accumulate_row(
                 row: &[Self],
@@ -154,13 +169,23 @@ macro_rules! int_pixel {
     };
 }
 int_pixel!(u8);
-int_pixel!(u16);
+int_pixel!(
+    u16,
+    #[inline]
+    fn as_u16(pixels: &[Self]) -> Option<&[u16]> {
+        Some(pixels)
+    }
+);
 
 macro_rules! float_pixel {
     ($t:ty, $threshold:expr) => {
         impl Pixel for $t {
             const FULL_SCALE: f64 = f64::INFINITY;
             const INTEGER: bool = false;
+            #[inline]
+            fn to_u32(self) -> u32 {
+                0
+            }
             #[inline]
             fn to_f64(self) -> f64 {
                 f64::from(self)
