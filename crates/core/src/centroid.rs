@@ -1202,15 +1202,17 @@ const IWC_SIDE: usize = 128;
 /// closure in the caller: a closure that is not inlined loses the caller's target features.)
 #[inline(always)]
 fn iwc_flagged(win: &Win<'_>, com: &Com, max_iterations: u32, flags: &mut Flags) -> Estimate {
-    let r = iwc(win, com, max_iterations);
+    let r = iwc(win, com, max_iterations, LAST_STEP_PX);
     if !r.converged {
         flags.insert(Flags::NOT_CONVERGED);
     }
     r
 }
 
+/// The iteratively weighted centre of mass from the centre of mass `com`. A first step shorter
+/// than `last_step_px` is taken as the last (0: iterate until a step is below 10⁻⁶ px).
 #[inline(always)]
-fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
+fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32, last_step_px: f64) -> Estimate {
     // Gaussian window of the spot's size: FWHM from the area above half maximum.
     let r_half = math::sqrt(f64::from(com.n_half.max(1)) / core::f64::consts::PI);
     let sw = (2.0 * r_half / 2.354_820_045).max(0.5);
@@ -1254,8 +1256,14 @@ fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32) -> Estimate {
         // Keep the centre inside the window even on a pathological first step.
         cx = (cx + ddx).clamp(0.0, (win.w - 1) as f64);
         cy = (cy + ddy).clamp(0.0, (win.h - 1) as f64);
-        // Converged when the step is below 10⁻⁶ px.
-        if ddx * ddx + ddy * ddy < 1e-12 {
+        // Converged when the step is below 10⁻⁶ px; or when the first step, from the centre of
+        // mass (within the noise of the result), is below `last_step_px`: as for the fit's
+        // Gauss–Newton step ([`LAST_STEP_PX`]), the Newton step then lands within about its
+        // square of where the steps stop. On the benchmark's spot every second step was below
+        // 10⁻⁶ px, so the second pass over the window did nothing but confirm it (test
+        // `the_one_step_iwc_is_the_converged_one_within_the_noise`).
+        let step2 = ddx * ddx + ddy * ddy;
+        if step2 < 1e-12 || (iterations == 1 && step2 < last_step_px * last_step_px) {
             converged = true;
             break;
         }
@@ -3006,6 +3014,86 @@ mod tests {
             [0.0; NP],
         ];
         assert!(leading_variances(&not_definite).is_none());
+    }
+
+    /// `iwc`'s one-step rule against `iwc` iterated until a step is below 10⁻⁶ px, on the fit's
+    /// test windows (below): the benchmark's spot must take one pass in most windows, and
+    /// everywhere the one-step centre must stay far inside the noise of the iterated one.
+    #[test]
+    fn the_one_step_iwc_is_the_converged_one_within_the_noise() {
+        const W: usize = 15;
+        const N: usize = W * W;
+        let mut seed = 1995u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24)
+        };
+        // (hole radius, sun radius, plateau DN, least share in one pass); measured 200, 39, 200,
+        // 200 and 146 of 200.
+        for (r, b, a, one_share) in [
+            (2.0, 0.56, 3300.0, 0.95),
+            (1.4, 0.4, 3300.0, 0.0),
+            (4.0, 0.56, 2000.0, 0.9),
+            (2.0, 1.2, 3000.0, 0.9),
+            (2.0, 0.56, 300.0, 0.5),
+        ] {
+            let truth = Profile::new(r, b);
+            let (mut sum2, mut worst, mut sigma2, mut sigma_one2) = (0.0, 0.0f64, 0.0, 0.0);
+            let mut one_pass = 0;
+            let cases = 200u32;
+            for _ in 0..cases {
+                let (sx, sy) = (7.0 + next() - 0.5, 7.0 + next() - 0.5);
+                let p_true = [sx, sy, a, r, b];
+                let mut raw = [0.0f64; N];
+                for (k, v) in raw.iter_mut().enumerate() {
+                    let mut g = [0.0; NP];
+                    let (m, _) =
+                        pixel_model(&p_true, &truth, (k % W) as f64, (k / W) as f64, &mut g);
+                    let z: f64 = (0..12).map(|_| next()).sum::<f64>() - 6.0;
+                    *v = m + z * crate::math::sqrt(m * 0.2 + 16.0);
+                }
+                let (mut rw, mut c, mut st) = (raw, raw, [0.0f64; N]);
+                let win = Win {
+                    w: W,
+                    h: W,
+                    raw: &mut rw,
+                    clean: &mut c,
+                    status: &mut st,
+                    sigma2: 16.0,
+                    inv_gain: 0.2,
+                    avx512: false,
+                };
+                let com = centre_of_mass(&win, 12.0);
+                let one = iwc(&win, &com, 30, LAST_STEP_PX);
+                let full = iwc(&win, &com, 30, 0.0);
+                assert!(one.converged && full.converged, "R {r}, b {b}, A {a}");
+                let d2 = (one.cx - full.cx).powi(2) + (one.cy - full.cy).powi(2);
+                sum2 += d2;
+                worst = worst.max(crate::math::sqrt(d2));
+                sigma2 += full.sx * full.sx;
+                sigma_one2 += one.sx * one.sx;
+                one_pass += u32::from(one.iterations == 1);
+            }
+            let (rms, sigma) = (
+                crate::math::sqrt(sum2 / f64::from(cases)),
+                crate::math::sqrt(sigma2 / f64::from(cases)),
+            );
+            let sigma_one = crate::math::sqrt(sigma_one2 / f64::from(cases));
+            assert!(
+                f64::from(one_pass) >= one_share * f64::from(cases),
+                "R {r}, b {b}, A {a}: {one_pass} of {cases} in one pass"
+            );
+            // Measured: RMS 4·10⁻⁷ to 1·10⁻⁴ σ, worst 2·10⁻⁶ to 4·10⁻⁴ σ; the σ within 4·10⁻⁵.
+            assert!(
+                rms < 1e-3 * sigma && worst < 5e-3 * sigma,
+                "R {r}, b {b}, A {a}: RMS {rms:.2e}, worst {worst:.2e}, σ {sigma:.2e}"
+            );
+            // The σ from the first pass's sums (at the centre of mass) is the converged one's.
+            assert!(
+                (sigma_one / sigma - 1.0).abs() < 1e-3,
+                "R {r}, b {b}, A {a}: σ {sigma_one:.3e} one step, {sigma:.3e} converged"
+            );
+        }
     }
 
     /// The fit's one-step rule against fits iterated to their minimum, on noisy windows at
