@@ -354,7 +354,8 @@ impl SpotFinder {
         let mut flags = Flags::NONE;
 
         // The first guess's pixels, asked for all at once, and the pass's first rows, while
-        // the first guess is made (a frame in no cache).
+        // the first guess is made (a frame in no cache: its 256 scattered reads otherwise wait
+        // on memory a few at a time; one spot's find 29–30 → 25–26 µs in a slow hour).
         #[cfg(target_arch = "x86_64")]
         {
             grid_pixels(image, SAMPLE_GRID, |row, x| prefetch_at(&row[x]));
@@ -643,7 +644,7 @@ fn prefetch_rows<P: Pixel>(image: &ImageView<'_, P>, y: usize) {
     }
 }
 
-/// Asks the memory system for the cache line of `p` (into L1: it is read next).
+/// Asks the memory system for the cache line of `p`, into L2 (`T1`, as [`prefetch_rows`]).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn prefetch_at<P>(p: &P) {
