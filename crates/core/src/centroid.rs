@@ -3016,42 +3016,57 @@ mod tests {
         assert!(leading_variances(&not_definite).is_none());
     }
 
-    /// `iwc`'s one-step rule against `iwc` iterated until a step is below 10⁻⁶ px, on the fit's
-    /// test windows (below): the benchmark's spot must take one pass in most windows, and
-    /// everywhere the one-step centre must stay far inside the noise of the iterated one.
+    /// The one-step tests' spots: (hole radius, sun radius, plateau DN): the benchmark's (a 2 px
+    /// hole under a 0.56 px sun), a small hole, a large one, a blurred edge, a faint spot.
+    const ONE_STEP_SPOTS: [(f64, f64, f64); 5] = [
+        (2.0, 0.56, 3300.0),
+        (1.4, 0.4, 3300.0),
+        (4.0, 0.56, 2000.0),
+        (2.0, 1.2, 3000.0),
+        (2.0, 0.56, 300.0),
+    ];
+
+    /// Side of [`noisy_window`]'s windows.
+    const W: usize = 15;
+    /// Pixels of [`noisy_window`]'s windows.
+    const N: usize = W * W;
+
+    /// A 15 × 15 window of the pinhole spot `truth` (plateau `a` DN) centred at a random phase
+    /// within half a pixel of (7, 7), with noise of gain 5 e⁻/DN and read noise 4 DN: unit-
+    /// variance noise (twelve uniforms from `next`), scaled to each pixel's.
+    #[allow(clippy::cast_precision_loss)] // pixel indices below 2^53
+    fn noisy_window(truth: &Profile, a: f64, next: &mut impl FnMut() -> f64) -> [f64; N] {
+        let (sx, sy) = (7.0 + next() - 0.5, 7.0 + next() - 0.5);
+        let p_true = [sx, sy, a, truth.r, truth.b];
+        let mut raw = [0.0f64; N];
+        for (k, v) in raw.iter_mut().enumerate() {
+            let mut g = [0.0; NP];
+            let (m, _) = pixel_model(&p_true, truth, (k % W) as f64, (k / W) as f64, &mut g);
+            let z: f64 = (0..12).map(|_| next()).sum::<f64>() - 6.0;
+            *v = m + z * crate::math::sqrt(m * 0.2 + 16.0);
+        }
+        raw
+    }
+
+    /// `iwc`'s one-step rule against `iwc` iterated until a step is below 10⁻⁶ px, on the
+    /// fit's test windows ([`noisy_window`]): the benchmark's spot must take one pass in most
+    /// windows, and everywhere the one-step centre must stay far inside the noise of the
+    /// iterated one.
     #[test]
     fn the_one_step_iwc_is_the_converged_one_within_the_noise() {
-        const W: usize = 15;
-        const N: usize = W * W;
         let mut seed = 1995u32;
         let mut next = || {
             seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
             f64::from(seed >> 8) / f64::from(1u32 << 24)
         };
-        // (hole radius, sun radius, plateau DN, least share in one pass); measured 200, 39, 200,
-        // 200 and 146 of 200.
-        for (r, b, a, one_share) in [
-            (2.0, 0.56, 3300.0, 0.95),
-            (1.4, 0.4, 3300.0, 0.0),
-            (4.0, 0.56, 2000.0, 0.9),
-            (2.0, 1.2, 3000.0, 0.9),
-            (2.0, 0.56, 300.0, 0.5),
-        ] {
+        // The least share in one pass; measured 200, 39, 200, 200 and 146 of 200.
+        for (&(r, b, a), one_share) in ONE_STEP_SPOTS.iter().zip([0.95, 0.0, 0.9, 0.9, 0.5]) {
             let truth = Profile::new(r, b);
             let (mut sum2, mut worst, mut sigma2, mut sigma_one2) = (0.0, 0.0f64, 0.0, 0.0);
             let mut one_pass = 0;
             let cases = 200u32;
             for _ in 0..cases {
-                let (sx, sy) = (7.0 + next() - 0.5, 7.0 + next() - 0.5);
-                let p_true = [sx, sy, a, r, b];
-                let mut raw = [0.0f64; N];
-                for (k, v) in raw.iter_mut().enumerate() {
-                    let mut g = [0.0; NP];
-                    let (m, _) =
-                        pixel_model(&p_true, &truth, (k % W) as f64, (k / W) as f64, &mut g);
-                    let z: f64 = (0..12).map(|_| next()).sum::<f64>() - 6.0;
-                    *v = m + z * crate::math::sqrt(m * 0.2 + 16.0);
-                }
+                let raw = noisy_window(&truth, a, &mut next);
                 let (mut rw, mut c, mut st) = (raw, raw, [0.0f64; N]);
                 let win = Win {
                     w: W,
@@ -3104,36 +3119,18 @@ mod tests {
     /// the noise of the iterated one.
     #[test]
     fn the_one_step_fit_is_the_converged_one_within_the_noise() {
-        const W: usize = 15;
-        const N: usize = W * W;
         let mut seed = 2004u32;
         let mut next = || {
             seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
             f64::from(seed >> 8) / f64::from(1u32 << 24)
         };
-        // (hole radius, sun radius, plateau DN, least share in one pass)
-        for (r, b, a, one_share) in [
-            (2.0, 0.56, 3300.0, 0.8),
-            (1.4, 0.4, 3300.0, 0.0),
-            (4.0, 0.56, 2000.0, 0.0),
-            (2.0, 1.2, 3000.0, 0.0),
-            (2.0, 0.56, 300.0, 0.0),
-        ] {
+        // The least share in one pass.
+        for (&(r, b, a), one_share) in ONE_STEP_SPOTS.iter().zip([0.8, 0.0, 0.0, 0.0, 0.0]) {
             let truth = Profile::new(r, b);
             let (mut sum2, mut worst, mut sigma2, mut one_pass) = (0.0, 0.0f64, 0.0, 0);
             let cases = 200u32;
             for _ in 0..cases {
-                let (sx, sy) = (7.0 + next() - 0.5, 7.0 + next() - 0.5);
-                let p_true = [sx, sy, a, r, b];
-                let mut raw = [0.0f64; N];
-                for (k, v) in raw.iter_mut().enumerate() {
-                    let mut g = [0.0; NP];
-                    let (m, _) =
-                        pixel_model(&p_true, &truth, (k % W) as f64, (k / W) as f64, &mut g);
-                    // Unit-variance noise (twelve uniforms), scaled to the pixel's.
-                    let z: f64 = (0..12).map(|_| next()).sum::<f64>() - 6.0;
-                    *v = m + z * crate::math::sqrt(m * 0.2 + 16.0);
-                }
+                let raw = noisy_window(&truth, a, &mut next);
                 let run = |last: LastStep| {
                     let (mut r, mut c, mut st) = (raw, raw, [0.0f64; N]);
                     let (mut w1, mut w2) = ([0.0f64; N], [0.0f64; N]);

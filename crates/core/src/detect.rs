@@ -387,15 +387,7 @@ impl SpotFinder {
         counts.fill(0);
         let flush_every = P::rows_per_flush(thr).max(2);
         let mut since_flush = 0usize;
-        let mut runs = RunBuilder {
-            runs: &mut *scratch.runs,
-            n: 0,
-            prev: (0, 0),
-            prev_y: u32::MAX,
-            full: false,
-            non_finite: false,
-            avx512,
-        };
+        let mut runs = RunBuilder::new(&mut *scratch.runs, avx512);
         // Integer frames sum one pair of rows in `pair_stride` into the column levels, so
         // that at least BACKGROUND_ROWS rows are summed (all of them in a frame with fewer);
         // the others are only tested against the threshold, which costs a third as much.
@@ -493,15 +485,7 @@ impl SpotFinder {
         // the single threshold; the centroid window's margin takes them back.)
         let margin = cfg.detect_sigma * sigma;
         let n_runs = if levels.iter().any(|&l| l + 2.0 * sigma > threshold) {
-            let mut again = RunBuilder {
-                runs: &mut *scratch.runs,
-                n: 0,
-                prev: (0, 0),
-                prev_y: u32::MAX,
-                full: false,
-                non_finite: false,
-                avx512,
-            };
+            let mut again = RunBuilder::new(&mut *scratch.runs, avx512);
             for y in 0..h {
                 again.scan_levels(image.row(y), y, levels, margin);
             }
@@ -944,7 +928,21 @@ struct RunBuilder<'r> {
     avx512: bool,
 }
 
-impl RunBuilder<'_> {
+impl<'r> RunBuilder<'r> {
+    /// A builder with no run yet, writing to `runs`; `avx512`: the scan runs compiled for
+    /// AVX-512 (F, BW).
+    fn new(runs: &'r mut [Run], avx512: bool) -> Self {
+        Self {
+            runs,
+            n: 0,
+            prev: (0, 0),
+            prev_y: u32::MAX,
+            full: false,
+            non_finite: false,
+            avx512,
+        }
+    }
+
     /// Scans row `y` for runs above `thr`; for integer pixels it also takes those pixels
     /// out of the background sums and counts them as excluded. Inlined into the finder's
     /// dispatched builds, its chunk test in their vectors.
@@ -1535,15 +1533,7 @@ mod tests {
             let (mut p2, mut c2) = (partial, counts);
             let (want, n, non_finite) = runs_by_pixel(row, thr, summed, &mut p2, &mut c2);
             let mut records = [Run::default(); 160];
-            let mut b = RunBuilder {
-                runs: &mut records,
-                n: 0,
-                prev: (0, 0),
-                prev_y: u32::MAX,
-                full: false,
-                non_finite: false,
-                avx512,
-            };
+            let mut b = RunBuilder::new(&mut records, avx512);
             b.scan(row, 0, thr, summed, &mut partial[..w], &mut counts[..w]);
             let (got_n, got_non_finite) = (b.n, b.non_finite);
             assert_eq!(got_n, n, "case {case}, width {w}: the count of runs");
