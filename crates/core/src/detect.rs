@@ -971,7 +971,9 @@ impl<'r> RunBuilder<'r> {
         while x < w {
             let len = WORD.min(w - x);
             let px = &row[x..x + len];
-            // Most words of a lit row are dark: one vector test says so, before the bits.
+            // Most words of a lit row are dark: one vector test says so, before the bits. (Also
+            // before AVX-512's compares, which could say it alone: without it the AVX-512 build's
+            // find on one spot in no cache took ~3 µs longer, alternated, though not in cache.)
             let dark = !px
                 .iter()
                 .fold(false, |any, &v| any | (v > thr) | !v.finite());
@@ -1221,8 +1223,9 @@ fn union(runs: &mut [Run], a: usize, b: usize) {
 /// Per-column background levels with empirical-Bayes shrinkage towards the global level.
 /// `out` holds the column totals on entry and the levels on return. Returns whether every
 /// column had background pixels, and the noise of the pixels about their column's level
-/// ([`noise_sigma`]), if any sample was usable. Inlined into the finder's dispatched builds:
-/// its divisions, eight columns at a time, in their vectors.
+/// ([`noise_sigma`]), if any sample was usable. Inlined into the finder's dispatched builds
+/// (its divisions, eight columns at a time, then in their vectors; within the noise of the
+/// benchmark's timing).
 #[inline(always)]
 fn column_levels<P: Pixel>(
     image: &ImageView<'_, P>,
