@@ -3026,6 +3026,14 @@ mod tests {
         (2.0, 0.56, 300.0),
     ];
 
+    /// Uniform draws in [0, 1) from a 32-bit LCG seeded with `seed` (the one-step tests').
+    fn uniforms(mut seed: u32) -> impl FnMut() -> f64 {
+        move || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24)
+        }
+    }
+
     /// Side of [`noisy_window`]'s windows.
     const W: usize = 15;
     /// Pixels of [`noisy_window`]'s windows.
@@ -3054,11 +3062,7 @@ mod tests {
     /// iterated one.
     #[test]
     fn the_one_step_iwc_is_the_converged_one_within_the_noise() {
-        let mut seed = 1995u32;
-        let mut next = || {
-            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
-            f64::from(seed >> 8) / f64::from(1u32 << 24)
-        };
+        let mut next = uniforms(1995);
         // The least share in one pass; measured 200, 39, 200, 200 and 146 of 200.
         for (&(r, b, a), one_share) in ONE_STEP_SPOTS.iter().zip([0.95, 0.0, 0.9, 0.9, 0.5]) {
             let truth = Profile::new(r, b);
@@ -3119,11 +3123,7 @@ mod tests {
     /// the noise of the iterated one.
     #[test]
     fn the_one_step_fit_is_the_converged_one_within_the_noise() {
-        let mut seed = 2004u32;
-        let mut next = || {
-            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
-            f64::from(seed >> 8) / f64::from(1u32 << 24)
-        };
+        let mut next = uniforms(2004);
         // The least share in one pass.
         for (&(r, b, a), one_share) in ONE_STEP_SPOTS.iter().zip([0.8, 0.0, 0.0, 0.0, 0.0]) {
             let truth = Profile::new(r, b);

@@ -1471,6 +1471,16 @@ mod tests {
         });
     }
 
+    /// Uniform draws in [0, 1) from a 64-bit LCG seeded with `seed`.
+    fn uniforms(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            f64::from((seed >> 40) as u32) / f64::from(1u32 << 24)
+        }
+    }
+
     /// The scan as it was, pixel by pixel: the reference of the next test. Returns the runs
     /// of row 0 (`(x0, x1)`) and whether a non-finite pixel was seen.
     fn runs_by_pixel<P: Pixel>(
@@ -1547,13 +1557,7 @@ mod tests {
             assert_eq!(partial, p2, "case {case}: the column sums");
             assert_eq!(counts, c2, "case {case}: the excluded counts");
         }
-        let mut seed = 3u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            f64::from((seed >> 40) as u32) / f64::from(1u32 << 24)
-        };
+        let mut next = uniforms(3);
         let (mut ints, mut floats) = ([0u16; 300], [0f32; 300]);
         for case in 0..6000 {
             let w = 1 + case % 300;
@@ -1610,13 +1614,7 @@ mod tests {
     #[test]
     #[allow(clippy::cast_precision_loss)] // counts below 2^53
     fn the_middle_of_the_keys_near_it_is_the_median() {
-        let mut seed = 7u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            f64::from((seed >> 40) as u32) / f64::from(1u32 << 24)
-        };
+        let mut next = uniforms(7);
         #[cfg(target_arch = "x86_64")]
         let avx512 = crate::cpu::level() == crate::cpu::Level::Avx512;
         #[cfg(not(target_arch = "x86_64"))]
