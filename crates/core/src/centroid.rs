@@ -703,33 +703,119 @@ fn second_peak(win: &Win<'_>, peak: f64) -> bool {
     }
     let (i1, j1) = (k1 % w, k1 / w);
     let floor = 0.2 * p1;
+    // Whether the local maximum (i, j), of value v, is a second peak: apart from the first
+    // and beyond a valley.
+    let beyond_valley = |i: usize, j: usize, v: f64| {
+        let apart = i.abs_diff(i1).max(j.abs_diff(j1));
+        if apart < 2 {
+            return false;
+        }
+        // The lowest pixel on the line between the peaks (nearest pixels, half-pixel steps).
+        let steps = 2 * apart;
+        let mut dip = f64::INFINITY;
+        for s in 1..steps {
+            let f = s as f64 / steps as f64;
+            let x = i1 as f64 + f * (i as f64 - i1 as f64);
+            let y = j1 as f64 + f * (j as f64 - j1 as f64);
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in the window
+            let (x, y) = (math::floor(x + 0.5) as usize, math::floor(y + 0.5) as usize);
+            dip = dip.min(e[y * w + x]);
+        }
+        dip < 0.6 * v && v - dip > 6.0 * math::sqrt(win.var(v) + win.var(dip))
+    };
     for j in 1..h - 1 {
+        #[cfg(target_arch = "x86_64")]
+        if win.avx512 {
+            // The resolved local maxima of at least `floor`, eight pixels at a time.
+            let mut i0 = 1;
+            while i0 < w - 1 {
+                let n = (w - 1 - i0).min(PEAKS_RUN);
+                // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F) and
+                // by tests that check the CPU; the run is off the window's border.
+                #[allow(unsafe_code)]
+                let mut peaks = unsafe { local_peaks_avx512(e, w, j, (i0, n), floor) };
+                while peaks != 0 {
+                    let i = i0 + peaks.trailing_zeros() as usize;
+                    if beyond_valley(i, j, e[j * w + i]) {
+                        return true;
+                    }
+                    peaks &= peaks - 1;
+                }
+                i0 += n;
+            }
+            continue;
+        }
         for (i, &v) in (1..).zip(inner(j)) {
             if !(v >= floor) {
                 continue;
             }
             let k = j * w + i;
-            let apart = i.abs_diff(i1).max(j.abs_diff(j1));
-            if apart < 2 || !local(k, v) || !resolved(k, v) {
-                continue;
-            }
-            // The lowest pixel on the line between the peaks (nearest pixels, half-pixel steps).
-            let steps = 2 * apart;
-            let mut dip = f64::INFINITY;
-            for s in 1..steps {
-                let f = s as f64 / steps as f64;
-                let x = i1 as f64 + f * (i as f64 - i1 as f64);
-                let y = j1 as f64 + f * (j as f64 - j1 as f64);
-                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in the window
-                let (x, y) = (math::floor(x + 0.5) as usize, math::floor(y + 0.5) as usize);
-                dip = dip.min(e[y * w + x]);
-            }
-            if dip < 0.6 * v && v - dip > 6.0 * math::sqrt(win.var(v) + win.var(dip)) {
+            if local(k, v) && resolved(k, v) && beyond_valley(i, j, v) {
                 return true;
             }
         }
     }
     false
+}
+
+/// Pixels [`local_peaks_avx512`] tests in one call, at most (the bits of its result).
+const PEAKS_RUN: usize = 64;
+
+/// [`second_peak`]'s test of the `n ≤ 64` pixels of row `j` of the window `e` (`w` wide) from
+/// column `i0`: bit `k` of the result is whether pixel `i0 + k` is at least `floor`, no lower
+/// than any of its eight neighbours and resolved (three of its four neighbours above half its
+/// value). The scalar test's comparisons, eight pixels at a time.
+///
+/// # Safety
+/// The CPU must have AVX-512 F; the run is off the window's border (`1 ≤ j`, `(j + 2)·w ≤`
+/// `e.len()`, `1 ≤ i0`, `i0 + n ≤ w − 1`), `1 ≤ n ≤ 64`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(unsafe_code)]
+unsafe fn local_peaks_avx512(
+    e: &[f64],
+    w: usize,
+    j: usize,
+    (i0, n): (usize, usize),
+    floor: f64,
+) -> u64 {
+    use core::arch::x86_64::*;
+    const LANES: usize = 8;
+    debug_assert!(j >= 1 && (j + 2) * w <= e.len() && i0 >= 1 && i0 + n < w);
+    debug_assert!((1..=PEAKS_RUN).contains(&n));
+    let (floor, half) = (_mm512_set1_pd(floor), _mm512_set1_pd(0.5));
+    let mut peaks = 0u64;
+    let mut k0 = 0;
+    while k0 < n {
+        let m = (n - k0).min(LANES);
+        let lanes = u8::MAX >> (LANES - m);
+        let at = j * w + i0 + k0;
+        // SAFETY: the lanes below m of the pixels at offset `d` from the chunk's, in the
+        // window as the caller promises (the others are not read).
+        let load = |d: isize| unsafe { _mm512_maskz_loadu_pd(lanes, e.as_ptr().add(at).offset(d)) };
+        #[allow(clippy::cast_possible_wrap)] // a window side is far below isize::MAX
+        let wi = w as isize;
+        let v = load(0);
+        let (left, right, up, down) = (load(-1), load(1), load(-wi), load(wi));
+        let le = |x: __m512d| _mm512_cmp_pd_mask::<_CMP_LE_OQ>(x, v);
+        let local = le(left)
+            & le(right)
+            & le(up)
+            & le(down)
+            & le(load(-wi - 1))
+            & le(load(-wi + 1))
+            & le(load(wi - 1))
+            & le(load(wi + 1));
+        let h = _mm512_mul_pd(half, v);
+        let gt = |x: __m512d| _mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, h);
+        let (a, b, c, d) = (gt(left), gt(right), gt(up), gt(down));
+        // Three of the four or more.
+        let resolved = (a & b & (c | d)) | (c & d & (a | b));
+        let chunk = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(v, floor) & local & resolved & lanes;
+        peaks |= u64::from(chunk) << k0;
+        k0 += m;
+    }
+    peaks
 }
 
 struct Com {
@@ -996,6 +1082,36 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
             _ => (0, w, 0),
         };
         let row = j * w;
+        #[cfg(target_arch = "x86_64")]
+        if win.avx512 && lo <= hi {
+            // The same screens eight pixels at a time, the rest as below.
+            for i in 0..lo {
+                if candidate(win, row + i) {
+                    full(win, i, j, win.raw[row + i], &mut worst);
+                }
+            }
+            let mut i0 = lo;
+            while i0 <= hi {
+                let n = (hi + 1 - i0).min(SCREEN_RUN);
+                // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F) and
+                // by tests that check the CPU; the run's pixels and mirror cells are in the
+                // window (`lo ≤ i0`, `i0 + n − 1 ≤ hi`, `r + 1 < h`).
+                #[allow(unsafe_code)]
+                let mut need = unsafe { screen_avx512(win, &mirror, row, r, (i0, n), t) };
+                while need != 0 {
+                    let i = i0 + need.trailing_zeros() as usize;
+                    full(win, i, j, win.raw[row + i], &mut worst);
+                    need &= need - 1;
+                }
+                i0 += n;
+            }
+            for i in hi + 1..w {
+                if candidate(win, row + i) {
+                    full(win, i, j, win.raw[row + i], &mut worst);
+                }
+            }
+            continue;
+        }
         // The mirror rows (empty when no pixel of the row is screened).
         let (top, bottom) = if lo <= hi {
             (
@@ -1011,22 +1127,9 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
             }
             let e = win.raw[row + i];
             if lo <= i && i <= hi {
-                // `Mirror::at`'s value, operation for operation.
                 let c = mirror.ix - i;
                 let q = [top[c], top[c + 1], bottom[c], bottom[c + 1]];
-                let a = q[0] * (1.0 - fx) + q[1] * fx;
-                let b = q[2] * (1.0 - fx) + q[3] * fx;
-                let er = a * (1.0 - fy) + b * fy;
-                let d = e - er;
-                // Surely within 6σ: `d ≤ 6·√v` by far more than rounding (no square root).
-                if !(d > 0.0) || d * d <= 36.0 * (1.0 - 1e-9) * (win.var(e) + win.var(er)) {
-                    continue;
-                }
-                // Surely within the interpolation's allowance: the bound is at least its first
-                // term, the share of the four pixels' spread (on a steep edge, most).
-                let spread =
-                    q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
-                if d <= (INTERPOLATION_SHARE * e.max(er)).min(INTERPOLATION_SHARE * spread) {
+                if screened(win, (fx, fy), q, e) {
                     continue;
                 }
             }
@@ -1039,6 +1142,175 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     win.clean[worst.1] = worst.2;
     win.status[worst.1] = HOT;
     true
+}
+
+/// Whether [`clean_by_symmetry`]'s screens skip a pixel of value `e` whose mirror cell (top
+/// left, top right, bottom left, bottom right) is `q`, with the mirror's bilinear weights
+/// `(fx, fy)`: it is surely within the noise of its mirror, or within the interpolation's
+/// allowance.
+#[inline(always)]
+fn screened(win: &Win<'_>, (fx, fy): (f64, f64), q: [f64; 4], e: f64) -> bool {
+    // `Mirror::at`'s value, operation for operation.
+    let a = q[0] * (1.0 - fx) + q[1] * fx;
+    let b = q[2] * (1.0 - fx) + q[3] * fx;
+    let er = a * (1.0 - fy) + b * fy;
+    let d = e - er;
+    // Surely within 6σ: `d ≤ 6·√v` by far more than rounding (no square root).
+    if !(d > 0.0) || d * d <= NOISE_SCREEN * (win.var(e) + win.var(er)) {
+        return true;
+    }
+    // Surely within the interpolation's allowance: the bound is at least its first term, the
+    // share of the four pixels' spread (on a steep edge, most).
+    let spread = q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
+    d <= (INTERPOLATION_SHARE * e.max(er)).min(INTERPOLATION_SHARE * spread)
+}
+
+/// [`screen_avx512`]'s result from the scalar screens.
+#[cfg(target_arch = "x86_64")]
+fn screen_scalar(
+    win: &Win<'_>,
+    mirror: &Mirror,
+    row: usize,
+    r: usize,
+    i0: usize,
+    n: usize,
+    t: f64,
+) -> u8 {
+    let w = win.w;
+    let mut need = 0u8;
+    for k in 0..n {
+        let (i, e) = (i0 + k, win.raw[row + i0 + k]);
+        let c = mirror.ix - i;
+        let (top, bottom) = (r * w + c, (r + 1) * w + c);
+        let q = [
+            win.clean[top],
+            win.clean[top + 1],
+            win.clean[bottom],
+            win.clean[bottom + 1],
+        ];
+        if e > t && win.status[row + i] != HOT && !screened(win, (mirror.fx, mirror.fy), q, e) {
+            need |= 1 << k;
+        }
+    }
+    need
+}
+
+/// `(6σ)²` of [`clean_by_symmetry`]'s noise screen, short by far more than rounding: a pixel
+/// with `d² ≤ NOISE_SCREEN·v` is surely within `6·√v` of its mirror.
+const NOISE_SCREEN: f64 = 36.0 * (1.0 - 1e-9);
+
+/// Pixels [`screen_avx512`] screens in one call, at most (the bits of its result).
+const SCREEN_RUN: usize = 64;
+
+/// [`clean_by_symmetry`]'s screens on the `n ≤ 64` pixels of row `j` (at `row = j·w`) from
+/// column `i0`, whose mirror cells (rows `r`, `r + 1`) lie wholly in the window: bit `k` of the
+/// result is whether pixel `i0 + k` is a candidate above `t` that neither screen skips. Eight
+/// pixels at a time, lane by lane the scalar screens' operations (no fused multiply-adds; the
+/// mirror cells read in reverse by a permute); eight where a pixel or its mirror's value is NaN
+/// (where `max` and `min` differ from the scalar ones') are screened by the scalar code instead.
+///
+/// # Safety
+/// The CPU must have AVX-512 F; `i0 + n − 1 ≤ ix` and `ix − i0 + 1 < w` (the cells of the
+/// run's pixels in the window), `(r + 2)·w ≤` the window's size, `row + i0 + n ≤` it too,
+/// `1 ≤ n ≤ 64`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(unsafe_code)]
+unsafe fn screen_avx512(
+    win: &Win<'_>,
+    mirror: &Mirror,
+    row: usize,
+    r: usize,
+    (i0, n): (usize, usize),
+    t: f64,
+) -> u64 {
+    use core::arch::x86_64::*;
+    const LANES: usize = 8;
+    let w = win.w;
+    debug_assert!((1..=SCREEN_RUN).contains(&n) && i0 + n - 1 <= mirror.ix);
+    debug_assert!(mirror.ix - i0 + 1 < w && (r + 2) * w <= win.clean.len());
+    debug_assert!(row + i0 + n <= win.raw.len());
+    let (fx, fy) = (_mm512_set1_pd(mirror.fx), _mm512_set1_pd(mirror.fy));
+    let (gx, gy) = (
+        _mm512_set1_pd(1.0 - mirror.fx),
+        _mm512_set1_pd(1.0 - mirror.fy),
+    );
+    let zero = _mm512_setzero_pd();
+    let (inv_gain, sigma2) = (_mm512_set1_pd(win.inv_gain), _mm512_set1_pd(win.sigma2));
+    let (noise, share) = (
+        _mm512_set1_pd(NOISE_SCREEN),
+        _mm512_set1_pd(INTERPOLATION_SHARE),
+    );
+    let (threshold, hot) = (_mm512_set1_pd(t), _mm512_set1_pd(HOT));
+    // `Win::var`: the value where positive, else 0.
+    let var = |x: __m512d| {
+        let pos = _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, zero), x);
+        _mm512_add_pd(_mm512_mul_pd(pos, inv_gain), sigma2)
+    };
+    let clean = win.clean.as_ptr();
+    let mut need = 0u64;
+    let mut k0 = 0;
+    while k0 < n {
+        let m = (n - k0).min(LANES);
+        let lanes = u8::MAX >> (LANES - m);
+        let i = i0 + k0;
+        // Pixel i + k's cell starts at column ix − i − k: the m columns from ix − i − m + 1
+        // up, loaded in order and reversed.
+        let c_lo = mirror.ix + 1 - i - m;
+        let reverse = _mm512_sub_epi64(
+            _mm512_set1_epi64(m as i64 - 1),
+            _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0),
+        );
+        let cells = |at: usize| {
+            // SAFETY: the lanes below m of columns c_lo.. of the row at `at` (in the window,
+            // as the caller promises); the others are not read.
+            let v = unsafe { _mm512_maskz_loadu_pd(lanes, clean.add(at + c_lo)) };
+            _mm512_permutexvar_pd(reverse, v)
+        };
+        let (q0, q1, q2, q3) = (
+            cells(r * w),
+            cells(r * w + 1),
+            cells((r + 1) * w),
+            cells((r + 1) * w + 1),
+        );
+        // SAFETY: the lanes below m of the chunk's pixels, in the row (as promised).
+        let (e, status) = unsafe {
+            (
+                _mm512_maskz_loadu_pd(lanes, win.raw.as_ptr().add(row + i)),
+                _mm512_maskz_loadu_pd(lanes, win.status.as_ptr().add(row + i)),
+            )
+        };
+        let a = _mm512_add_pd(_mm512_mul_pd(q0, gx), _mm512_mul_pd(q1, fx));
+        let b = _mm512_add_pd(_mm512_mul_pd(q2, gx), _mm512_mul_pd(q3, fx));
+        let er = _mm512_add_pd(_mm512_mul_pd(a, gy), _mm512_mul_pd(b, fy));
+        let chunk = if _mm512_cmp_pd_mask::<_CMP_UNORD_Q>(e, er) & lanes != 0 {
+            screen_scalar(win, mirror, row, r, i, m, t)
+        } else {
+            let d = _mm512_sub_pd(e, er);
+            let within_noise = !_mm512_cmp_pd_mask::<_CMP_GT_OQ>(d, zero)
+                | _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
+                    _mm512_mul_pd(d, d),
+                    _mm512_mul_pd(noise, _mm512_add_pd(var(e), var(er))),
+                );
+            let spread = _mm512_sub_pd(
+                _mm512_max_pd(_mm512_max_pd(_mm512_max_pd(q0, q1), q2), q3),
+                _mm512_min_pd(_mm512_min_pd(_mm512_min_pd(q0, q1), q2), q3),
+            );
+            let within_share = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
+                d,
+                _mm512_min_pd(
+                    _mm512_mul_pd(share, _mm512_max_pd(e, er)),
+                    _mm512_mul_pd(share, spread),
+                ),
+            );
+            let candidate = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, threshold)
+                & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(status, hot);
+            candidate & !within_noise & !within_share & lanes
+        };
+        need |= u64::from(chunk) << k0;
+        k0 += m;
+    }
+    need
 }
 
 /// Replaces the saturated pixels of a spot whose other pixels all stay well below saturation
@@ -3215,6 +3487,91 @@ mod tests {
         true
     }
 
+    /// `second_peak` in the AVX-512 build (its local maxima eight pixels at a time) answers as
+    /// the scalar one: on windows of every size from 3 × 3 to 80 wide, with one spot or two
+    /// (apart or overlapping), whole-DN plateaus (ties), hot pixels and NaNs.
+    #[test]
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // sides 3..80
+    fn the_avx512_second_peak_test_is_the_scalar_one() {
+        if crate::cpu::level() < crate::cpu::Level::Avx512 {
+            return; // nothing to compare on this CPU
+        }
+        let mut next = uniforms(41);
+        let (mut blended, mut cases) = (0, 0);
+        for case in 0..4000 {
+            let (w, h) = if case % 10 == 0 {
+                (60 + (next() * 20.0) as usize, 3 + (next() * 2.0) as usize)
+            } else {
+                (3 + (next() * 18.0) as usize, 3 + (next() * 18.0) as usize)
+            };
+            let n = w * h;
+            let spot = |next: &mut dyn FnMut() -> f64| {
+                (
+                    next() * (w as f64 - 1.0),
+                    next() * (h as f64 - 1.0),
+                    0.7 + 2.5 * next(),
+                    200.0 + 3000.0 * next(),
+                )
+            };
+            let first = spot(&mut next);
+            let second = (case % 3 != 1).then(|| spot(&mut next));
+            let mut raw = [0.0f64; 400];
+            for k in 0..n {
+                let (x, y) = ((k % w) as f64, (k / w) as f64);
+                let mut v = 20.0 * (next() + next() + next() - 1.5);
+                for &(sx, sy, r, a) in core::iter::once(&first).chain(second.as_ref()) {
+                    let d2 = (x - sx) * (x - sx) + (y - sy) * (y - sy);
+                    v += a * crate::math::exp(-d2 / (2.0 * r * r));
+                }
+                if next() < 0.01 {
+                    v += 500.0 + 3000.0 * next();
+                }
+                if case % 3 == 0 {
+                    v = (v / 50.0).round() * 50.0; // plateaus of ties
+                }
+                if case % 17 == 0 && next() < 0.03 {
+                    v = f64::NAN;
+                }
+                raw[k] = v;
+            }
+            if case % 4 == 0 {
+                // A hot column's segment, three pixels long: its middle pixel has two
+                // neighbours above half its value, not three.
+                let (i, j) = ((next() * w as f64) as usize, (next() * h as f64) as usize);
+                let excess = 1000.0 + 3000.0 * next();
+                for jj in j..(j + 3).min(h) {
+                    raw[jj * w + i] += excess;
+                }
+            }
+            let (mut clean, mut status) = ([0.0f64; 400], [0.0f64; 400]);
+            let mut raw2 = raw;
+            let (mut clean2, mut status2) = (clean, status);
+            let win = |raw: &'_ mut [f64], clean: &'_ mut [f64], status: &'_ mut [f64], avx512| {
+                let win = Win {
+                    w,
+                    h,
+                    raw: &mut raw[..n],
+                    clean: &mut clean[..n],
+                    status: &mut status[..n],
+                    sigma2: 400.0,
+                    inv_gain: 0.2,
+                    avx512,
+                };
+                second_peak(&win, math::max_of(win.raw))
+            };
+            let want = win(&mut raw, &mut clean, &mut status, false);
+            let got = win(&mut raw2, &mut clean2, &mut status2, true);
+            assert_eq!(got, want, "case {case}");
+            blended += u32::from(want);
+            cases += 1;
+        }
+        // Both answers are exercised.
+        assert!(
+            blended > 400 && cases - blended > 400,
+            "{blended} of {cases}"
+        );
+    }
+
     /// The screens of `clean_by_symmetry` (the noise without a square root, the interpolation
     /// allowance's first term) only skip pixels the full test passes: on windows of every size
     /// from 1 × 1, with spots of several sharpnesses, hot pixels, saturated pixels and centres
@@ -3232,6 +3589,9 @@ mod tests {
         for case in 0..3000 {
             let (w, h) = if case < 40 {
                 (1 + case % 5, 1 + case / 8)
+            } else if case % 25 == 0 {
+                // Rows longer than the AVX-512 screens' run of 64.
+                (60 + (next() * 20.0) as usize, 2 + (next() * 2.0) as usize)
             } else {
                 (4 + (next() * 12.0) as usize, 4 + (next() * 12.0) as usize)
             };
@@ -3269,9 +3629,14 @@ mod tests {
                 if next() < 0.01 {
                     status[k] = SATURATED;
                 }
+                if case % 13 == 0 && next() < 0.03 {
+                    // A column's background not a number: so is the pixel above it.
+                    raw[k] = f64::NAN;
+                }
             }
             let mut clean = raw;
             let (mut raw2, mut clean2, mut status2) = (raw, clean, status);
+            let (mut raw3, mut clean3, mut status3) = (raw, clean, status);
             let inv_gain = if case % 2 == 0 { 0.2 } else { 0.0 };
             let mut a = Win {
                 w,
@@ -3293,6 +3658,17 @@ mod tests {
                 inv_gain,
                 avx512: false,
             };
+            // The AVX-512 screens where the CPU has them (else the portable ones again).
+            let mut v = Win {
+                w,
+                h,
+                raw: &mut raw3[..n],
+                clean: &mut clean3[..n],
+                status: &mut status3[..n],
+                sigma2: 400.0,
+                inv_gain,
+                avx512: crate::cpu::level() >= crate::cpu::Level::Avx512,
+            };
             // Centres near the spot's and anywhere in the window, on and off the half-pixel
             // lattice.
             let (mut cx, mut cy) = if case % 3 == 0 {
@@ -3308,11 +3684,15 @@ mod tests {
                 let t = 60.0;
                 let got = clean_by_symmetry(&mut a, cx, cy, t);
                 let want = clean_by_symmetry_unscreened(&mut b, cx, cy, t);
+                let vector = clean_by_symmetry(&mut v, cx, cy, t);
                 assert_eq!(got, want, "case {case}");
+                assert_eq!(vector, want, "case {case}");
                 let same =
                     |p: &[f64], q: &[f64]| p.iter().zip(q).all(|(u, v)| u.to_bits() == v.to_bits());
                 assert!(same(a.clean, b.clean), "case {case}");
                 assert!(same(a.status, b.status), "case {case}");
+                assert!(same(v.clean, b.clean), "case {case}");
+                assert!(same(v.status, b.status), "case {case}");
                 if !got {
                     break;
                 }
