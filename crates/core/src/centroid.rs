@@ -796,6 +796,11 @@ unsafe fn local_peaks_avx512(
         #[allow(clippy::cast_possible_wrap)] // a window side is far below isize::MAX
         let wi = w as isize;
         let v = load(0);
+        let high = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(v, floor) & lanes;
+        if high == 0 {
+            k0 += m;
+            continue; // nothing bright enough here (the spot's skirt and the margin, mostly)
+        }
         let (left, right, up, down) = (load(-1), load(1), load(-wi), load(wi));
         let le = |x: __m512d| _mm512_cmp_pd_mask::<_CMP_LE_OQ>(x, v);
         let local = le(left)
@@ -811,7 +816,7 @@ unsafe fn local_peaks_avx512(
         let (a, b, c, d) = (gt(left), gt(right), gt(up), gt(down));
         // Three of the four or more.
         let resolved = (a & b & (c | d)) | (c & d & (a | b));
-        let chunk = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(v, floor) & local & resolved & lanes;
+        let chunk = high & local & resolved;
         peaks |= u64::from(chunk) << k0;
         k0 += m;
     }
@@ -954,6 +959,19 @@ impl Mirror {
         })
     }
 
+    /// The mirror row `r` of the pixels of row `j` of a `w × h` window, and the columns
+    /// `lo..=hi` of that row whose mirror cells (rows `r`, `r + 1`, columns `c`, `c + 1` for
+    /// `c = ix − i`) lie wholly in the window; `lo > hi` if none do.
+    fn span(&self, j: usize, w: usize, h: usize) -> (usize, usize, usize) {
+        match self.iy.checked_sub(j) {
+            Some(r) if r + 1 < h && w >= 2 && self.ix + 2 >= w => {
+                (r, self.ix + 2 - w, self.ix.min(w - 1))
+            }
+            Some(r) if r + 1 < h && w >= 2 => (r, 0, self.ix),
+            _ => (0, w, 0),
+        }
+    }
+
     /// The clean signal at the reflection of pixel `(i, j)`, bilinearly interpolated, and a
     /// bound of that interpolation's error: 0.35 of the spread of the four pixels it
     /// interpolates, plus the bilinear rule's own error for the curvature that the second
@@ -1069,49 +1087,43 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
         }
     };
     let candidate = |win: &Win<'_>, k: usize| win.raw[k] > t && win.status[k] != HOT;
+    #[cfg(target_arch = "x86_64")]
+    if win.avx512 && w <= SYMMETRY_MASK_WORDS * 64 {
+        // The pixels that need the full test as bit masks, a band of rows at a time (64
+        // pixels a word), then the full tests in raster order.
+        let words = w.div_ceil(64);
+        let band = SYMMETRY_MASK_WORDS / words;
+        let mut masks = [0u64; SYMMETRY_MASK_WORDS];
+        let mut j0 = 0;
+        while j0 < h {
+            let j1 = (j0 + band).min(h);
+            // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F) and by
+            // tests that check the CPU; `(j1 − j0)·words ≤ masks.len()`, `j1 ≤ h`.
+            #[allow(unsafe_code)]
+            unsafe {
+                symmetry_masks_avx512(win, &mirror, t, (j0, j1), &mut masks);
+            }
+            for (j, row) in (j0..j1).zip(masks.chunks_exact(words)) {
+                for (word, &m) in row.iter().enumerate() {
+                    let mut m = m;
+                    while m != 0 {
+                        let i = word * 64 + m.trailing_zeros() as usize;
+                        full(win, i, j, win.raw[j * w + i], &mut worst);
+                        m &= m - 1;
+                    }
+                }
+            }
+            j0 = j1;
+        }
+        return replace_worst(win, worst);
+    }
     for j in 0..h {
         // The pixels of this row whose mirror cell lies wholly in the window (rows r, r + 1,
         // columns c, c + 1 for c = ix − i, i in lo..=hi) are screened first, without the
         // bound; most are within the noise of their mirror. The others take the full test.
         // (In raster order, as the unscreened test: of two equal ratios the first is kept.)
-        let (r, lo, hi) = match mirror.iy.checked_sub(j) {
-            Some(r) if r + 1 < h && w >= 2 && mirror.ix + 2 >= w => {
-                (r, mirror.ix + 2 - w, mirror.ix.min(w - 1))
-            }
-            Some(r) if r + 1 < h && w >= 2 => (r, 0, mirror.ix),
-            _ => (0, w, 0),
-        };
+        let (r, lo, hi) = mirror.span(j, w, h);
         let row = j * w;
-        #[cfg(target_arch = "x86_64")]
-        if win.avx512 && lo <= hi {
-            // The same screens eight pixels at a time, the rest as below.
-            for i in 0..lo {
-                if candidate(win, row + i) {
-                    full(win, i, j, win.raw[row + i], &mut worst);
-                }
-            }
-            let mut i0 = lo;
-            while i0 <= hi {
-                let n = (hi + 1 - i0).min(SCREEN_RUN);
-                // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F) and
-                // by tests that check the CPU; the run's pixels and mirror cells are in the
-                // window (`lo ≤ i0`, `i0 + n − 1 ≤ hi`, `r + 1 < h`).
-                #[allow(unsafe_code)]
-                let mut need = unsafe { screen_avx512(win, &mirror, row, r, (i0, n), t) };
-                while need != 0 {
-                    let i = i0 + need.trailing_zeros() as usize;
-                    full(win, i, j, win.raw[row + i], &mut worst);
-                    need &= need - 1;
-                }
-                i0 += n;
-            }
-            for i in hi + 1..w {
-                if candidate(win, row + i) {
-                    full(win, i, j, win.raw[row + i], &mut worst);
-                }
-            }
-            continue;
-        }
         // The mirror rows (empty when no pixel of the row is screened).
         let (top, bottom) = if lo <= hi {
             (
@@ -1136,6 +1148,12 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
             full(win, i, j, e, &mut worst);
         }
     }
+    replace_worst(win, worst)
+}
+
+/// [`clean_by_symmetry`]'s replacement of the worst offender `(ratio, index, mirror's value)`,
+/// if any.
+fn replace_worst(win: &mut Win<'_>, worst: (f64, usize, f64)) -> bool {
     if worst.1 == usize::MAX {
         return false;
     }
@@ -1165,71 +1183,38 @@ fn screened(win: &Win<'_>, (fx, fy): (f64, f64), q: [f64; 4], e: f64) -> bool {
     d <= (INTERPOLATION_SHARE * e.max(er)).min(INTERPOLATION_SHARE * spread)
 }
 
-/// [`screen_avx512`]'s result from the scalar screens.
-#[cfg(target_arch = "x86_64")]
-fn screen_scalar(
-    win: &Win<'_>,
-    mirror: &Mirror,
-    row: usize,
-    r: usize,
-    i0: usize,
-    n: usize,
-    t: f64,
-) -> u8 {
-    let w = win.w;
-    let mut need = 0u8;
-    for k in 0..n {
-        let (i, e) = (i0 + k, win.raw[row + i0 + k]);
-        let c = mirror.ix - i;
-        let (top, bottom) = (r * w + c, (r + 1) * w + c);
-        let q = [
-            win.clean[top],
-            win.clean[top + 1],
-            win.clean[bottom],
-            win.clean[bottom + 1],
-        ];
-        if e > t && win.status[row + i] != HOT && !screened(win, (mirror.fx, mirror.fy), q, e) {
-            need |= 1 << k;
-        }
-    }
-    need
-}
-
 /// `(6σ)²` of [`clean_by_symmetry`]'s noise screen, short by far more than rounding: a pixel
 /// with `d² ≤ NOISE_SCREEN·v` is surely within `6·√v` of its mirror.
 const NOISE_SCREEN: f64 = 36.0 * (1.0 - 1e-9);
 
-/// Pixels [`screen_avx512`] screens in one call, at most (the bits of its result).
-const SCREEN_RUN: usize = 64;
+/// 64-pixel words of [`symmetry_masks_avx512`]'s masks in one call: a band of rows.
+const SYMMETRY_MASK_WORDS: usize = 64;
 
-/// [`clean_by_symmetry`]'s screens on the `n ≤ 64` pixels of row `j` (at `row = j·w`) from
-/// column `i0`, whose mirror cells (rows `r`, `r + 1`) lie wholly in the window: bit `k` of the
-/// result is whether pixel `i0 + k` is a candidate above `t` that neither screen skips. Eight
-/// pixels at a time, lane by lane the scalar screens' operations (no fused multiply-adds; the
-/// mirror cells read in reverse by a permute); eight where a pixel or its mirror's value is NaN
-/// (where `max` and `min` differ from the scalar ones') are screened by the scalar code instead.
+/// [`clean_by_symmetry`]'s pixels that need the full test, in rows `j0..j1`: bit `i % 64` of
+/// `masks[(j − j0)·words + i / 64]` (`words = ⌈w / 64⌉`) is whether pixel `(i, j)` is a
+/// candidate above `t` (and not replaced already) that the screens do not skip (or that has no
+/// mirror cell in the window to screen it by). Eight pixels at a time, lane by lane the scalar
+/// code's operations (no fused multiply-adds; the mirror cells read in reverse by a permute);
+/// eight where a pixel or its mirror's value is NaN (where `max` and `min` differ from the
+/// scalar ones') are screened by the scalar code instead.
 ///
 /// # Safety
-/// The CPU must have AVX-512 F; `i0 + n − 1 ≤ ix` and `ix − i0 + 1 < w` (the cells of the
-/// run's pixels in the window), `(r + 2)·w ≤` the window's size, `row + i0 + n ≤` it too,
-/// `1 ≤ n ≤ 64`.
+/// The CPU must have AVX-512 F; `j1 ≤ h`, `(j1 − j0)·⌈w / 64⌉ ≤ masks.len()`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(unsafe_code)]
-unsafe fn screen_avx512(
+unsafe fn symmetry_masks_avx512(
     win: &Win<'_>,
     mirror: &Mirror,
-    row: usize,
-    r: usize,
-    (i0, n): (usize, usize),
     t: f64,
-) -> u64 {
+    (j0, j1): (usize, usize),
+    masks: &mut [u64],
+) {
     use core::arch::x86_64::*;
     const LANES: usize = 8;
-    let w = win.w;
-    debug_assert!((1..=SCREEN_RUN).contains(&n) && i0 + n - 1 <= mirror.ix);
-    debug_assert!(mirror.ix - i0 + 1 < w && (r + 2) * w <= win.clean.len());
-    debug_assert!(row + i0 + n <= win.raw.len());
+    let (w, h) = (win.w, win.h);
+    let words = w.div_ceil(64);
+    debug_assert!(j1 <= h && (j1 - j0) * words <= masks.len());
     let (fx, fy) = (_mm512_set1_pd(mirror.fx), _mm512_set1_pd(mirror.fy));
     let (gx, gy) = (
         _mm512_set1_pd(1.0 - mirror.fx),
@@ -1247,70 +1232,117 @@ unsafe fn screen_avx512(
         let pos = _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, zero), x);
         _mm512_add_pd(_mm512_mul_pd(pos, inv_gain), sigma2)
     };
-    let clean = win.clean.as_ptr();
-    let mut need = 0u64;
-    let mut k0 = 0;
-    while k0 < n {
-        let m = (n - k0).min(LANES);
-        let lanes = u8::MAX >> (LANES - m);
-        let i = i0 + k0;
-        // Pixel i + k's cell starts at column ix − i − k: the m columns from ix − i − m + 1
-        // up, loaded in order and reversed.
-        let c_lo = mirror.ix + 1 - i - m;
-        let reverse = _mm512_sub_epi64(
-            _mm512_set1_epi64(m as i64 - 1),
-            _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0),
-        );
-        let cells = |at: usize| {
-            // SAFETY: the lanes below m of columns c_lo.. of the row at `at` (in the window,
-            // as the caller promises); the others are not read.
-            let v = unsafe { _mm512_maskz_loadu_pd(lanes, clean.add(at + c_lo)) };
-            _mm512_permutexvar_pd(reverse, v)
-        };
-        let (q0, q1, q2, q3) = (
-            cells(r * w),
-            cells(r * w + 1),
-            cells((r + 1) * w),
-            cells((r + 1) * w + 1),
-        );
-        // SAFETY: the lanes below m of the chunk's pixels, in the row (as promised).
-        let (e, status) = unsafe {
-            (
-                _mm512_maskz_loadu_pd(lanes, win.raw.as_ptr().add(row + i)),
-                _mm512_maskz_loadu_pd(lanes, win.status.as_ptr().add(row + i)),
-            )
-        };
-        let a = _mm512_add_pd(_mm512_mul_pd(q0, gx), _mm512_mul_pd(q1, fx));
-        let b = _mm512_add_pd(_mm512_mul_pd(q2, gx), _mm512_mul_pd(q3, fx));
-        let er = _mm512_add_pd(_mm512_mul_pd(a, gy), _mm512_mul_pd(b, fy));
-        let chunk = if _mm512_cmp_pd_mask::<_CMP_UNORD_Q>(e, er) & lanes != 0 {
-            screen_scalar(win, mirror, row, r, i, m, t)
-        } else {
-            let d = _mm512_sub_pd(e, er);
-            let within_noise = !_mm512_cmp_pd_mask::<_CMP_GT_OQ>(d, zero)
-                | _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
-                    _mm512_mul_pd(d, d),
-                    _mm512_mul_pd(noise, _mm512_add_pd(var(e), var(er))),
+    let lanes_of = |m: usize| u8::MAX >> (LANES - m);
+    let (raw, status, clean) = (win.raw.as_ptr(), win.status.as_ptr(), win.clean.as_ptr());
+    for (j, out) in (j0..j1).zip(masks.chunks_exact_mut(words)) {
+        let row = j * w;
+        // The candidates.
+        for (word, out) in out.iter_mut().enumerate() {
+            let mut cand = 0u64;
+            for k0 in (word * 64..w.min(word * 64 + 64)).step_by(LANES) {
+                let lanes = lanes_of((w - k0).min(LANES));
+                // SAFETY: the lanes below the row's end (in the window); others are not read.
+                let (e, st) = unsafe {
+                    (
+                        _mm512_maskz_loadu_pd(lanes, raw.add(row + k0)),
+                        _mm512_maskz_loadu_pd(lanes, status.add(row + k0)),
+                    )
+                };
+                let c = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, threshold)
+                    & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(st, hot)
+                    & lanes;
+                cand |= u64::from(c) << (k0 % 64);
+            }
+            *out = cand;
+        }
+        // Less those the screens skip, of the columns whose mirror cells are in the window.
+        let (r, lo, hi) = mirror.span(j, w, h);
+        let mut i = lo;
+        while i <= hi {
+            let m = (hi + 1 - i).min(LANES).min(64 - i % 64);
+            let lanes = lanes_of(m);
+            if (out[i / 64] >> (i % 64)) & u64::from(lanes) == 0 {
+                i += m;
+                continue; // no candidate to screen (the window's margin, mostly)
+            }
+            // Pixel i + k's cell starts at column ix − i − k: the m columns from
+            // ix − i − m + 1 up, loaded in order and reversed.
+            let c_lo = mirror.ix + 1 - i - m;
+            let reverse = _mm512_sub_epi64(
+                _mm512_set1_epi64(m as i64 - 1),
+                _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0),
+            );
+            let cells = |at: usize| {
+                // SAFETY: the lanes below m of columns c_lo.. of the row at `at`: the cells of
+                // pixels lo..=hi, in the window (`Mirror::span`); the others are not read.
+                let v = unsafe { _mm512_maskz_loadu_pd(lanes, clean.add(at + c_lo)) };
+                _mm512_permutexvar_pd(reverse, v)
+            };
+            let (q0, q1, q2, q3) = (
+                cells(r * w),
+                cells(r * w + 1),
+                cells((r + 1) * w),
+                cells((r + 1) * w + 1),
+            );
+            // SAFETY: the lanes below m of pixels i.., in the row (`hi < w`).
+            let e = unsafe { _mm512_maskz_loadu_pd(lanes, raw.add(row + i)) };
+            let a = _mm512_add_pd(_mm512_mul_pd(q0, gx), _mm512_mul_pd(q1, fx));
+            let b = _mm512_add_pd(_mm512_mul_pd(q2, gx), _mm512_mul_pd(q3, fx));
+            let er = _mm512_add_pd(_mm512_mul_pd(a, gy), _mm512_mul_pd(b, fy));
+            let skipped = if _mm512_cmp_pd_mask::<_CMP_UNORD_Q>(e, er) & lanes != 0 {
+                screened_scalar(win, mirror, row, r, (i, m))
+            } else {
+                let d = _mm512_sub_pd(e, er);
+                let within_noise = !_mm512_cmp_pd_mask::<_CMP_GT_OQ>(d, zero)
+                    | _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
+                        _mm512_mul_pd(d, d),
+                        _mm512_mul_pd(noise, _mm512_add_pd(var(e), var(er))),
+                    );
+                let spread = _mm512_sub_pd(
+                    _mm512_max_pd(_mm512_max_pd(_mm512_max_pd(q0, q1), q2), q3),
+                    _mm512_min_pd(_mm512_min_pd(_mm512_min_pd(q0, q1), q2), q3),
                 );
-            let spread = _mm512_sub_pd(
-                _mm512_max_pd(_mm512_max_pd(_mm512_max_pd(q0, q1), q2), q3),
-                _mm512_min_pd(_mm512_min_pd(_mm512_min_pd(q0, q1), q2), q3),
-            );
-            let within_share = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
-                d,
-                _mm512_min_pd(
-                    _mm512_mul_pd(share, _mm512_max_pd(e, er)),
-                    _mm512_mul_pd(share, spread),
-                ),
-            );
-            let candidate = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, threshold)
-                & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(status, hot);
-            candidate & !within_noise & !within_share & lanes
-        };
-        need |= u64::from(chunk) << k0;
-        k0 += m;
+                let within_share = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
+                    d,
+                    _mm512_min_pd(
+                        _mm512_mul_pd(share, _mm512_max_pd(e, er)),
+                        _mm512_mul_pd(share, spread),
+                    ),
+                );
+                (within_noise | within_share) & lanes
+            };
+            out[i / 64] &= !(u64::from(skipped) << (i % 64));
+            i += m;
+        }
     }
-    need
+}
+
+/// The screens' skips of [`symmetry_masks_avx512`] from the scalar code: bit `k` for pixel
+/// `i + k`, `k < m`, of row `j` (at `row = j·w`) whose mirror row is `r`.
+#[cfg(target_arch = "x86_64")]
+fn screened_scalar(
+    win: &Win<'_>,
+    mirror: &Mirror,
+    row: usize,
+    r: usize,
+    (i, m): (usize, usize),
+) -> u8 {
+    let w = win.w;
+    let mut skipped = 0u8;
+    for k in 0..m {
+        let c = mirror.ix - (i + k);
+        let (top, bottom) = (r * w + c, (r + 1) * w + c);
+        let q = [
+            win.clean[top],
+            win.clean[top + 1],
+            win.clean[bottom],
+            win.clean[bottom + 1],
+        ];
+        if screened(win, (mirror.fx, mirror.fy), q, win.raw[row + i + k]) {
+            skipped |= 1 << k;
+        }
+    }
+    skipped
 }
 
 /// Replaces the saturated pixels of a spot whose other pixels all stay well below saturation
@@ -3590,8 +3622,11 @@ mod tests {
             let (w, h) = if case < 40 {
                 (1 + case % 5, 1 + case / 8)
             } else if case % 25 == 0 {
-                // Rows longer than the AVX-512 screens' run of 64.
+                // Rows longer than the AVX-512 masks' word of 64.
                 (60 + (next() * 20.0) as usize, 2 + (next() * 2.0) as usize)
+            } else if case % 25 == 12 {
+                // More rows than the AVX-512 masks hold in one band.
+                (2 + (next() * 2.0) as usize, 70 + (next() * 14.0) as usize)
             } else {
                 (4 + (next() * 12.0) as usize, 4 + (next() * 12.0) as usize)
             };
