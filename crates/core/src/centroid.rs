@@ -655,6 +655,10 @@ fn replaced_a_patch(win: &Win<'_>) -> bool {
 /// points stays on it, and noise on its plateau makes no valley. Peaks are looked for off the
 /// window's border (which is the margin around the region, or where a border of the view cut
 /// it). `peak` is the window's highest value.
+///
+/// The AVX-512 build finds the local maxima eight pixels at a time ([`local_peaks_avx512`];
+/// test `the_avx512_second_peak_test_is_the_scalar_one`), skipping eights with no pixel above
+/// the floor; the valley test stays scalar (it runs for a second spot's peak, rarely).
 fn second_peak(win: &Win<'_>, peak: f64) -> bool {
     let (w, h) = (win.w, win.h);
     if w < 3 || h < 3 {
@@ -1059,7 +1063,12 @@ impl Mirror {
 /// of the spread that the bound starts with: two screens skip those without the bound's reads
 /// or a square root, and never skip a pixel the full test would keep (test
 /// `the_screened_symmetry_test_is_the_full_one`): 4 000 instructions a call instead of 8 400 on
-/// the grid frame, the same replacements to the bit.
+/// the grid frame, the same replacements to the bit. The AVX-512 build screens eight pixels at
+/// a time into bit masks, a band of rows in one call ([`symmetry_masks_avx512`]; the same
+/// test checks it): pixel by pixel, the screens' branches went one way or the other in no
+/// pattern a new frame repeats (grid frames with `com` ~101 → ~85 µs, alternated). (Tried and
+/// dropped: the whole test inlined into the measurement's vector build, which spilled the
+/// centre of mass's sums; one call a row, ~2 µs slower a grid frame.)
 fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     let Some(mirror) = Mirror::new(cx, cy) else {
         return false;
