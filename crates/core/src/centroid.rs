@@ -3726,6 +3726,44 @@ mod tests {
             for _ in 0..MAX_HOT_PIXELS {
                 calls += 1;
                 let t = 60.0;
+                #[cfg(target_arch = "x86_64")]
+                if v.avx512
+                    && let Some(mirror) = Mirror::new(cx, cy)
+                {
+                    // The AVX-512 masks are the scalar screens' verdicts, pixel by pixel (a
+                    // screen that fails to skip changes no result, only the time: compared
+                    // here), in one band of rows and in bands of one row.
+                    let words = w.div_ceil(64);
+                    let mut want = [0u64; 256];
+                    for k in 0..n {
+                        let (i, j) = (k % w, k / w);
+                        let (r, lo, hi) = mirror.span(j, w, h);
+                        let screened_out = lo <= i && i <= hi && {
+                            let c = r * w + mirror.ix - i;
+                            let q = [
+                                v.clean[c],
+                                v.clean[c + 1],
+                                v.clean[c + w],
+                                v.clean[c + w + 1],
+                            ];
+                            screened(&v, (mirror.fx, mirror.fy), q, v.raw[k])
+                        };
+                        if v.raw[k] > t && v.status[k] != HOT && !screened_out {
+                            want[j * words + i / 64] |= 1 << (i % 64);
+                        }
+                    }
+                    let (mut whole, mut rows) = ([0u64; 256], [0u64; 256]);
+                    // SAFETY: the CPU has AVX-512 F (checked); h·words ≤ 256.
+                    #[allow(unsafe_code)]
+                    unsafe {
+                        symmetry_masks_avx512(&v, &mirror, t, (0, h), &mut whole);
+                        for (j, out) in rows.chunks_exact_mut(words).take(h).enumerate() {
+                            symmetry_masks_avx512(&v, &mirror, t, (j, j + 1), out);
+                        }
+                    }
+                    assert_eq!(whole, want, "case {case}");
+                    assert_eq!(rows, want, "case {case}");
+                }
                 let got = clean_by_symmetry(&mut a, cx, cy, t);
                 let want = clean_by_symmetry_unscreened(&mut b, cx, cy, t);
                 let vector = clean_by_symmetry(&mut v, cx, cy, t);
