@@ -2958,6 +2958,27 @@ mod tests {
         [c.x, c.y, c.sigma_x, c.sigma_y, c.flux, c.snr].map(f64::to_bits)
     }
 
+    /// A `w × h` window over `raw`, `clean` and `status` (each at least `w·h` long), with the
+    /// noise `sigma2 + inv_gain·e` of a pixel of signal `e`.
+    fn test_win<'a>(
+        (w, h): (usize, usize),
+        [raw, clean, status]: [&'a mut [f64]; 3],
+        (sigma2, inv_gain): (f64, f64),
+        avx512: bool,
+    ) -> Win<'a> {
+        let n = w * h;
+        Win {
+            w,
+            h,
+            raw: &mut raw[..n],
+            clean: &mut clean[..n],
+            status: &mut status[..n],
+            sigma2,
+            inv_gain,
+            avx512,
+        }
+    }
+
     /// The lane `atan2` against `libm`'s over every octant, the reduction's seams and the axes.
     #[test]
     fn the_lane_atan2_is_libms_to_a_few_ulp() {
@@ -3385,16 +3406,7 @@ mod tests {
             for _ in 0..cases {
                 let raw = noisy_window(&truth, a, &mut next);
                 let (mut rw, mut c, mut st) = (raw, raw, [0.0f64; N]);
-                let win = Win {
-                    w: W,
-                    h: W,
-                    raw: &mut rw,
-                    clean: &mut c,
-                    status: &mut st,
-                    sigma2: 16.0,
-                    inv_gain: 0.2,
-                    avx512: false,
-                };
+                let win = test_win((W, W), [&mut rw, &mut c, &mut st], (16.0, 0.2), false);
                 let com = centre_of_mass(&win, 12.0);
                 let one = iwc(&win, &com, 30, LAST_STEP_PX);
                 let full = iwc(&win, &com, 30, 0.0);
@@ -3447,16 +3459,7 @@ mod tests {
                 let run = |last: LastStep| {
                     let (mut r, mut c, mut st) = (raw, raw, [0.0f64; N]);
                     let (mut w1, mut w2) = ([0.0f64; N], [0.0f64; N]);
-                    let mut win = Win {
-                        w: W,
-                        h: W,
-                        raw: &mut r,
-                        clean: &mut c,
-                        status: &mut st,
-                        sigma2: 16.0,
-                        inv_gain: 0.2,
-                        avx512: false,
-                    };
+                    let mut win = test_win((W, W), [&mut r, &mut c, &mut st], (16.0, 0.2), false);
                     let com = centre_of_mass(&win, 12.0);
                     fit(&mut win, &mut w1, &mut w2, &com, 30, 0.56, last).expect("a fit")
                 };
@@ -3588,16 +3591,7 @@ mod tests {
             let mut raw2 = raw;
             let (mut clean2, mut status2) = (clean, status);
             let win = |raw: &'_ mut [f64], clean: &'_ mut [f64], status: &'_ mut [f64], avx512| {
-                let win = Win {
-                    w,
-                    h,
-                    raw: &mut raw[..n],
-                    clean: &mut clean[..n],
-                    status: &mut status[..n],
-                    sigma2: 400.0,
-                    inv_gain: 0.2,
-                    avx512,
-                };
+                let win = test_win((w, h), [raw, clean, status], (400.0, 0.2), avx512);
                 second_peak(&win, math::max_of(win.raw))
             };
             let want = win(&mut raw, &mut clean, &mut status, false);
@@ -3682,37 +3676,17 @@ mod tests {
             let (mut raw2, mut clean2, mut status2) = (raw, clean, status);
             let (mut raw3, mut clean3, mut status3) = (raw, clean, status);
             let inv_gain = if case % 2 == 0 { 0.2 } else { 0.0 };
-            let mut a = Win {
-                w,
-                h,
-                raw: &mut raw[..n],
-                clean: &mut clean[..n],
-                status: &mut status[..n],
-                sigma2: 400.0,
-                inv_gain,
-                avx512: false,
-            };
-            let mut b = Win {
-                w,
-                h,
-                raw: &mut raw2[..n],
-                clean: &mut clean2[..n],
-                status: &mut status2[..n],
-                sigma2: 400.0,
-                inv_gain,
-                avx512: false,
-            };
+            let noise = (400.0, inv_gain);
+            let mut a = test_win((w, h), [&mut raw, &mut clean, &mut status], noise, false);
+            let mut b = test_win((w, h), [&mut raw2, &mut clean2, &mut status2], noise, false);
             // The AVX-512 screens where the CPU has them (else the portable ones again).
-            let mut v = Win {
-                w,
-                h,
-                raw: &mut raw3[..n],
-                clean: &mut clean3[..n],
-                status: &mut status3[..n],
-                sigma2: 400.0,
-                inv_gain,
-                avx512: crate::cpu::level() >= crate::cpu::Level::Avx512,
-            };
+            let avx512 = crate::cpu::level() >= crate::cpu::Level::Avx512;
+            let mut v = test_win(
+                (w, h),
+                [&mut raw3, &mut clean3, &mut status3],
+                noise,
+                avx512,
+            );
             // Centres near the spot's and anywhere in the window, on and off the half-pixel
             // lattice.
             let (mut cx, mut cy) = if case % 3 == 0 {
