@@ -193,8 +193,8 @@ struct Win<'w> {
     status: &'w mut [f64],
     sigma2: f64,
     inv_gain: f64,
-    /// The fit's profile integrals may use AVX-512 (the CPU has it; the caller is compiled
-    /// for it).
+    /// The fit's profile integrals, the symmetry test's screens and the blend test's local
+    /// maxima may use AVX-512 (the CPU has it; the caller is compiled for it).
     avx512: bool,
 }
 
