@@ -383,6 +383,8 @@ impl Centroider {
         let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
         let levels = &bg.columns[x0..x0 + w];
         let mut non_finite = false;
+        // Whether any pixel of the window is saturated (no status but the build sets that).
+        let mut any_saturated = false;
         for ((src, r), st) in (y0..y0 + h)
             .map(|y| &image.row(y)[x0..x0 + w])
             .zip(raw.chunks_exact_mut(w))
@@ -393,6 +395,7 @@ impl Centroider {
                 // A non-finite pixel (float frames) is left out, as a saturated one is.
                 let ok = p.finite();
                 non_finite |= !ok;
+                any_saturated |= ok & (v >= saturation);
                 *r = if ok { v - l } else { 0.0 };
                 *st = if !ok {
                     NON_FINITE
@@ -472,7 +475,7 @@ impl Centroider {
         // through is not the spot's, and what lies beyond the border is unknown. It took such
         // a spot's own pixels for hot ones (their mirrors, across the biased centre, dimmer).
         if shared.is_none() && cfg.reject_hot_pixels && resolved && !cut && !blended {
-            if clean_saturated_outliers(&mut win, &com, saturation, levels) {
+            if any_saturated && clean_saturated_outliers(&mut win, &com, saturation, levels) {
                 flags.insert(Flags::HOT_PIXEL);
                 com = centre_of_mass(&win, t);
             }
@@ -688,7 +691,7 @@ fn second_peak(win: &Win<'_>, peak: f64) -> bool {
     // the brightest resolved one.
     let inner = |j: usize| &e[j * w + 1..j * w + w - 1];
     // (`peak` is one of the values: the first equal to it, to the bit.)
-    let at_peak = e.iter().position(|v| v.to_bits() == peak.to_bits());
+    let at_peak = position_of_bits(e, peak, win.avx512);
     let (mut k1, mut p1) = (at_peak.unwrap_or(0), peak);
     let off_border = |k: usize| (1..w - 1).contains(&(k % w)) && (1..h - 1).contains(&(k / w));
     if !(p1 > 0.0 && off_border(k1) && resolved(k1, p1)) {
@@ -760,6 +763,46 @@ fn second_peak(win: &Win<'_>, peak: f64) -> bool {
         }
     }
     false
+}
+
+/// The first index of `v` whose value is `x` to the bit; eight values to a compare in the
+/// AVX-512 build (`avx512`).
+#[inline(always)]
+fn position_of_bits(v: &[f64], x: f64, avx512: bool) -> Option<usize> {
+    #[cfg(target_arch = "x86_64")]
+    if avx512 {
+        // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F) and by
+        // tests that check the CPU.
+        #[allow(unsafe_code)]
+        return unsafe { position_of_bits_avx512(v, x) };
+    }
+    let _ = avx512;
+    v.iter().position(|e| e.to_bits() == x.to_bits())
+}
+
+/// [`position_of_bits`] by AVX-512 compares of the values' bits.
+///
+/// # Safety
+/// The CPU must have AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(unsafe_code)]
+#[inline]
+unsafe fn position_of_bits_avx512(v: &[f64], x: f64) -> Option<usize> {
+    use core::arch::x86_64::*;
+    const LANES: usize = 8;
+    #[allow(clippy::cast_possible_wrap)] // the same 64 bits
+    let bits = _mm512_set1_epi64(x.to_bits() as i64);
+    for k in (0..v.len()).step_by(LANES) {
+        let lanes = u8::MAX >> (LANES - (v.len() - k).min(LANES));
+        // SAFETY: the lanes below the slice's end; the others are not read.
+        let e = unsafe { _mm512_maskz_loadu_epi64(lanes, v.as_ptr().add(k).cast()) };
+        let hit = _mm512_cmpeq_epi64_mask(e, bits) & lanes;
+        if hit != 0 {
+            return Some(k + hit.trailing_zeros() as usize);
+        }
+    }
+    None
 }
 
 /// Pixels [`local_peaks_avx512`] tests in one call, at most (the bits of its result).
@@ -1263,6 +1306,9 @@ unsafe fn symmetry_masks_avx512(
                 cand |= u64::from(c) << (k0 % 64);
             }
             *out = cand;
+        }
+        if out.iter().all(|&m| m == 0) {
+            continue; // no candidate in the row (the window's margin, mostly)
         }
         // Less those the screens skip, of the columns whose mirror cells are in the window.
         let (r, lo, hi) = mirror.span(j, w, h);
