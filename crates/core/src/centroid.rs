@@ -194,7 +194,9 @@ struct Win<'w> {
     sigma2: f64,
     inv_gain: f64,
     /// The fit's profile integrals, the symmetry test's screens and the blend test's local
-    /// maxima may use AVX-512 (the CPU has it; the caller is compiled for it).
+    /// maxima may use AVX-512 (the CPU has it; the caller is compiled for it). Read on x86-64
+    /// only.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     avx512: bool,
 }
 
@@ -383,7 +385,8 @@ impl Centroider {
         let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
         let levels = &bg.columns[x0..x0 + w];
         let mut non_finite = false;
-        // Whether any pixel of the window is saturated (no status but the build sets that).
+        // Whether any pixel of the window is saturated (only the build sets that status before
+        // the test for saturated outliers reads it).
         let mut any_saturated = false;
         for ((src, r), st) in (y0..y0 + h)
             .map(|y| &image.row(y)[x0..x0 + w])
@@ -806,6 +809,7 @@ unsafe fn position_of_bits_avx512(v: &[f64], x: f64) -> Option<usize> {
 }
 
 /// Pixels [`local_peaks_avx512`] tests in one call, at most (the bits of its result).
+#[cfg(target_arch = "x86_64")]
 const PEAKS_RUN: usize = 64;
 
 /// [`second_peak`]'s test of the `n ≤ 64` pixels of row `j` of the window `e` (`w` wide) from
@@ -1240,6 +1244,7 @@ fn screened(win: &Win<'_>, (fx, fy): (f64, f64), q: [f64; 4], e: f64) -> bool {
 const NOISE_SCREEN: f64 = 36.0 * (1.0 - 1e-9);
 
 /// 64-pixel words of [`symmetry_masks_avx512`]'s masks in one call: a band of rows.
+#[cfg(target_arch = "x86_64")]
 const SYMMETRY_MASK_WORDS: usize = 64;
 
 /// [`clean_by_symmetry`]'s pixels that need the full test, in rows `j0..j1`: bit `i % 64` of

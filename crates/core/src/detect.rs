@@ -924,7 +924,8 @@ struct RunBuilder<'r> {
     full: bool,
     /// A non-finite pixel was seen (float frames).
     non_finite: bool,
-    /// The scan runs compiled for AVX-512 (F, BW).
+    /// The scan runs compiled for AVX-512 (F, BW). Read on x86-64 only.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     avx512: bool,
 }
 
