@@ -242,13 +242,15 @@ impl Centroider {
         det: &Detection,
         work: &mut [f64],
     ) -> Centroid {
-        self.measure_sharing(image, bg, det, work, &mut None)
+        self.measure_sharing(image, bg, det, work, &mut None, false)
     }
 
     /// [`measure`](Self::measure) for a spot of a frame whose spots share one shape: with a
     /// `shape`, the fit of [`Method::Fit`] frees the centre and plateau only (and frees the
     /// shape too where that one misfits the spot); a spot fitted with its shape free and
-    /// nothing wrong with it leaves its shape in `shape`, for the frame's next spots.
+    /// nothing wrong with it leaves its shape in `shape`, for the frame's next spots, if
+    /// `leave_shape` (a frame's last spot, or a spot measured alone, has no next spot to leave it
+    /// to: tabulating it is ~2 µs, fitting the spot again with it ~0.3).
     pub(crate) fn measure_sharing<P: Pixel>(
         &self,
         image: &ImageView<'_, P>,
@@ -256,6 +258,7 @@ impl Centroider {
         det: &Detection,
         work: &mut [f64],
         shape: &mut Option<SpotShape>,
+        leave_shape: bool,
     ) -> Centroid {
         #[cfg(target_arch = "x86_64")]
         match crate::cpu::level() {
@@ -263,16 +266,16 @@ impl Centroider {
             // registers (checked by `level`), which is all `measure_avx512` requires.
             #[allow(unsafe_code)]
             crate::cpu::Level::Avx512 => {
-                return unsafe { self.measure_avx512(image, bg, det, work, shape) };
+                return unsafe { self.measure_avx512(image, bg, det, work, shape, leave_shape) };
             }
             // SAFETY: as above, for AVX2.
             #[allow(unsafe_code)]
             crate::cpu::Level::Avx2 => {
-                return unsafe { self.measure_avx2(image, bg, det, work, shape) };
+                return unsafe { self.measure_avx2(image, bg, det, work, shape, leave_shape) };
             }
             crate::cpu::Level::Baseline => {}
         }
-        self.measure_body(image, bg, det, work, shape)
+        self.measure_body(image, bg, det, work, shape, leave_shape)
     }
 
     /// [`measure_sharing`](Self::measure_sharing) compiled for AVX2.
@@ -285,8 +288,9 @@ impl Centroider {
         det: &Detection,
         work: &mut [f64],
         shape: &mut Option<SpotShape>,
+        leave_shape: bool,
     ) -> Centroid {
-        self.measure_with(image, bg, det, work, false, shape)
+        self.measure_with(image, bg, det, work, false, shape, leave_shape)
     }
 
     /// [`measure_sharing`](Self::measure_sharing) compiled for AVX-512 (F, BW, VL).
@@ -299,8 +303,9 @@ impl Centroider {
         det: &Detection,
         work: &mut [f64],
         shape: &mut Option<SpotShape>,
+        leave_shape: bool,
     ) -> Centroid {
-        self.measure_with(image, bg, det, work, true, shape)
+        self.measure_with(image, bg, det, work, true, shape, leave_shape)
     }
 
     /// [`measure`](Self::measure) without dispatch (the baseline build, and the tests'
@@ -313,12 +318,14 @@ impl Centroider {
         det: &Detection,
         work: &mut [f64],
         shape: &mut Option<SpotShape>,
+        leave_shape: bool,
     ) -> Centroid {
-        self.measure_with(image, bg, det, work, false, shape)
+        self.measure_with(image, bg, det, work, false, shape, leave_shape)
     }
 
     /// [`measure_body`](Self::measure_body), the fit's inner loop in AVX-512 if `avx512`.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)] // `measure_sharing`'s, and the build's vector flag
     fn measure_with<P: Pixel>(
         &self,
         image: &ImageView<'_, P>,
@@ -327,6 +334,7 @@ impl Centroider {
         work: &mut [f64],
         avx512: bool,
         shape: &mut Option<SpotShape>,
+        leave_shape: bool,
     ) -> Centroid {
         let cfg = &self.config;
         let mut flags = det.flags;
@@ -608,6 +616,7 @@ impl Centroider {
         if let Some(f) = fitted
             && f.masked == 0
             && clean
+            && leave_shape
         {
             let com = Com { cx, cy, ..com };
             *shape = None;
@@ -3253,80 +3262,118 @@ mod tests {
     /// centroid to the bit, with every method.
     #[test]
     fn the_dispatched_centroider_is_the_baseline_bit_for_bit() {
-        // A blurred disk of radius 2.5 px at (30.3, 27.8) on 100 DN with ±3 DN noise and a
-        // hot pixel beside it.
-        let mut d = [0u16; 64 * 64];
-        let mut s = 12345u32;
-        for (k, v) in d.iter_mut().enumerate() {
-            s = s.wrapping_mul(1_103_515_245).wrapping_add(12345);
-            let (x, y) = ((k % 64) as f64, (k / 64) as f64);
-            let r = crate::math::sqrt((x - 30.3) * (x - 30.3) + (y - 27.8) * (y - 27.8));
-            let disk = 2000.0 / (1.0 + crate::math::exp(2.0 * (r - 2.5)));
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            let p = (97.0 + f64::from((s >> 16) % 7) + disk) as u16;
-            *v = p;
-        }
-        d[26 * 64 + 34] = 3000;
-        let img = ImageView::new(&d, 64, 64).unwrap();
-        with_test_scratch(|scratch| {
-            let found = SpotFinder::new(FinderConfig::default())
-                .find(&img, scratch)
-                .unwrap();
-            assert_eq!(found.spots.len(), 1);
-            let det = found.spots[0];
-            let mut work = [0f64; 4096];
-            assert!(work.len() >= work_len(&det, CentroidConfig::default().margin_px));
-            for method in [Method::Com, Method::Iwc, Method::Fit] {
-                let c = Centroider::new(CentroidConfig {
-                    method,
-                    gain_e_per_dn: Some(5.0),
-                    ..CentroidConfig::default()
-                });
-                let a = c.measure(&img, &found.background, &det, &mut work);
-                let b = c.measure_body(&img, &found.background, &det, &mut work, &mut None);
-                assert_eq!(a, b, "{}", method.name());
-                assert_eq!(bits(&a), bits(&b), "{}", method.name());
-                // And with a frame's shape (the fit's centre and plateau only).
-                let shape = SpotShape::new(2.4, 0.6, false).expect("a shape");
-                let sa = c.measure_sharing(
-                    &img,
-                    &found.background,
-                    &det,
-                    &mut work,
-                    &mut Some(shape.clone()),
-                );
-                let sb = c.measure_body(
-                    &img,
-                    &found.background,
-                    &det,
-                    &mut work,
-                    &mut Some(shape.clone()),
-                );
-                assert_eq!(bits(&sa), bits(&sb), "{} with a shape", method.name());
-                #[cfg(target_arch = "x86_64")]
-                if crate::cpu::level() >= crate::cpu::Level::Avx2 {
-                    // SAFETY: the CPU has AVX2 (checked just above).
-                    #[allow(unsafe_code)]
-                    let v = unsafe {
-                        c.measure_avx2(&img, &found.background, &det, &mut work, &mut None)
-                    };
-                    assert_eq!(bits(&v), bits(&b), "{} (AVX2)", method.name());
-                    // SAFETY: as above.
-                    #[allow(unsafe_code)]
-                    let v = unsafe {
-                        let mut sh = Some(shape.clone());
-                        c.measure_avx2(&img, &found.background, &det, &mut work, &mut sh)
-                    };
-                    assert_eq!(bits(&v), bits(&sb), "{} (AVX2, a shape)", method.name());
-                }
-                for got in [a, sa] {
-                    assert!(
-                        (got.x - 30.3).abs() < 0.1 && (got.y - 27.8).abs() < 0.1,
-                        "{got:?}"
-                    );
-                }
+        // A blurred disk of radius 2.5 px at (30.3, 27.8) on 100 DN with ±3 DN noise, with a
+        // hot pixel beside it and without.
+        for hot in [true, false] {
+            let mut d = [0u16; 64 * 64];
+            let mut s = 12345u32;
+            for (k, v) in d.iter_mut().enumerate() {
+                s = s.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                let (x, y) = ((k % 64) as f64, (k / 64) as f64);
+                let r = crate::math::sqrt((x - 30.3) * (x - 30.3) + (y - 27.8) * (y - 27.8));
+                let disk = 2000.0 / (1.0 + crate::math::exp(2.0 * (r - 2.5)));
+                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                let p = (97.0 + f64::from((s >> 16) % 7) + disk) as u16;
+                *v = p;
             }
-        });
+            if hot {
+                d[26 * 64 + 34] = 3000;
+            }
+            let img = ImageView::new(&d, 64, 64).unwrap();
+            with_test_scratch(|scratch| {
+                let found = SpotFinder::new(FinderConfig::default())
+                    .find(&img, scratch)
+                    .unwrap();
+                assert_eq!(found.spots.len(), 1);
+                let det = found.spots[0];
+                let mut work = [0f64; 4096];
+                assert!(work.len() >= work_len(&det, CentroidConfig::default().margin_px));
+                for method in [Method::Com, Method::Iwc, Method::Fit] {
+                    let c = Centroider::new(CentroidConfig {
+                        method,
+                        gain_e_per_dn: Some(5.0),
+                        ..CentroidConfig::default()
+                    });
+                    let a = c.measure(&img, &found.background, &det, &mut work);
+                    let mut left = None;
+                    let b =
+                        c.measure_body(&img, &found.background, &det, &mut work, &mut left, true);
+                    assert_eq!(a, b, "{}", method.name());
+                    assert_eq!(bits(&a), bits(&b), "{}", method.name());
+                    // The shape it leaves for a frame's next spots (the fit's only), the same too.
+                    assert_eq!(
+                        left.is_some(),
+                        method == Method::Fit && !hot,
+                        "{}",
+                        method.name()
+                    );
+                    let mut dispatched = None;
+                    let d = c.measure_sharing(
+                        &img,
+                        &found.background,
+                        &det,
+                        &mut work,
+                        &mut dispatched,
+                        true,
+                    );
+                    assert_eq!(bits(&d), bits(&b), "{}", method.name());
+                    assert_eq!(
+                        dispatched.as_ref().map(SpotShape::bits),
+                        left.as_ref().map(SpotShape::bits),
+                        "{}",
+                        method.name()
+                    );
+                    // And with a frame's shape (the fit's centre and plateau only).
+                    let shape = SpotShape::new(2.4, 0.6, false).expect("a shape");
+                    let sa = c.measure_sharing(
+                        &img,
+                        &found.background,
+                        &det,
+                        &mut work,
+                        &mut Some(shape.clone()),
+                        false,
+                    );
+                    let sb = c.measure_body(
+                        &img,
+                        &found.background,
+                        &det,
+                        &mut work,
+                        &mut Some(shape.clone()),
+                        false,
+                    );
+                    assert_eq!(bits(&sa), bits(&sb), "{} with a shape", method.name());
+                    #[cfg(target_arch = "x86_64")]
+                    if crate::cpu::level() >= crate::cpu::Level::Avx2 {
+                        // SAFETY: the CPU has AVX2 (checked just above).
+                        #[allow(unsafe_code)]
+                        let v = unsafe {
+                            c.measure_avx2(
+                                &img,
+                                &found.background,
+                                &det,
+                                &mut work,
+                                &mut None,
+                                false,
+                            )
+                        };
+                        assert_eq!(bits(&v), bits(&b), "{} (AVX2)", method.name());
+                        // SAFETY: as above.
+                        #[allow(unsafe_code)]
+                        let v = unsafe {
+                            let mut sh = Some(shape.clone());
+                            c.measure_avx2(&img, &found.background, &det, &mut work, &mut sh, false)
+                        };
+                        assert_eq!(bits(&v), bits(&sb), "{} (AVX2, a shape)", method.name());
+                    }
+                    for got in [a, sa] {
+                        assert!(
+                            (got.x - 30.3).abs() < 0.1 && (got.y - 27.8).abs() < 0.1,
+                            "{got:?}"
+                        );
+                    }
+                }
+            });
+        }
     }
 
     /// `iwc`'s weights from the ratio recurrence against one exponential per sample: within a

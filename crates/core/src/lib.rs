@@ -159,11 +159,22 @@ pub fn measure_frame<P: Pixel>(
     // on the first spot that shows it cleanly, then the centre and plateau only
     // (`centroid::shape`; `CentroidConfig::share_shape`).
     let mut shape = None;
+    let measured = out.len().min(found.spots.len());
     for (slot, det) in out.iter_mut().zip(found.spots) {
-        if !centroider.config.share_shape {
+        let share = centroider.config.share_shape;
+        if !share {
             shape = None;
         }
-        *slot = Some(centroider.measure_sharing(image, &found.background, det, work, &mut shape));
+        // The last spot measured leaves no shape: no spot follows to share it.
+        let leave = share && written + 1 < measured;
+        *slot = Some(centroider.measure_sharing(
+            image,
+            &found.background,
+            det,
+            work,
+            &mut shape,
+            leave,
+        ));
         written += 1;
     }
     for slot in out.iter_mut().skip(written) {

@@ -189,6 +189,15 @@ impl SpotShape {
         self.reference_chi2 * (1.0 + SHAPE_MISFIT_SIGMAS * math::sqrt(2.0 / dof as f64))
     }
 
+    /// The radii and the table, as bits (the tests' comparison of builds).
+    #[cfg(test)]
+    pub(super) fn bits(&self) -> ([u64; 2], [[u64; INTERVALS]; 12]) {
+        (
+            [self.r.to_bits(), self.b.to_bits()],
+            self.cols.map(|col| col.map(f64::to_bits)),
+        )
+    }
+
     /// The model of a pixel whose centre is `(u, v)` from the spot's centre, relative to the
     /// plateau's level, and its derivatives with respect to `u` and `v` ([`at_lanes`]'s).
     ///
