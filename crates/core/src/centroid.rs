@@ -2257,7 +2257,7 @@ const SIDE_NODES: [(f64, f64); 3] = [
 /// pixel centred `(dx, dy)` from the spot's centre (`∂/∂x`: the spot's centre moving).
 #[inline]
 fn flux_through_sides(prof: &Profile, dx: f64, dy: f64) -> [f64; NP] {
-    flux_through_sides_at(prof, dx, dy, &SIDE_NODES)
+    flux_through_sides_at::<true>(prof, dx, dy, &SIDE_NODES)
 }
 
 /// Gauss–Legendre nodes and weights as [`SIDE_NODES`], six a side: the shared shape's table
@@ -2271,9 +2271,15 @@ const FINE_SIDE_NODES: [(f64, f64); 6] = [
     (0.466_234_757_101_576, 0.085_662_246_189_585_14),
 ];
 
-/// [`flux_through_sides`] with `nodes` along each side.
+/// [`flux_through_sides`] with `nodes` along each side; without the derivatives in `R` and `b`
+/// (left 0) unless `RADII` (the shared shape's table has no use for them: a third of the work).
 #[inline(always)]
-fn flux_through_sides_at(prof: &Profile, dx: f64, dy: f64, nodes: &[(f64, f64)]) -> [f64; NP] {
+fn flux_through_sides_at<const RADII: bool>(
+    prof: &Profile,
+    dx: f64,
+    dy: f64,
+    nodes: &[(f64, f64)],
+) -> [f64; NP] {
     let mut acc = [0.0; NP];
     // Right and left sides (normal ±x): the flux F·X, X = ±½ from the pixel's centre.
     for (x, sign) in [(dx + 0.5, 1.0), (dx - 0.5, -1.0)] {
@@ -2284,8 +2290,10 @@ fn flux_through_sides_at(prof: &Profile, dx: f64, dy: f64, nodes: &[(f64, f64)])
             acc[0] += ws * (v[0] * x);
             acc[1] -= ws * (v[1] * 2.0 * x * x + v[0]);
             acc[2] -= ws * (v[1] * 2.0 * y * x);
-            acc[3] += ws * (v[2] * x);
-            acc[4] += ws * (v[3] * x);
+            if RADII {
+                acc[3] += ws * (v[2] * x);
+                acc[4] += ws * (v[3] * x);
+            }
         }
     }
     // Top and bottom sides (normal ±y).
@@ -2297,8 +2305,10 @@ fn flux_through_sides_at(prof: &Profile, dx: f64, dy: f64, nodes: &[(f64, f64)])
             acc[0] += ws * (v[0] * y);
             acc[1] -= ws * (v[1] * 2.0 * x * y);
             acc[2] -= ws * (v[1] * 2.0 * y * y + v[0]);
-            acc[3] += ws * (v[2] * y);
-            acc[4] += ws * (v[3] * y);
+            if RADII {
+                acc[3] += ws * (v[2] * y);
+                acc[4] += ws * (v[3] * y);
+            }
         }
     }
     acc
@@ -2334,14 +2344,15 @@ fn pixel_model(p: &[f64; NP], prof: &Profile, i: f64, j: f64, grad: &mut [f64; N
 /// (not gathers, which are slower on the CPUs that have AVX-512), the inside's and the
 /// outside's values by masks; the arithmetic is `flux_through_sides`'s, operation for
 /// operation (IEEE, no fused multiply-adds): the same bits (test
-/// `the_avx512_integrals_are_the_scalar_ones`).
+/// `the_avx512_integrals_are_the_scalar_ones`); the derivatives in `R` and `b` only if `RADII`,
+/// as there.
 ///
 /// # Safety
 /// The CPU must have AVX-512 F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(unsafe_code)]
-unsafe fn edge_integrals_avx512(
+unsafe fn edge_integrals_avx512<const RADII: bool>(
     prof: &Profile,
     dx: &[f64; LANES],
     dy: &[f64; LANES],
@@ -2381,7 +2392,6 @@ unsafe fn edge_integrals_avx512(
             _mm512_mask_blend_pd(high, lo, hi)
         };
         let (c0, c1, c2, c3) = (coef(0), coef(1), coef(2), coef(3));
-        let (c4, c5, c6, c7) = (coef(4), coef(5), coef(6), coef(7));
         // c0 + f (c1 + f (c2 + f c3))
         let v0 = _mm512_add_pd(
             c0,
@@ -2407,27 +2417,28 @@ unsafe fn edge_integrals_avx512(
             ),
             inv,
         );
-        let v2 = _mm512_add_pd(c4, _mm512_mul_pd(f, c5));
-        let v3 = _mm512_add_pd(c6, _mm512_mul_pd(f, c7));
         // Beyond the zone: M/s, −(M/s)/s, (∂M/∂R)/s, (∂M/∂b)/s.
         let q = _mm512_div_pd(one, s);
         let fo = _mm512_mul_pd(outer[0], q);
-        let o = [
-            fo,
-            _mm512_mul_pd(_mm512_mul_pd(fo, q), minus_one),
-            _mm512_mul_pd(outer[1], q),
-            _mm512_mul_pd(outer[2], q),
-        ];
         let inside = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(u, zero);
         let beyond = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(u, table);
         let pick = |v: __m512d, i: __m512d, o: __m512d| {
             _mm512_mask_blend_pd(beyond, _mm512_mask_blend_pd(inside, v, i), o)
         };
+        let (f0, f1) = (
+            pick(v0, inner[0], fo),
+            pick(v1, zero, _mm512_mul_pd(_mm512_mul_pd(fo, q), minus_one)),
+        );
+        if !RADII {
+            return [f0, f1, zero, zero];
+        }
+        let v2 = _mm512_add_pd(coef(4), _mm512_mul_pd(f, coef(5)));
+        let v3 = _mm512_add_pd(coef(6), _mm512_mul_pd(f, coef(7)));
         [
-            pick(v0, inner[0], o[0]),
-            pick(v1, zero, o[1]),
-            pick(v2, inner[1], o[2]),
-            pick(v3, inner[2], o[3]),
+            f0,
+            f1,
+            pick(v2, inner[1], _mm512_mul_pd(outer[1], q)),
+            pick(v3, inner[2], _mm512_mul_pd(outer[2], q)),
         ]
     };
     let mut acc = [zero; NP];
@@ -2446,8 +2457,10 @@ unsafe fn edge_integrals_avx512(
             acc[1] = _mm512_sub_pd(acc[1], _mm512_mul_pd(ws, d1));
             let d2 = _mm512_mul_pd(_mm512_mul_pd(v1x2, y), x);
             acc[2] = _mm512_sub_pd(acc[2], _mm512_mul_pd(ws, d2));
-            acc[3] = _mm512_add_pd(acc[3], _mm512_mul_pd(ws, _mm512_mul_pd(v[2], x)));
-            acc[4] = _mm512_add_pd(acc[4], _mm512_mul_pd(ws, _mm512_mul_pd(v[3], x)));
+            if RADII {
+                acc[3] = _mm512_add_pd(acc[3], _mm512_mul_pd(ws, _mm512_mul_pd(v[2], x)));
+                acc[4] = _mm512_add_pd(acc[4], _mm512_mul_pd(ws, _mm512_mul_pd(v[3], x)));
+            }
         }
     }
     // Top and bottom sides.
@@ -2465,8 +2478,10 @@ unsafe fn edge_integrals_avx512(
             acc[1] = _mm512_sub_pd(acc[1], _mm512_mul_pd(ws, d1));
             let d2 = _mm512_add_pd(_mm512_mul_pd(_mm512_mul_pd(v1x2, y), y), v[0]);
             acc[2] = _mm512_sub_pd(acc[2], _mm512_mul_pd(ws, d2));
-            acc[3] = _mm512_add_pd(acc[3], _mm512_mul_pd(ws, _mm512_mul_pd(v[2], y)));
-            acc[4] = _mm512_add_pd(acc[4], _mm512_mul_pd(ws, _mm512_mul_pd(v[3], y)));
+            if RADII {
+                acc[3] = _mm512_add_pd(acc[3], _mm512_mul_pd(ws, _mm512_mul_pd(v[2], y)));
+                acc[4] = _mm512_add_pd(acc[4], _mm512_mul_pd(ws, _mm512_mul_pd(v[3], y)));
+            }
         }
     }
     let mut out = [[0.0; LANES]; NP];
@@ -2562,7 +2577,7 @@ fn evaluate(
             // SAFETY: `avx512` (the only way into `edge`) is set only by `measure_avx512`,
             // called only where the CPU has AVX-512 F.
             #[allow(unsafe_code)]
-            let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy, &SIDE_NODES) };
+            let acc = unsafe { edge_integrals_avx512::<true>(&prof, &dx, &dy, &SIDE_NODES) };
             for (l, &q) in block.iter().enumerate() {
                 // As `pixel_model`.
                 grad[q] = [
@@ -3147,15 +3162,25 @@ mod tests {
                 // SAFETY: the CPU has AVX-512 F (checked above).
                 #[allow(unsafe_code)]
                 for nodes in [&SIDE_NODES[..], &FINE_SIDE_NODES[..]] {
-                    let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy, nodes) };
+                    let acc = unsafe { edge_integrals_avx512::<true>(&prof, &dx, &dy, nodes) };
+                    // Without the radii's derivatives: the others the same, those 0.
+                    let part = unsafe { edge_integrals_avx512::<false>(&prof, &dx, &dy, nodes) };
                     for l in 0..LANES {
-                        let want = flux_through_sides_at(&prof, dx[l], dy[l], nodes);
+                        let want = flux_through_sides_at::<true>(&prof, dx[l], dy[l], nodes);
+                        let want_part = flux_through_sides_at::<false>(&prof, dx[l], dy[l], nodes);
                         for c in 0..NP {
                             assert_eq!(
                                 acc[c][l].to_bits(),
                                 want[c].to_bits(),
                                 "R {r} b {b} ({c}, {} nodes)",
                                 nodes.len()
+                            );
+                            let expect = if c < 3 { want[c] } else { 0.0 };
+                            assert_eq!(part[c][l].to_bits(), expect.to_bits(), "R {r} b {b} ({c})");
+                            assert_eq!(
+                                want_part[c].to_bits(),
+                                expect.to_bits(),
+                                "R {r} b {b} ({c})"
                             );
                         }
                     }

@@ -113,7 +113,8 @@ impl SpotShape {
                 });
                 // SAFETY: `avx512` is set only where the CPU has AVX-512 F (`Win::avx512`).
                 #[allow(unsafe_code)]
-                let acc = unsafe { edge_integrals_avx512(&prof, &dx, &dy, &FINE_SIDE_NODES) };
+                let acc =
+                    unsafe { edge_integrals_avx512::<false>(&prof, &dx, &dy, &FINE_SIDE_NODES) };
                 for l in 0..LANES.min(POINTS - n) {
                     at[n + l] = [acc[0][l], acc[1][l], acc[2][l]];
                 }
@@ -124,7 +125,7 @@ impl SpotShape {
         let _ = avx512;
         while n < POINTS {
             let (rk, c, s) = point(n);
-            let acc = flux_through_sides_at(&prof, rk * c, rk * s, &FINE_SIDE_NODES);
+            let acc = flux_through_sides_at::<false>(&prof, rk * c, rk * s, &FINE_SIDE_NODES);
             at[n] = [acc[0], acc[1], acc[2]];
             n += 1;
         }
