@@ -906,35 +906,21 @@ fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
 #[inline(always)]
 fn centre_of_mass_peaked(win: &Win<'_>, t: f64, peak: f64) -> Com {
     let half = 0.5 * peak;
-    // One pass: the variance of the centre, Σ (x − c)²·v, from the moments Σ v, Σ x·v, Σ x²·v.
-    let (mut s, mut sx, mut sy, mut fw, mut lit) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    let (mut v0, mut vx1, mut vx2, mut vy1, mut vy2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    let (mut npix, mut n_half) = (0u32, 0u32);
-    for j in 0..win.h {
-        let y = j as f64;
-        let row = &win.clean[j * win.w..(j + 1) * win.w];
-        for (i, &e) in row.iter().enumerate() {
-            fw += e;
-            n_half += u32::from(e > half);
-            if e > t {
-                let x = i as f64;
-                let v = win.var(e);
-                // Weighted by the signal above the threshold: a pixel enters with weight 0 as
-                // the spot moves, not with a jump of `t`.
-                let q = e - t;
-                lit += e;
-                s += q;
-                sx += q * x;
-                sy += q * y;
-                npix += 1;
-                v0 += v;
-                vx1 += x * v;
-                vx2 += x * x * v;
-                vy1 += y * v;
-                vy2 += y * y * v;
-            }
+    #[cfg(target_arch = "x86_64")]
+    let sums = if win.avx512 {
+        // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F) and by
+        // tests that check the CPU.
+        #[allow(unsafe_code)]
+        unsafe {
+            com_sums_avx512(win, t, half)
         }
-    }
+    } else {
+        com_sums(win, t, half)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let sums = com_sums(win, t, half);
+    // One pass: the variance of the centre, Σ (x − c)²·v, from the moments Σ v, Σ x·v, Σ x²·v.
+    let [fw, lit, s, sx, sy, v0, vx1, vx2, vy1, vy2] = sums.lanes.map(|l| lane_sum(&l));
     let (cx, cy) = if s > 0.0 {
         (sx / s, sy / s)
     } else {
@@ -947,11 +933,140 @@ fn centre_of_mass_peaked(win: &Win<'_>, t: f64, peak: f64) -> Com {
         cy,
         sx: math::sqrt(vx) / s,
         sy: math::sqrt(vy) / s,
-        npix,
+        npix: sums.npix,
         flux_window: fw,
         snr: if v0 > 0.0 { lit / math::sqrt(v0) } else { 0.0 },
-        n_half,
+        n_half: sums.n_half,
         peak,
+    }
+}
+
+/// The centre of mass's sums over a window, pixel `k` (raster order) in lane `k % LANES`:
+/// Σ e over every pixel, then over the pixels above the threshold `t` Σ e, Σ q, Σ q·x, Σ q·y
+/// (weighted by the signal above the threshold, `q = e − t`: a pixel enters with weight 0 as the
+/// spot moves, not with a jump of `t`), Σ v, Σ x·v, Σ x²·v, Σ y·v, Σ y²·v (`v` its variance);
+/// and the counts of pixels above `t` and above half the peak. Lanes of partial sums, added in
+/// a fixed order at the end ([`lane_sum`]): each lane's additions are the same in every build
+/// (eight at a time with AVX-512, [`com_sums_avx512`]), where one chain of additions a sum was
+/// a pixel at a time, with a branch on each pixel's threshold that no predictor learns from one
+/// spot's edge to the next.
+struct ComSums {
+    lanes: [[f64; LANES]; 10],
+    npix: u32,
+    n_half: u32,
+}
+
+/// [`ComSums`] pixel by pixel (the portable build; the AVX-512 one's reference).
+#[inline(always)]
+fn com_sums(win: &Win<'_>, t: f64, half: f64) -> ComSums {
+    let mut a = ComSums {
+        lanes: [[0.0; LANES]; 10],
+        npix: 0,
+        n_half: 0,
+    };
+    let (mut i, mut j) = (0usize, 0usize);
+    for (k, &e) in win.clean.iter().enumerate() {
+        let l = k % LANES;
+        a.lanes[0][l] += e;
+        a.n_half += u32::from(e > half);
+        if e > t {
+            let (x, y) = (i as f64, j as f64);
+            let v = win.var(e);
+            let q = e - t;
+            let terms = [e, q, q * x, q * y, v, x * v, x * x * v, y * v, y * y * v];
+            for (sum, term) in a.lanes[1..].iter_mut().zip(terms) {
+                sum[l] += term;
+            }
+            a.npix += 1;
+        }
+        i += 1;
+        if i == win.w {
+            (i, j) = (0, j + 1);
+        }
+    }
+    a
+}
+
+/// [`com_sums`] eight pixels at a time, lane by lane its operations (no fused multiply-adds;
+/// a pixel below the threshold adds nothing to its lane, as there): the same bits.
+///
+/// # Safety
+/// The CPU must have AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn com_sums_avx512(win: &Win<'_>, t: f64, half: f64) -> ComSums {
+    use core::arch::x86_64::*;
+    let n = win.w * win.h;
+    let clean = win.clean.as_ptr();
+    let zero = _mm512_setzero_pd();
+    let (threshold, half) = (_mm512_set1_pd(t), _mm512_set1_pd(half));
+    let (inv_gain, sigma2) = (_mm512_set1_pd(win.inv_gain), _mm512_set1_pd(win.sigma2));
+    let (width, one, step) = (
+        _mm512_set1_pd(win.w as f64),
+        _mm512_set1_pd(1.0),
+        _mm512_set1_pd(LANES as f64),
+    );
+    // Each lane's column and row, carried from one eight to the next.
+    let (mut x, mut y) = (_mm512_set_pd(7.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.0, 0.0), zero);
+    let wrap = |x: &mut __m512d, y: &mut __m512d| loop {
+        let past = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(*x, width);
+        if past == 0 {
+            break;
+        }
+        *x = _mm512_mask_sub_pd(*x, past, *x, width);
+        *y = _mm512_mask_add_pd(*y, past, *y, one);
+    };
+    wrap(&mut x, &mut y);
+    let mut acc = [zero; 10];
+    let (mut npix, mut n_half) = (0u32, 0u32);
+    let mut k0 = 0;
+    while k0 < n {
+        let valid = if n - k0 >= LANES {
+            u8::MAX
+        } else {
+            u8::MAX >> (LANES - (n - k0))
+        };
+        // SAFETY: the lanes below the window's end; the others are not read.
+        let e = unsafe { _mm512_maskz_loadu_pd(valid, clean.add(k0)) };
+        acc[0] = _mm512_mask_add_pd(acc[0], valid, acc[0], e);
+        n_half += (_mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, half) & valid).count_ones();
+        let lit = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, threshold) & valid;
+        if lit != 0 {
+            npix += lit.count_ones();
+            // `Win::var`: the value where positive, else 0.
+            let pos = _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, zero), e);
+            let v = _mm512_add_pd(_mm512_mul_pd(pos, inv_gain), sigma2);
+            let q = _mm512_sub_pd(e, threshold);
+            let terms = [
+                e,
+                q,
+                _mm512_mul_pd(q, x),
+                _mm512_mul_pd(q, y),
+                v,
+                _mm512_mul_pd(x, v),
+                _mm512_mul_pd(_mm512_mul_pd(x, x), v),
+                _mm512_mul_pd(y, v),
+                _mm512_mul_pd(_mm512_mul_pd(y, y), v),
+            ];
+            for (a, term) in acc[1..].iter_mut().zip(terms) {
+                *a = _mm512_mask_add_pd(*a, lit, *a, term);
+            }
+        }
+        k0 += LANES;
+        x = _mm512_add_pd(x, step);
+        wrap(&mut x, &mut y);
+    }
+    let mut lanes = [[0.0; LANES]; 10];
+    for (l, a) in lanes.iter_mut().zip(acc) {
+        // SAFETY: a store of a whole `[f64; 8]`.
+        unsafe { _mm512_storeu_pd(l.as_mut_ptr(), a) };
+    }
+    ComSums {
+        lanes,
+        npix,
+        n_half,
     }
 }
 
@@ -3652,6 +3767,63 @@ mod tests {
         win.clean[worst.1] = worst.2;
         win.status[worst.1] = HOT;
         true
+    }
+
+    /// The centre of mass's lane sums in AVX-512 are the portable ones, to the bit, and add
+    /// up to the sums a pixel at a time within rounding: windows 1 to 21 pixels wide (fewer
+    /// than a vector, across rows) and up to 21 high, thresholds below zero too (a pixel below
+    /// zero and above the threshold), NaNs, with and without a gain.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // sides 1..21
+    fn the_avx512_centre_of_mass_is_the_portable_one() {
+        if crate::cpu::level() < crate::cpu::Level::Avx512 {
+            return; // nothing to compare on this CPU
+        }
+        let mut next = uniforms(17);
+        for case in 0..3000 {
+            let (w, h) = (1 + (next() * 21.0) as usize, 1 + (next() * 21.0) as usize);
+            let n = w * h;
+            let (sx, sy, r) = (next() * w as f64, next() * h as f64, 0.7 + 3.0 * next());
+            let mut clean = [0.0f64; 441];
+            for (k, v) in clean[..n].iter_mut().enumerate() {
+                let (x, y) = ((k % w) as f64, (k / w) as f64);
+                let d2 = (x - sx) * (x - sx) + (y - sy) * (y - sy);
+                *v = 30.0 * (next() - 0.5) + 3000.0 * crate::math::exp(-d2 / (2.0 * r * r));
+                if case % 13 == 0 && next() < 0.05 {
+                    *v = f64::NAN;
+                }
+            }
+            let t = [12.0, 0.0, -8.0][case % 3];
+            let inv_gain = if case % 2 == 0 { 0.2 } else { 0.0 };
+            let (mut raw, mut status, mut c2) = ([0.0f64; 441], [0.0f64; 441], clean);
+            let scalar = test_win(
+                (w, h),
+                [&mut raw, &mut c2, &mut status],
+                (16.0, inv_gain),
+                false,
+            );
+            let half = 0.5 * math::max_of(scalar.clean);
+            let want = com_sums(&scalar, t, half);
+            // SAFETY: the CPU has AVX-512 F (checked above).
+            #[allow(unsafe_code)]
+            let got = unsafe { com_sums_avx512(&scalar, t, half) };
+            let bits = |s: &ComSums| (s.lanes.map(|l| l.map(f64::to_bits)), s.npix, s.n_half);
+            assert_eq!(bits(&got), bits(&want), "case {case}: {w} × {h}, t {t}");
+            // The sums a pixel at a time, for the counts exactly and Σ e within rounding.
+            let (mut npix, mut n_half, mut fw) = (0u32, 0u32, 0.0f64);
+            for &e in scalar.clean.iter() {
+                npix += u32::from(e > t);
+                n_half += u32::from(e > half);
+                fw += e;
+            }
+            assert_eq!((got.npix, got.n_half), (npix, n_half), "case {case}");
+            let lanes = lane_sum(&got.lanes[0]);
+            assert!(
+                (lanes - fw).abs() <= 1e-9 * fw.abs().max(1.0) || (lanes.is_nan() && fw.is_nan()),
+                "case {case}: {lanes} against {fw}"
+            );
+        }
     }
 
     /// `second_peak` in the AVX-512 build (its local maxima eight pixels at a time) answers as
