@@ -371,7 +371,8 @@ impl SpotFinder {
             .quantum
             .unwrap_or(if P::INTEGER { 1.0 } else { 0.0 })
             .max(0.0);
-        let (level0, mad0) = median_mad(samples, f64::NAN, work, false);
+        let near = Brackets::from_pilot(samples);
+        let (level0, mad0) = median_mad(samples, near, work, avx512);
         let sigma0 = noise_sigma(samples, mad0, quantum);
         let threshold = level0 + cfg.detect_sigma * sigma0;
         let thr = P::threshold_below(threshold);
@@ -737,21 +738,69 @@ fn grid_pixels<P: Pixel>(image: &ImageView<'_, P>, grid: usize, mut f: impl FnMu
 /// Median and median absolute deviation of `v` (finite values), which it leaves in their
 /// order less the median: what is summed from them next ([`noise_sigma`]) is then summed in
 /// the grid's order, not in the order a selection left them in (which the next release of a
-/// quickselect may change). Each is selected among the values near where it is expected for
-/// noise of about `spread` about 0 ([`middle_of`]; the noise grid's samples, pixels less their
-/// column's level), or among all of them where `spread` is NaN. `work` holds at least
-/// `v.len()` values.
-fn median_mad(v: &mut [f64], spread: f64, work: &mut [f64], avx512: bool) -> (f64, f64) {
+/// quickselect may change). Each is selected among the values near where `near` expects it
+/// ([`middle_of`]), or among all of them where its bracket is NaN: the same values either
+/// way. `work` holds at least `v.len()` values.
+fn median_mad(v: &mut [f64], near: Brackets, work: &mut [f64], avx512: bool) -> (f64, f64) {
     if v.is_empty() {
         return (0.0, 0.0);
     }
-    let med = middle_of(v, Key::Value, (0.0, 0.3 * spread), work, avx512);
+    let med = middle_of(v, Key::Value, near.median, work, avx512);
     for x in v.iter_mut() {
         *x -= med;
     }
-    // The MAD of Gaussian noise is 0.6745 σ.
-    let near = (0.6745 * spread, 0.25 * spread);
-    (med, middle_of(v, Key::Magnitude, near, work, avx512))
+    (med, middle_of(v, Key::Magnitude, near.mad, work, avx512))
+}
+
+/// Where [`median_mad`] expects the median and the MAD: a centre and a half-width each.
+#[derive(Clone, Copy, Debug)]
+struct Brackets {
+    median: (f64, f64),
+    mad: (f64, f64),
+}
+
+impl Brackets {
+    /// For noise of about `spread` about 0 (the noise grid's samples, pixels less their
+    /// column's level); NaN brackets (all the values) where `spread` is NaN. The MAD of
+    /// Gaussian noise is 0.6745 σ.
+    fn about_zero(spread: f64) -> Self {
+        Self {
+            median: (0.0, 0.3 * spread),
+            mad: (0.6745 * spread, 0.25 * spread),
+        }
+    }
+
+    /// From a pilot of `v`: 15 of its values, evenly spread (the first guess's grid is in row
+    /// order, so every part of the view), sorted; their median the centre, their quartiles'
+    /// spread the scale. A bracket is only a guess at where the middle lies ([`middle_of`]
+    /// widens it, then takes all the values, where the middle is outside): a pilot's median is
+    /// ~0.3 σ from the whole's, so the median's bracket is ±0.6 σ; the MAD's is its pilot
+    /// value ± 0.3 σ. NaN brackets for fewer than 64 values (selecting all is cheap then).
+    fn from_pilot(v: &[f64]) -> Self {
+        const PILOT: usize = 15;
+        let n = v.len();
+        if n < 64 {
+            return Self::about_zero(f64::NAN);
+        }
+        let mut p: [f64; PILOT] = core::array::from_fn(|i| v[(2 * i + 1) * n / (2 * PILOT)]);
+        // Insertion sort (15 values).
+        for i in 1..PILOT {
+            let x = p[i];
+            let mut j = i;
+            while j > 0 && p[j - 1].total_cmp(&x).is_gt() {
+                p[j] = p[j - 1];
+                j -= 1;
+            }
+            p[j] = x;
+        }
+        let median = p[PILOT / 2];
+        // The quartiles of 15: ranks 3 and 11; their spread is 1.349 σ for Gaussian noise.
+        let sigma = (p[11] - p[3]) / 1.349;
+        Self {
+            median: (median, 0.6 * sigma),
+            mad: (0.6745 * sigma, 0.3 * sigma),
+        }
+    }
 }
 
 /// What [`middle_of`] takes the middle of.
@@ -1307,7 +1356,7 @@ fn column_levels<P: Pixel>(
     let n_s = sample_grid(image, samples, NOISE_GRID, Some(&out[..w]));
     let sigma = if n_s > 0 {
         let grid = &mut samples[..n_s];
-        let (_, mad) = median_mad(grid, sigma0, work, avx512);
+        let (_, mad) = median_mad(grid, Brackets::about_zero(sigma0), work, avx512);
         Some(noise_sigma(grid, mad, quantum))
     } else {
         None
@@ -1633,6 +1682,10 @@ mod tests {
                     2 => noise,
                     _ => 3.0,
                 };
+                // A background level, as the first guess's raw pixels have.
+                if case % 7 == 3 {
+                    *x += 137.0;
+                }
             }
             // The reference: the quickselect over all, on a copy.
             let mut reference = v;
@@ -1645,18 +1698,24 @@ mod tests {
                 4 => 0.05,
                 _ => 40.0 * next(),
             };
-            for simd in [false, avx512] {
+            // Brackets for noise about 0, and from a pilot of the values themselves (the
+            // first guess's: its median off 0 by up to 500 DN, of hot pixels).
+            let pilot = Brackets::from_pilot(&v[..n]);
+            for (near, simd) in [Brackets::about_zero(spread), pilot]
+                .into_iter()
+                .flat_map(|near| [(near, false), (near, avx512)])
+            {
                 let mut u = v;
-                let got = median_mad(&mut u[..n], spread, &mut work, simd);
+                let got = median_mad(&mut u[..n], near, &mut work, simd);
                 assert_eq!(
                     got.0.to_bits(),
                     med.to_bits(),
-                    "case {case}, n {n}, simd {simd}"
+                    "case {case}, n {n}, simd {simd}, {near:?}"
                 );
                 assert_eq!(
                     got.1.to_bits(),
                     mad.to_bits(),
-                    "case {case}, n {n}, simd {simd}"
+                    "case {case}, n {n}, simd {simd}, {near:?}"
                 );
                 for (a, b) in u[..n].iter().zip(&v[..n]) {
                     assert_eq!(a.to_bits(), (b - med).to_bits(), "case {case}: order kept");
