@@ -392,36 +392,31 @@ impl Centroider {
         let spare = &mut rest[..n];
         let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
         let levels = &bg.columns[x0..x0 + w];
-        let mut non_finite = false;
-        // Whether any pixel of the window is saturated (only the build sets that status before
-        // the test for saturated outliers reads it).
-        let mut any_saturated = false;
-        for ((src, r), st) in (y0..y0 + h)
-            .map(|y| &image.row(y)[x0..x0 + w])
-            .zip(raw.chunks_exact_mut(w))
-            .zip(status.chunks_exact_mut(w))
-        {
-            for (((&p, r), st), &l) in src.iter().zip(r).zip(st).zip(levels) {
-                let v = p.to_f64();
-                // A non-finite pixel (float frames) is left out, as a saturated one is.
-                let ok = p.finite();
-                non_finite |= !ok;
-                any_saturated |= ok & (v >= saturation);
-                *r = if ok { v - l } else { 0.0 };
-                *st = if !ok {
-                    NON_FINITE
-                } else if v >= saturation {
-                    SATURATED
-                } else {
-                    0.0
-                };
+        // The window's pixels less their column's level (`raw`, and `clean` the same so far),
+        // their status (saturated or not finite), its peak, and whether any pixel of it is
+        // saturated (only the build sets that status before the test for saturated outliers
+        // reads it).
+        let cells = [&mut *raw, &mut *clean, &mut *status];
+        #[cfg(target_arch = "x86_64")]
+        let built = if avx512 {
+            // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F, BW and
+            // VL) and by tests that check the CPU.
+            #[allow(unsafe_code)]
+            unsafe {
+                build_window_u16_avx512(image, (x0, y0, w, h), levels, saturation, cells)
             }
-        }
+        } else {
+            Err(cells)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let built = Err(cells);
+        let (peak, any_saturated, non_finite) = match built {
+            Ok((peak, saturated)) => (peak, saturated, false),
+            Err(cells) => build_window(image, (x0, y0, w, h), levels, saturation, cells),
+        };
         if non_finite {
             flags.insert(Flags::NON_FINITE);
         }
-        clean.copy_from_slice(raw);
-        let peak = math::max_of(raw);
         let mut win = Win {
             w,
             h,
@@ -650,6 +645,101 @@ impl Centroider {
             iterations,
         }
     }
+}
+
+/// The window `(x0, y0, w, h)` of `image` into `[raw, clean, status]` (`w·h` each): each
+/// pixel less its column's level (`levels`, from column `x0`) in `raw` and `clean`, 0 for one
+/// that is not a finite number; `status` SATURATED for one at or above `saturation`,
+/// NON_FINITE for one not finite, else 0. Returns the peak of `raw`, whether a pixel is
+/// saturated and whether one is not finite.
+#[inline(always)]
+fn build_window<P: Pixel>(
+    image: &ImageView<'_, P>,
+    (x0, y0, w, h): (usize, usize, usize, usize),
+    levels: &[f64],
+    saturation: f64,
+    [raw, clean, status]: [&mut [f64]; 3],
+) -> (f64, bool, bool) {
+    let (mut non_finite, mut any_saturated) = (false, false);
+    for ((src, r), st) in (y0..y0 + h)
+        .map(|y| &image.row(y)[x0..x0 + w])
+        .zip(raw.chunks_exact_mut(w))
+        .zip(status.chunks_exact_mut(w))
+    {
+        for (((&p, r), st), &l) in src.iter().zip(r).zip(st).zip(levels) {
+            let v = p.to_f64();
+            // A non-finite pixel (float frames) is left out, as a saturated one is.
+            let ok = p.finite();
+            non_finite |= !ok;
+            any_saturated |= ok & (v >= saturation);
+            *r = if ok { v - l } else { 0.0 };
+            *st = if !ok {
+                NON_FINITE
+            } else if v >= saturation {
+                SATURATED
+            } else {
+                0.0
+            };
+        }
+    }
+    clean.copy_from_slice(raw);
+    (math::max_of(raw), any_saturated, non_finite)
+}
+
+/// [`build_window`] for 16-bit pixels with AVX-512, eight of a row at a time, `raw` and
+/// `clean` written together and the peak kept in a vector (its values are finite, and a
+/// maximum is the same whatever the order): the same values. `Ok((peak, saturated))`, or the
+/// cells back for another pixel type.
+///
+/// # Safety
+/// The CPU must have AVX-512 F, BW and VL.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn build_window_u16_avx512<'c, P: Pixel>(
+    image: &ImageView<'_, P>,
+    (x0, y0, w, h): (usize, usize, usize, usize),
+    levels: &[f64],
+    saturation: f64,
+    cells: [&'c mut [f64]; 3],
+) -> Result<(f64, bool), [&'c mut [f64]; 3]> {
+    use core::arch::x86_64::*;
+    const LANES: usize = 8;
+    let n = w * h;
+    if P::as_u16(image.row(y0)).is_none() || levels.len() < w || cells.iter().any(|c| c.len() < n) {
+        return Err(cells);
+    }
+    let [raw, clean, status] = cells;
+    let (sat, saturated_status) = (_mm512_set1_pd(saturation), _mm512_set1_pd(SATURATED));
+    let mut peak = _mm512_set1_pd(f64::NEG_INFINITY);
+    let mut any_saturated = 0u8;
+    for (j, y) in (y0..y0 + h).enumerate() {
+        let Some(src) = P::as_u16(&image.row(y)[x0..x0 + w]) else {
+            unreachable!("a view's rows are of one pixel type");
+        };
+        let mut k0 = 0;
+        while k0 < w {
+            let lanes = u8::MAX >> (LANES - (w - k0).min(LANES));
+            let at = j * w + k0;
+            // SAFETY: the lanes below `w − k0` of row `src`, of `levels` and of the cells'
+            // row `j` (`levels.len() ≥ w`, the cells hold `w·h`); the others are not touched.
+            unsafe {
+                let px = _mm_maskz_loadu_epi16(lanes, src.as_ptr().add(k0).cast());
+                let v = _mm512_cvtepi32_pd(_mm256_cvtepu16_epi32(px));
+                let r = _mm512_sub_pd(v, _mm512_maskz_loadu_pd(lanes, levels.as_ptr().add(k0)));
+                _mm512_mask_storeu_pd(raw.as_mut_ptr().add(at), lanes, r);
+                _mm512_mask_storeu_pd(clean.as_mut_ptr().add(at), lanes, r);
+                let s = _mm512_mask_cmp_pd_mask::<_CMP_GE_OQ>(lanes, v, sat);
+                any_saturated |= s;
+                let st = _mm512_maskz_mov_pd(s, saturated_status);
+                _mm512_mask_storeu_pd(status.as_mut_ptr().add(at), lanes, st);
+                peak = _mm512_mask_max_pd(peak, lanes, peak, r);
+            }
+            k0 += LANES;
+        }
+    }
+    Ok((_mm512_reduce_max_pd(peak), any_saturated != 0))
 }
 
 /// Whether the symmetry test's replacements form a patch rather than hot pixels: three or more,
@@ -3767,6 +3857,90 @@ mod tests {
         win.clean[worst.1] = worst.2;
         win.status[worst.1] = HOT;
         true
+    }
+
+    /// The window's build for 16-bit pixels in AVX-512 is the portable one, to the bit:
+    /// windows 1 to 21 pixels wide anywhere in a frame (its last column too), saturated pixels,
+    /// levels with fractions; and it declines other pixel types.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // sides below 40
+    fn the_avx512_window_build_is_the_portable_one() {
+        if crate::cpu::level() < crate::cpu::Level::Avx512 {
+            return; // nothing to compare on this CPU
+        }
+        let mut next = uniforms(23);
+        let (fw, fh) = (40usize, 30usize);
+        for case in 0..2000 {
+            let px: [u16; 1200] = core::array::from_fn(|_| {
+                if next() < 0.05 {
+                    4095
+                } else {
+                    (100.0 + 3000.0 * next()) as u16
+                }
+            });
+            let image = ImageView::new(&px, fw, fh).unwrap();
+            let levels: [f64; 40] = core::array::from_fn(|_| 95.0 + 10.0 * next());
+            let (w, h) = (1 + (next() * 21.0) as usize, 1 + (next() * 12.0) as usize);
+            let (x0, y0) = (
+                (next() * (fw - w + 1) as f64) as usize,
+                (next() * (fh - h + 1) as f64) as usize,
+            );
+            let saturation = if case % 2 == 0 { 4095.0 } else { 3000.5 };
+            let mut a = [[0.0f64; 252]; 3];
+            let mut b = [[7.0f64; 252]; 3];
+            let [ra, ca, sa] = &mut a;
+            let want = build_window(
+                &image,
+                (x0, y0, w, h),
+                &levels[x0..],
+                saturation,
+                [ra, ca, sa],
+            );
+            let [rb, cb, sb] = &mut b;
+            // SAFETY: the CPU has AVX-512 F, BW and VL (checked above).
+            #[allow(unsafe_code)]
+            let got = unsafe {
+                build_window_u16_avx512(
+                    &image,
+                    (x0, y0, w, h),
+                    &levels[x0..],
+                    saturation,
+                    [rb, cb, sb],
+                )
+            };
+            let Ok((peak, saturated)) = got else {
+                panic!("case {case}: declined a u16 view");
+            };
+            assert_eq!(
+                (peak.to_bits(), saturated),
+                (want.0.to_bits(), want.1),
+                "case {case}"
+            );
+            let n = w * h;
+            for (x, y) in a.iter().zip(&b) {
+                let same = x[..n]
+                    .iter()
+                    .zip(&y[..n])
+                    .all(|(p, q)| p.to_bits() == q.to_bits());
+                assert!(same, "case {case}: {w} × {h} at ({x0}, {y0})");
+                // Nothing written past the window.
+                assert!(
+                    y[n..].iter().all(|v| v.to_bits() == 7f64.to_bits()),
+                    "case {case}"
+                );
+            }
+        }
+        // Other pixel types go the portable way.
+        let px = [1.0f32; 16];
+        let image = ImageView::new(&px, 4, 4).unwrap();
+        let mut c = [[0.0f64; 16]; 3];
+        let [r, cl, st] = &mut c;
+        // SAFETY: as above.
+        #[allow(unsafe_code)]
+        let got =
+            unsafe { build_window_u16_avx512(&image, (0, 0, 4, 4), &[0.0; 4], 2.0, [r, cl, st]) };
+        assert!(got.is_err());
     }
 
     /// The centre of mass's lane sums in AVX-512 are the portable ones, to the bit, and add
