@@ -72,7 +72,7 @@
 //!   benchmark spot binned 4×, up to 0.03 binned px), the fit is not attempted and hot pixels
 //!   cannot be told from it.
 //! - The spot finder costs about 0.9 passes over a frame in cache and 1.3 over one in no
-//!   cache (a plain streaming sum over it being one), `com` then ~0.5 µs per spot, the profile fit ~3 µs for a spot with its shape
+//!   cache (a plain streaming sum over it being one), `com` then ~0.35 µs per spot, the profile fit ~3 µs for a spot with its shape
 //!   free and ~0.7 µs for each further spot of a frame that shares it (the shape tabulated
 //!   once a frame, ~3 µs, where another spot follows), on a 2026 x86-64 server core with
 //!   AVX-512 (`cargo bench -p sunline-core --bench centroid` prints them in passes).
