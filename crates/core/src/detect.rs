@@ -783,16 +783,7 @@ impl Brackets {
             return Self::about_zero(f64::NAN);
         }
         let mut p: [f64; PILOT] = core::array::from_fn(|i| v[(2 * i + 1) * n / (2 * PILOT)]);
-        // Insertion sort (15 values).
-        for i in 1..PILOT {
-            let x = p[i];
-            let mut j = i;
-            while j > 0 && p[j - 1].total_cmp(&x).is_gt() {
-                p[j] = p[j - 1];
-                j -= 1;
-            }
-            p[j] = x;
-        }
+        p.sort_unstable_by(f64::total_cmp);
         let median = p[PILOT / 2];
         // The quartiles of 15: ranks 3 and 11; their spread is 1.349 σ for Gaussian noise.
         let sigma = (p[11] - p[3]) / 1.349;
@@ -1699,7 +1690,7 @@ mod tests {
                 _ => 40.0 * next(),
             };
             // Brackets for noise about 0, and from a pilot of the values themselves (the
-            // first guess's: its median off 0 by up to 500 DN, of hot pixels).
+            // first guess's, whose values lie about a background level, some of them hot).
             let pilot = Brackets::from_pilot(&v[..n]);
             for (near, simd) in [Brackets::about_zero(spread), pilot]
                 .into_iter()
