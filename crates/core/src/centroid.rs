@@ -250,7 +250,7 @@ impl Centroider {
     /// shape too where that one misfits the spot); a spot fitted with its shape free and
     /// nothing wrong with it leaves its shape in `shape`, for the frame's next spots, if
     /// `leave_shape` (a frame's last spot, or a spot measured alone, has no next spot to leave it
-    /// to: tabulating it is ~2 µs, fitting the spot again with it ~0.3).
+    /// to: tabulating it is ~3 µs, fitting the spot again with it ~0.4).
     pub(crate) fn measure_sharing<P: Pixel>(
         &self,
         image: &ImageView<'_, P>,
