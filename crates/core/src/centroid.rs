@@ -647,6 +647,102 @@ impl Centroider {
     }
 }
 
+/// [`com_sums`] with AVX2, four lanes at a time: lanes 0–3 in one pass over the window, then
+/// 4–7 in another (eight lanes' ten sums would not fit in its sixteen registers; the portable
+/// loop kept them in memory, ~7 % slower on the grid than the single sums before the lanes). A
+/// pixel below the threshold adds +0.0 to its lane, which leaves a sum that is never −0.0 as it
+/// is: the same bits.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn com_sums_avx2(win: &Win<'_>, t: f64, half: f64) -> ComSums {
+    use core::arch::x86_64::*;
+    let n = win.w * win.h;
+    let clean = win.clean.as_ptr();
+    let zero = _mm256_setzero_pd();
+    let (threshold, half) = (_mm256_set1_pd(t), _mm256_set1_pd(half));
+    let (inv_gain, sigma2) = (_mm256_set1_pd(win.inv_gain), _mm256_set1_pd(win.sigma2));
+    let (width, one, step) = (
+        _mm256_set1_pd(win.w as f64),
+        _mm256_set1_pd(1.0),
+        _mm256_set1_pd(LANES as f64),
+    );
+    let wrap = |x: &mut __m256d, y: &mut __m256d| loop {
+        let past = _mm256_cmp_pd::<_CMP_GE_OQ>(*x, width);
+        if _mm256_movemask_pd(past) == 0 {
+            break;
+        }
+        *x = _mm256_sub_pd(*x, _mm256_and_pd(past, width));
+        *y = _mm256_add_pd(*y, _mm256_and_pd(past, one));
+    };
+    let mut out = ComSums {
+        lanes: [[0.0; LANES]; 10],
+        npix: 0,
+        n_half: 0,
+    };
+    for part in [0, 4] {
+        #[allow(clippy::cast_precision_loss)] // 0 or 4
+        let first = part as f64;
+        let (mut x, mut y) = (
+            _mm256_set_pd(first + 3.0, first + 2.0, first + 1.0, first),
+            zero,
+        );
+        wrap(&mut x, &mut y);
+        let mut acc = [zero; 10];
+        let mut k0 = part;
+        while k0 < n {
+            let m = (n - k0).min(4);
+            // Lanes below `m` all bits set, the others none: the load's mask and the valid
+            // lanes'.
+            #[allow(clippy::cast_possible_wrap)] // 0..=4
+            let valid = _mm256_castsi256_pd(_mm256_cmpgt_epi64(
+                _mm256_set1_epi64x(m as i64),
+                _mm256_set_epi64x(3, 2, 1, 0),
+            ));
+            // SAFETY: the lanes below `m`, in the window; the others are not read.
+            let e = unsafe { _mm256_maskload_pd(clean.add(k0), _mm256_castpd_si256(valid)) };
+            acc[0] = _mm256_add_pd(acc[0], _mm256_and_pd(e, valid));
+            let above_half = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(e, half), valid);
+            out.n_half += _mm256_movemask_pd(above_half).count_ones();
+            let lit = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(e, threshold), valid);
+            let lit_bits = _mm256_movemask_pd(lit);
+            if lit_bits != 0 {
+                out.npix += lit_bits.count_ones();
+                // `Win::var`: the value where positive, else 0.
+                let pos = _mm256_and_pd(e, _mm256_cmp_pd::<_CMP_GT_OQ>(e, zero));
+                let v = _mm256_add_pd(_mm256_mul_pd(pos, inv_gain), sigma2);
+                let q = _mm256_sub_pd(e, threshold);
+                let terms = [
+                    e,
+                    q,
+                    _mm256_mul_pd(q, x),
+                    _mm256_mul_pd(q, y),
+                    v,
+                    _mm256_mul_pd(x, v),
+                    _mm256_mul_pd(_mm256_mul_pd(x, x), v),
+                    _mm256_mul_pd(y, v),
+                    _mm256_mul_pd(_mm256_mul_pd(y, y), v),
+                ];
+                for (a, term) in acc[1..].iter_mut().zip(terms) {
+                    *a = _mm256_add_pd(*a, _mm256_and_pd(term, lit));
+                }
+            }
+            k0 += LANES;
+            x = _mm256_add_pd(x, step);
+            wrap(&mut x, &mut y);
+        }
+        for (l, a) in out.lanes.iter_mut().zip(acc) {
+            // SAFETY: a store of four values into lanes `part..part + 4` of eight.
+            unsafe { _mm256_storeu_pd(l[part..part + 4].as_mut_ptr(), a) };
+        }
+    }
+    out
+}
+
 /// The window `(x0, y0, w, h)` of `image` into `[raw, clean, status]` (`w·h` each): each
 /// pixel less its column's level (`levels`, from column `x0`) in `raw` and `clean`, 0 for one
 /// that is not a finite number; `status` SATURATED for one at or above `saturation`,
@@ -1003,6 +1099,12 @@ fn centre_of_mass_peaked(win: &Win<'_>, t: f64, peak: f64) -> Com {
         #[allow(unsafe_code)]
         unsafe {
             com_sums_avx512(win, t, half)
+        }
+    } else if crate::cpu::level() >= crate::cpu::Level::Avx2 {
+        // SAFETY: the CPU has AVX2 (just checked).
+        #[allow(unsafe_code)]
+        unsafe {
+            com_sums_avx2(win, t, half)
         }
     } else {
         com_sums(win, t, half)
@@ -3943,7 +4045,7 @@ mod tests {
         assert!(got.is_err());
     }
 
-    /// The centre of mass's lane sums in AVX-512 are the portable ones, to the bit, and add
+    /// The centre of mass's lane sums in AVX-512 and in AVX2 are the portable ones, to the bit, and add
     /// up to the sums a pixel at a time within rounding: windows 1 to 21 pixels wide (fewer
     /// than a vector, across rows) and up to 21 high, thresholds below zero too (a pixel below
     /// zero and above the threshold), NaNs, with and without a gain.
@@ -3979,11 +4081,21 @@ mod tests {
             );
             let half = 0.5 * math::max_of(scalar.clean);
             let want = com_sums(&scalar, t, half);
-            // SAFETY: the CPU has AVX-512 F (checked above).
+            // SAFETY: the CPU has AVX-512 F and AVX2 (checked above).
             #[allow(unsafe_code)]
-            let got = unsafe { com_sums_avx512(&scalar, t, half) };
+            let (got, got_avx2) = unsafe {
+                (
+                    com_sums_avx512(&scalar, t, half),
+                    com_sums_avx2(&scalar, t, half),
+                )
+            };
             let bits = |s: &ComSums| (s.lanes.map(|l| l.map(f64::to_bits)), s.npix, s.n_half);
             assert_eq!(bits(&got), bits(&want), "case {case}: {w} × {h}, t {t}");
+            assert_eq!(
+                bits(&got_avx2),
+                bits(&want),
+                "case {case} (AVX2): {w} × {h}, t {t}"
+            );
             // The sums a pixel at a time, for the counts exactly and Σ e within rounding.
             let (mut npix, mut n_half, mut fw) = (0u32, 0u32, 0.0f64);
             for &e in scalar.clean.iter() {
