@@ -3264,6 +3264,7 @@ fn asymmetric_outlier(
 }
 
 /// Cholesky factor of a symmetric positive-definite matrix; `None` if it is not.
+#[inline(always)]
 fn cholesky<const N: usize>(a: &[[f64; N]; N]) -> Option<[[f64; N]; N]> {
     let mut l = [[0.0; N]; N];
     for i in 0..N {
@@ -3285,11 +3286,13 @@ fn cholesky<const N: usize>(a: &[[f64; N]; N]) -> Option<[[f64; N]; N]> {
     Some(l)
 }
 
+#[inline(always)]
 fn solve_spd<const N: usize>(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]> {
     Some(solve_factored(&cholesky(a)?, b))
 }
 
 /// Solves `L Lᵀ x = b`.
+#[inline(always)]
 fn solve_factored<const N: usize>(l: &[[f64; N]; N], b: &[f64; N]) -> [f64; N] {
     let mut y = [0.0; N];
     for i in 0..N {
@@ -3313,6 +3316,7 @@ fn solve_factored<const N: usize>(l: &[[f64; N]; N], b: &[f64; N]) -> [f64; N] {
 /// The first two diagonal entries of `a⁻¹` (the centre's variances), `a` symmetric positive
 /// definite: with `a = L Lᵀ`, `(a⁻¹)ᵢᵢ = |L⁻¹ eᵢ|²`, two forward substitutions instead of the
 /// whole inverse.
+#[inline(always)]
 fn leading_variances<const N: usize>(a: &[[f64; N]; N]) -> Option<[f64; 2]> {
     let l = cholesky(a)?;
     let mut out = [0.0; 2];
