@@ -647,6 +647,21 @@ impl Centroider {
     }
 }
 
+/// [`Win::var`] of eight values, with AVX-512: each value where positive, else 0, times
+/// `inv_gain`, plus `sigma2` (those two as vectors), operation for operation.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn var_avx512(
+    x: core::arch::x86_64::__m512d,
+    inv_gain: core::arch::x86_64::__m512d,
+    sigma2: core::arch::x86_64::__m512d,
+) -> core::arch::x86_64::__m512d {
+    use core::arch::x86_64::*;
+    let pos = _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, _mm512_setzero_pd()), x);
+    _mm512_add_pd(_mm512_mul_pd(pos, inv_gain), sigma2)
+}
+
 /// [`com_sums`] with AVX2, four lanes at a time: lanes 0–3 in one pass over the window, then
 /// 4–7 in another (eight lanes' ten sums would not fit in its sixteen registers; the portable
 /// loop kept them in memory, ~7 % slower on the grid than the single sums before the lanes). A
@@ -1227,9 +1242,7 @@ unsafe fn com_sums_avx512(win: &Win<'_>, t: f64, half: f64) -> ComSums {
         let lit = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, threshold) & valid;
         if lit != 0 {
             npix += lit.count_ones();
-            // `Win::var`: the value where positive, else 0.
-            let pos = _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, zero), e);
-            let v = _mm512_add_pd(_mm512_mul_pd(pos, inv_gain), sigma2);
+            let v = var_avx512(e, inv_gain, sigma2);
             let q = _mm512_sub_pd(e, threshold);
             let terms = [
                 e,
@@ -1600,11 +1613,7 @@ unsafe fn symmetry_masks_avx512(
         _mm512_set1_pd(INTERPOLATION_SHARE),
     );
     let (threshold, hot) = (_mm512_set1_pd(t), _mm512_set1_pd(HOT));
-    // `Win::var`: the value where positive, else 0.
-    let var = |x: __m512d| {
-        let pos = _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, zero), x);
-        _mm512_add_pd(_mm512_mul_pd(pos, inv_gain), sigma2)
-    };
+    let var = |x: __m512d| var_avx512(x, inv_gain, sigma2);
     let lanes_of = |m: usize| u8::MAX >> (LANES - m);
     let (raw, status, clean) = (win.raw.as_ptr(), win.status.as_ptr(), win.clean.as_ptr());
     for (j, out) in (j0..j1).zip(masks.chunks_exact_mut(words)) {
