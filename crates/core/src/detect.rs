@@ -395,6 +395,8 @@ impl SpotFinder {
         // A column level from 256 rows is within σ/16 of its truth; the benchmark's centroid
         // RMS did not move in its third digit even at 128 rows (README, Benchmarks).
         let pair_stride = (h / BACKGROUND_ROWS).max(1);
+        #[cfg(target_arch = "x86_64")]
+        let ahead = (PREFETCH_BYTES / (w * core::mem::size_of::<P>()).max(1)).max(2);
         let mut y = 0;
         let mut summed_rows = 0usize;
         while y < h {
@@ -405,8 +407,8 @@ impl SpotFinder {
             if y + 1 < h {
                 let (a, b) = (image.row(y), image.row(y + 1));
                 #[cfg(target_arch = "x86_64")]
-                if y + PREFETCH_ROWS + 1 < h {
-                    prefetch_rows(image, y + PREFETCH_ROWS);
+                if y + ahead + 1 < h {
+                    prefetch_rows(image, y + ahead);
                 }
                 // Integer frames: the column sums take every other pair of rows (below).
                 let summed = !P::INTEGER || (y / 2).is_multiple_of(pair_stride);
@@ -598,23 +600,26 @@ impl SpotFinder {
     }
 }
 
-/// Rows ahead of the streaming pass whose memory it asks for (see `prefetch_rows`).
+/// How far ahead of the streaming pass it asks for memory, in bytes of rows (see
+/// `prefetch_rows`): 12 rows of a 512-pixel 16-bit frame, well inside a 32 KiB L1.
 #[cfg(target_arch = "x86_64")]
-const PREFETCH_ROWS: usize = 8;
+const PREFETCH_BYTES: usize = 12 * 1024;
 #[cfg(target_arch = "x86_64")]
 const EARLY_ROWS: usize = 24;
 
 /// Asks the memory system for rows `y` and `y + 1` of `image`, a hint with no effect on the
 /// results: a frame fresh from the camera (written to memory by DMA, in no cache) otherwise
-/// streams through the pass at the speed of the hardware prefetcher's guesses. Into L2
-/// (`T1`), not L1 (`T0`): on Zen 4 the `T0` hints held L1's miss buffers and stalled the pass
-/// (perf put 15 % of the finder's samples on the prefetch instructions); find on a frame in
-/// no cache 80–89 → 38–45 µs median against a streaming sum of 25–40 µs, with no change in
-/// cache. The distance (4 to 32 rows) mattered little either way.
+/// streams through the pass at the speed of the hardware prefetcher's guesses. Into L1
+/// (`T0`), [`PREFETCH_BYTES`] ahead: on this Zen 4 host (2026-12-24) find on a frame in no
+/// cache took 22–23 µs median for one spot and 36–37 µs for the 10 × 10 grid with `T1`
+/// (into L2) 8 rows ahead, 17 and 30–31 µs so, 27 µs with no hint, where touching each of
+/// the frame's cache lines takes 7 µs and find on a frame in cache 12 µs. (`T0` 8 rows ahead
+/// 18 µs, 16 rows 17, 32 rows 18–19; `NTA` 18; `T2` 21. An earlier host of the same kind
+/// had found `T0` stalling the pass at 8 rows; it no longer does.)
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn prefetch_rows<P: Pixel>(image: &ImageView<'_, P>, y: usize) {
-    use core::arch::x86_64::{_MM_HINT_T1, _mm_prefetch};
+    use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
     for row in [image.row(y), image.row(y + 1)] {
         let bytes = core::mem::size_of_val(row);
         let base = row.as_ptr().cast::<i8>();
@@ -623,21 +628,21 @@ fn prefetch_rows<P: Pixel>(image: &ImageView<'_, P>, y: usize) {
             // address is inside `row`.
             #[allow(unsafe_code)]
             unsafe {
-                _mm_prefetch::<_MM_HINT_T1>(base.add(off));
+                _mm_prefetch::<_MM_HINT_T0>(base.add(off));
             }
         }
     }
 }
 
-/// Asks the memory system for the cache line of `p`, into L2 (`T1`, as [`prefetch_rows`]).
+/// Asks the memory system for the cache line of `p`, into L1 (`T0`, as [`prefetch_rows`]).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn prefetch_at<P>(p: &P) {
-    use core::arch::x86_64::{_MM_HINT_T1, _mm_prefetch};
+    use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
     // SAFETY: a prefetch reads nothing architecturally and cannot fault.
     #[allow(unsafe_code)]
     unsafe {
-        _mm_prefetch::<_MM_HINT_T1>(core::ptr::from_ref(p).cast::<i8>());
+        _mm_prefetch::<_MM_HINT_T0>(core::ptr::from_ref(p).cast::<i8>());
     }
 }
 
