@@ -357,11 +357,11 @@ impl SpotFinder {
         // the first guess is made (a frame in no cache: its 256 scattered reads otherwise wait
         // on memory a few at a time; one spot's find 29–30 → 25–26 µs in a slow hour).
         #[cfg(target_arch = "x86_64")]
+        let ahead = Ahead::of(image);
+        #[cfg(target_arch = "x86_64")]
         {
             grid_pixels(image, SAMPLE_GRID, |row, x| prefetch_at(&row[x]));
-            for y in (0..EARLY_ROWS.min(h.saturating_sub(1))).step_by(2) {
-                prefetch_rows(image, y);
-            }
+            ahead.early(image);
         }
         // 1. First guess from a sample grid.
         let (grid, work) = scratch.samples.split_at_mut(NOISE_GRID * NOISE_GRID);
@@ -395,8 +395,6 @@ impl SpotFinder {
         // A column level from 256 rows is within σ/16 of its truth; the benchmark's centroid
         // RMS did not move in its third digit even at 128 rows (README, Benchmarks).
         let pair_stride = (h / BACKGROUND_ROWS).max(1);
-        #[cfg(target_arch = "x86_64")]
-        let ahead = (PREFETCH_BYTES / (w * core::mem::size_of::<P>()).max(1)).max(2);
         let mut y = 0;
         let mut summed_rows = 0usize;
         while y < h {
@@ -407,9 +405,7 @@ impl SpotFinder {
             if y + 1 < h {
                 let (a, b) = (image.row(y), image.row(y + 1));
                 #[cfg(target_arch = "x86_64")]
-                if y + ahead + 1 < h {
-                    prefetch_rows(image, y + ahead);
-                }
+                ahead.of_rows(image, y);
                 // Integer frames: the column sums take every other pair of rows (below).
                 let summed = !P::INTEGER || (y / 2).is_multiple_of(pair_stride);
                 let (lit_a, lit_b) = if summed {
@@ -600,26 +596,82 @@ impl SpotFinder {
     }
 }
 
-/// How far ahead of the streaming pass it asks for memory, in bytes of rows (see
-/// `prefetch_rows`): 12 rows of a 512-pixel 16-bit frame, well inside a 32 KiB L1.
+/// How far ahead of the streaming pass it asks for memory, in bytes of rows: into L1 (`T0`)
+/// 12 rows of a 512-pixel 16-bit frame ahead, well inside a 32 KiB L1, and into L2 (`T1`)
+/// twice as far ([`Ahead`]).
 #[cfg(target_arch = "x86_64")]
-const PREFETCH_BYTES: usize = 12 * 1024;
+const NEAR_BYTES: usize = 12 * 1024;
 #[cfg(target_arch = "x86_64")]
-const EARLY_ROWS: usize = 24;
+const FAR_BYTES: usize = 24 * 1024;
 
-/// Asks the memory system for rows `y` and `y + 1` of `image`, a hint with no effect on the
-/// results: a frame fresh from the camera (written to memory by DMA, in no cache) otherwise
-/// streams through the pass at the speed of the hardware prefetcher's guesses. Into L1
-/// (`T0`), [`PREFETCH_BYTES`] ahead: on this Zen 4 host (2026-12-24) find on a frame in no
-/// cache took 22–23 µs median for one spot and 36–37 µs for the 10 × 10 grid with `T1`
-/// (into L2) 8 rows ahead, 17 and 30–31 µs so, 27 µs with no hint, where touching each of
-/// the frame's cache lines takes 7 µs and find on a frame in cache 12 µs. (`T0` 8 rows ahead
-/// 18 µs, 16 rows 17, 32 rows 18–19; `NTA` 18; `T2` 21. An earlier host of the same kind
-/// had found `T0` stalling the pass at 8 rows; it no longer does.)
+/// The streaming pass's prefetch hints, with no effect on the results: a frame fresh from the
+/// camera (written to memory by DMA, in no cache) otherwise streams through the pass at the
+/// speed of the hardware prefetchers' guesses, which stop at each 4 KiB page. Each pair of
+/// rows the pass reaches asks for the pair `near` rows on into L1 (`T0`) and the pair `far`
+/// rows on into L2 (`T1`): memory's latency is covered by the second, L2's by the first, and L1
+/// holds little more than what the pass is about to read. (`T0` first: the other order lost
+/// most of the gain.)
+///
+/// Find on a frame in no cache, one spot (the 10 × 10 grid), medians on this Zen 4 host,
+/// 2026-12-24. In a fast hour, where touching each of the frame's cache lines took 7 µs and
+/// find on a frame in cache 12: 22–23 µs (36–37) with the `T1` hints 8 rows ahead alone that
+/// the pass had, 17 (30–31) with `T0` 12 rows ahead alone, 27 with no hint (`T0` alone 8 rows
+/// ahead 18, 16 rows 17, 32 rows 18–19; `NTA` 18; `T2` 21). In a slow hour (touching the lines
+/// 15 µs, find in cache 15–17): 35–38 µs with `T1` alone, 28–31 (48–52) with `T0` alone, 24–27
+/// (44–47) with both, which cost 1.5–2 µs on a frame in cache (`T1` on every other line, or
+/// every fourth, kept half the gain or less). The bench's find + `com` in that hour, alternated:
+/// one spot in no cache 1.44–1.51 → 1.28–1.29 passes, the grid 3.99–4.08 → 3.81–3.88; in
+/// cache 0.82 → 0.91 and 3.54–3.57 → 3.62–3.64. (An earlier host of the same kind had found
+/// `T0` stalling the pass 8 rows ahead; this one does not.)
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct Ahead {
+    near: usize,
+    far: usize,
+    h: usize,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Ahead {
+    /// The distances for `image`'s rows.
+    fn of<P: Pixel>(image: &ImageView<'_, P>) -> Self {
+        let row = (image.width() * core::mem::size_of::<P>()).max(1);
+        let near = (NEAR_BYTES / row).max(2);
+        Self {
+            near,
+            far: (FAR_BYTES / row).max(near + 2),
+            h: image.height(),
+        }
+    }
+
+    /// The pass's first `far` rows, asked for into L1 before it starts (while the first guess
+    /// is made).
+    #[inline(always)]
+    fn early<P: Pixel>(self, image: &ImageView<'_, P>) {
+        use core::arch::x86_64::_MM_HINT_T0;
+        for y in (0..self.far.min(self.h.saturating_sub(1))).step_by(2) {
+            prefetch_rows::<_MM_HINT_T0, P>(image, y);
+        }
+    }
+
+    /// The rows ahead of the pair of rows `y`, `y + 1` that the pass is at.
+    #[inline(always)]
+    fn of_rows<P: Pixel>(self, image: &ImageView<'_, P>, y: usize) {
+        use core::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T1};
+        if y + self.near + 1 < self.h {
+            prefetch_rows::<_MM_HINT_T0, P>(image, y + self.near);
+        }
+        if y + self.far + 1 < self.h {
+            prefetch_rows::<_MM_HINT_T1, P>(image, y + self.far);
+        }
+    }
+}
+
+/// Asks the memory system, with hint `HINT`, for rows `y` and `y + 1` of `image`.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn prefetch_rows<P: Pixel>(image: &ImageView<'_, P>, y: usize) {
-    use core::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+fn prefetch_rows<const HINT: i32, P: Pixel>(image: &ImageView<'_, P>, y: usize) {
+    use core::arch::x86_64::_mm_prefetch;
     for row in [image.row(y), image.row(y + 1)] {
         let bytes = core::mem::size_of_val(row);
         let base = row.as_ptr().cast::<i8>();
@@ -628,13 +680,13 @@ fn prefetch_rows<P: Pixel>(image: &ImageView<'_, P>, y: usize) {
             // address is inside `row`.
             #[allow(unsafe_code)]
             unsafe {
-                _mm_prefetch::<_MM_HINT_T0>(base.add(off));
+                _mm_prefetch::<HINT>(base.add(off));
             }
         }
     }
 }
 
-/// Asks the memory system for the cache line of `p`, into L1 (`T0`, as [`prefetch_rows`]).
+/// Asks the memory system for the cache line of `p`, into L1 (`T0`).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn prefetch_at<P>(p: &P) {
