@@ -223,8 +223,7 @@ impl SpotShape {
         for l in 0..LANES {
             s[l] = u[l] * u[l] + v[l] * v[l];
             let t = ((s[l] - self.s_lo) * self.inv_step).clamp(0.0, INTERVALS as f64);
-            #[allow(clippy::cast_possible_truncation, clippy::cast_possible_wrap)] // in [0, 24]
-            let kl = (t as i32).min(INTERVALS as i32 - 1);
+            let kl = interval_of(t);
             k[l] = kl;
             f[l] = t - f64::from(kl);
         }
@@ -275,6 +274,26 @@ impl SpotShape {
         }
         out
     }
+}
+
+/// `min(trunc(t), INTERVALS − 1)` for `t` in `[0, INTERVALS]` (0 for a NaN), as `t as i32`
+/// gives it, without a float-to-integer conversion: the compiler made `as i32`'s saturating
+/// conversion in [`SpotShape::at_lanes`] eight scalar conversions with their NaN and range
+/// fix-ups and inserts, ~55 instructions for eight pixels (the grid with `fit` 5.52–5.54 →
+/// 5.32 passes in cache, the same bits). Here every step is a vector operation: the nearest
+/// integer by adding and taking away 2⁵², less one where that rounded up, and the integer as
+/// the low bits of the same sum.
+#[inline(always)]
+fn interval_of(t: f64) -> i32 {
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    let t = if t >= 0.0 { t } else { 0.0 };
+    let nearest = (t + TWO_52) - TWO_52;
+    let floor = if nearest > t { nearest - 1.0 } else { nearest };
+    let k = floor.min((INTERVALS - 1) as f64);
+    // `k + 2⁵²` is exact, and its low mantissa bits are `k` (an integer below 2³¹).
+    #[allow(clippy::cast_possible_truncation, clippy::cast_possible_wrap)] // k in [0, 23]
+    let bits = (k + TWO_52).to_bits() as u32 as i32;
+    bits
 }
 
 /// The twelve coefficients of the intervals `k` (each below [`INTERVALS`]) of eight lanes,
@@ -693,6 +712,36 @@ mod tests {
                 );
             }
             assert!(worst < bound, "R {r} b {b}: {worst:.2e}");
+        }
+    }
+
+    /// `interval_of` is `t as i32` clamped to the last interval, on every value `at_lanes`
+    /// gives it: the integers, their neighbours one ulp away, values between, the bounds, a
+    /// negative zero and NaN.
+    #[test]
+    fn the_interval_is_the_truncation() {
+        let check = |t: f64| {
+            // As `at_lanes` clamps it (a NaN stays NaN).
+            let t = t.clamp(0.0, INTERVALS as f64);
+            #[allow(clippy::cast_possible_truncation, clippy::cast_possible_wrap)] // the reference
+            let want = (t as i32).min(INTERVALS as i32 - 1);
+            assert_eq!(interval_of(t), want, "t = {t:e}");
+        };
+        for t in [0.0, -0.0, f64::NAN, f64::MIN_POSITIVE, -1.0, 1e300] {
+            check(t);
+        }
+        for k in 0..=INTERVALS {
+            let x = k as f64;
+            for t in [x, x.next_up(), x.next_down(), x + 0.25, x + 0.5, x + 0.75] {
+                check(t);
+            }
+        }
+        let mut state = 12_345u64;
+        for _ in 0..100_000 {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1);
+            check((state >> 11) as f64 / (1u64 << 53) as f64 * INTERVALS as f64);
         }
     }
 }
