@@ -617,7 +617,7 @@ const FAR_BYTES: usize = 24 * 1024;
 /// find on a frame in cache 12: 22–23 µs (36–37) with the `T1` hints 8 rows ahead alone that
 /// the pass had, 17 (30–31) with `T0` 12 rows ahead alone, 27 with no hint (`T0` alone 8 rows
 /// ahead 18, 16 rows 17, 32 rows 18–19; `NTA` 18; `T2` 21). In a slow hour (touching the lines
-/// 15 µs, find in cache 15–17): 35–38 µs with `T1` alone, 28–31 (48–52) with `T0` alone, 24–27
+/// 15 µs, find in cache 15–17): 35–38 µs with `T1` alone, 28–31 (48–52) with `T0` alone, 24–29
 /// (44–47) with both, which cost 1.5–2 µs on a frame in cache (`T1` on every other line, or
 /// every fourth, kept half the gain or less). The bench's find + `com` in that hour, alternated:
 /// one spot in no cache 1.44–1.51 → 1.28–1.29 passes, the grid 3.99–4.08 → 3.81–3.88; in

@@ -71,10 +71,11 @@
 //!   is flagged `unresolved`: every centroid of it has a sub-pixel-phase bias (for the
 //!   benchmark spot binned 4×, up to 0.03 binned px), the fit is not attempted and hot pixels
 //!   cannot be told from it.
-//! - The spot finder costs about 0.9 passes over a frame in cache and 1.3 over one in no
-//!   cache (a plain streaming sum over it being one), `com` then ~0.35 µs per spot, the profile fit ~3 µs for a spot with its shape
-//!   free and ~0.7 µs for each further spot of a frame that shares it (the shape tabulated
-//!   once a frame, ~3 µs, where another spot follows), on a 2026 x86-64 server core with
+//! - The spot finder costs about 0.85 passes over a frame in cache and 1.0–1.2 over one in no
+//!   cache (a plain streaming sum over it being one), `com` then ~0.3 µs per spot, the profile
+//!   fit ~3 µs for a spot with its shape free and ~0.6 µs for each further spot of a frame that
+//!   shares it (the shape tabulated once a frame, ~3 µs, where another spot follows), on a
+//!   2026 x86-64 server core with
 //!   AVX-512 (`cargo bench -p sunline-core --bench centroid` prints them in passes).
 //!   On x86-64 hosts both run compiled for AVX-512 or AVX2 where the CPU has them, with the
 //!   same bits.
