@@ -498,10 +498,22 @@ impl LaneSums {
             self.chi2[l] += if counted[l] { z2[l] } else { 0.0 };
             self.used[l] += usize::from(counted[l]);
         }
+        // Hot-pixel candidates are rare: one test of the eight lanes, then the lanes' worst
+        // where there is one. (A candidate's z² exceeds 64, and a lane's worst is 0 or a
+        // candidate's, so `cz > worst` is `candidate & (z² > worst)`.)
+        let mut cz = [0.0; LANES];
+        let mut any = false;
         for l in 0..LANES {
-            let worse = counted[l] & hot_candidate(r[l], z2[l], a) & (z2[l] > self.worst_z2[l]);
-            self.worst_z2[l] = if worse { z2[l] } else { self.worst_z2[l] };
-            self.worst_k[l] = if worse { k[l] } else { self.worst_k[l] };
+            let candidate = counted[l] & hot_candidate(r[l], z2[l], a);
+            cz[l] = if candidate { z2[l] } else { 0.0 };
+            any |= candidate;
+        }
+        if any {
+            for l in 0..LANES {
+                let worse = cz[l] > self.worst_z2[l];
+                self.worst_z2[l] = if worse { cz[l] } else { self.worst_z2[l] };
+                self.worst_k[l] = if worse { k[l] } else { self.worst_k[l] };
+            }
         }
         let mut dw = [[0.0; LANES]; SHAPED];
         for b in 0..SHAPED {
@@ -742,6 +754,85 @@ mod tests {
                 .wrapping_mul(6_364_136_223_846_793_005)
                 .wrapping_add(1);
             check((state >> 11) as f64 / (1u64 << 53) as f64 * INTERVALS as f64);
+        }
+    }
+
+    /// The shared fit's residual test takes out a hot pixel on the spot's edge, in every build
+    /// the CPU has, and the centre stays within the noise of the truth; with no hot pixel it
+    /// masks nothing. (Without this test, a shared fit that never masked passed every test: a
+    /// spot whose hot pixel it misses goes the whole way, to a free fit, and comes out right,
+    /// only slower.)
+    #[test]
+    fn the_shared_fit_masks_a_hot_pixel() {
+        const W: usize = 15;
+        const N: usize = W * W;
+        let shape = SpotShape::new(2.0, 0.555, false).expect("a shape");
+        let (cx, cy, a) = (7.3, 6.8, 1000.0);
+        let mut seed = 5u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24)
+        };
+        let mut spot = [0.0f64; N];
+        for (k, v) in spot.iter_mut().enumerate() {
+            let m = a * shape.pixel((k % W) as f64 - cx, (k / W) as f64 - cy);
+            let z: f64 = (0..12).map(|_| next()).sum::<f64>() - 6.0;
+            *v = m + z * math::sqrt(m * 0.2 + 16.0);
+        }
+        let mut builds = [false, false];
+        #[cfg(target_arch = "x86_64")]
+        if crate::cpu::level() >= crate::cpu::Level::Avx512 {
+            builds[1] = true;
+        }
+        // Row 7's pixels of the fitted 7 × 7, columns 4 to 10, one in each lane of the pass:
+        // dark, edge and plateau pixels, each 0.6 of the plateau too bright; and none (11).
+        for avx512 in builds {
+            for column in 4..=11 {
+                let (hot, with_hot) = (7 * W + column, column <= 10);
+                let mut raw = spot;
+                if with_hot {
+                    raw[hot] += 0.6 * a;
+                }
+                let (mut clean, mut status) = (raw, [0.0f64; N]);
+                let (mut weights, mut spare) = ([0.0f64; N], [0.0f64; N]);
+                let mut win = Win {
+                    w: W,
+                    h: W,
+                    raw: &mut raw,
+                    clean: &mut clean,
+                    status: &mut status,
+                    sigma2: 16.0,
+                    inv_gain: 0.2,
+                    avx512,
+                };
+                // The start a centre of mass gives, near the truth.
+                let com = Com {
+                    cx: cx + 0.004,
+                    cy: cy - 0.003,
+                    sx: 0.0,
+                    sy: 0.0,
+                    npix: 0,
+                    flux_window: a * core::f64::consts::PI * 4.0,
+                    snr: 0.0,
+                    n_half: 0,
+                    peak: a,
+                };
+                let f = fit_shaped(
+                    &shape,
+                    &mut win,
+                    &mut weights,
+                    &mut spare,
+                    &com,
+                    20,
+                    super::super::ONE_STEP,
+                )
+                .expect("a fit");
+                let case = (avx512, column);
+                assert_eq!(f.masked, u32::from(with_hot), "{case:?}");
+                assert_eq!(win.status[hot] == super::super::HOT, with_hot, "{case:?}");
+                let off = (f.cx - cx).hypot(f.cy - cy);
+                assert!(off < 0.02, "{case:?}: {off:.4} px off");
+            }
         }
     }
 }
