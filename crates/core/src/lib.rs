@@ -75,8 +75,8 @@
 //!   cache (a plain streaming sum over it being one), `com` then ~0.3 µs per spot, the profile
 //!   fit ~3 µs for a spot with its shape free and ~0.6 µs for each further spot of a frame that
 //!   shares it (the shape tabulated once a frame, ~3 µs, where another spot follows), on a
-//!   2026 x86-64 server core with
-//!   AVX-512 (`cargo bench -p sunline-core --bench centroid` prints them in passes).
+//!   2026 x86-64 server core with AVX-512 (`cargo bench -p sunline-core --bench centroid`
+//!   prints them in passes).
 //!   On x86-64 hosts both run compiled for AVX-512 or AVX2 where the CPU has them, with the
 //!   same bits.
 //! - The shared shape assumes the spots of a frame alike. A spot that is not (another hole's
