@@ -33,6 +33,9 @@ use crate::math;
 
 /// Pixels of a row that a pass takes together (and edge models computed together).
 const LANES: usize = 8;
+/// Eights of pixels that the AVX-512 pass takes through each of its loops in turn.
+#[cfg(target_arch = "x86_64")]
+const BATCH: usize = 16;
 
 /// Free parameters of a spot of a known shape: `[x, y, A]`.
 pub(super) const SHAPED: usize = 3;
@@ -62,7 +65,8 @@ pub struct SpotShape {
     inv_step: f64,
     /// For `c₀`, `c₄`, `c₈` in turn, the cubic `c = a + t (b + t (c + t d))`, `t ∈ [0, 1]`, of
     /// each interval: coefficient `o` of interval `k` is `cols[o][k]` (a coefficient's
-    /// intervals side by side, three vectors of eight for the permutes of [`coefficients_avx512`]).
+    /// intervals side by side, three vectors of eight for the permutes of
+    /// [`Shaped::evaluate_avx512`]).
     cols: [[f64; INTERVALS]; 12],
 }
 
@@ -204,19 +208,15 @@ impl SpotShape {
     ///
     /// [`at_lanes`]: Self::at_lanes
     pub(super) fn at(&self, u: f64, v: f64) -> [f64; 3] {
-        let [m, mu, mv] = self.at_lanes(&[u; LANES], &[v; LANES], false);
+        let [m, mu, mv] = self.at_lanes(&[u; LANES], &[v; LANES]);
         [m[0], mu[0], mv[0]]
     }
 
     /// [`at`](Self::at) for `LANES` pixels, lane by lane (loops the compiler vectorises:
-    /// the same operations in every lane, so the same bits in every build).
+    /// the same operations in every lane, so the same bits in every build; the AVX-512 pass,
+    /// [`Shaped::evaluate_avx512`], does them operation for operation).
     #[inline(always)]
-    pub(super) fn at_lanes(
-        &self,
-        u: &[f64; LANES],
-        v: &[f64; LANES],
-        avx512: bool,
-    ) -> [[f64; LANES]; 3] {
+    pub(super) fn at_lanes(&self, u: &[f64; LANES], v: &[f64; LANES]) -> [[f64; LANES]; 3] {
         let mut s = [0.0; LANES];
         let mut f = [0.0; LANES];
         let mut k = [0i32; LANES];
@@ -228,21 +228,11 @@ impl SpotShape {
             f[l] = t - f64::from(kl);
         }
         let mut c = [[0.0; LANES]; 12];
-        #[cfg(target_arch = "x86_64")]
-        if avx512 {
-            // SAFETY: `avx512` is set only by `measure_avx512` (through `Win::avx512`), called
-            // only where the CPU has AVX-512 F, and by the tests where it has.
-            #[allow(unsafe_code)]
-            let fetched = unsafe { coefficients_avx512(&self.cols, &k) };
-            c = fetched;
-        }
-        if !(cfg!(target_arch = "x86_64") && avx512) {
-            for o in 0..12 {
-                for l in 0..LANES {
-                    #[allow(clippy::cast_sign_loss)] // in [0, 24)
-                    let kl = k[l] as usize;
-                    c[o][l] = self.cols[o][kl];
-                }
+        for o in 0..12 {
+            for l in 0..LANES {
+                #[allow(clippy::cast_sign_loss)] // in [0, 24)
+                let kl = k[l] as usize;
+                c[o][l] = self.cols[o][kl];
             }
         }
         let mut out = [[0.0; LANES]; 3];
@@ -296,44 +286,6 @@ fn interval_of(t: f64) -> i32 {
     bits
 }
 
-/// The twelve coefficients of the intervals `k` (each below [`INTERVALS`]) of eight lanes,
-/// with AVX-512: each coefficient's 24 intervals are three vectors, and a lane's value comes by
-/// permutes from them (two for the first sixteen, one for the last eight, a mask between),
-/// not by gathers or lane-by-lane loads: the same values, moved.
-///
-/// # Safety
-/// The CPU must have AVX-512 F.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-#[allow(unsafe_code)]
-unsafe fn coefficients_avx512(
-    cols: &[[f64; INTERVALS]; 12],
-    k: &[i32; LANES],
-) -> [[f64; LANES]; 12] {
-    use core::arch::x86_64::*;
-    const _: () = assert!(INTERVALS == 3 * LANES);
-    // SAFETY: unaligned loads and stores of whole `[_; 8]` arrays.
-    let idx = _mm512_cvtepi32_epi64(unsafe { _mm256_loadu_si256(k.as_ptr().cast()) });
-    let high = _mm512_test_epi64_mask(idx, _mm512_set1_epi64(16));
-    let mut out = [[0.0; LANES]; 12];
-    for (o, col) in cols.iter().enumerate() {
-        // SAFETY: as above; `col` holds 24 values.
-        let (a, b, c) = unsafe {
-            (
-                _mm512_loadu_pd(col.as_ptr()),
-                _mm512_loadu_pd(col.as_ptr().add(8)),
-                _mm512_loadu_pd(col.as_ptr().add(16)),
-            )
-        };
-        let lo = _mm512_permutex2var_pd(a, idx, b);
-        let hi = _mm512_permutexvar_pd(idx, c);
-        // SAFETY: as above.
-        unsafe { _mm512_storeu_pd(out[o].as_mut_ptr(), _mm512_mask_blend_pd(high, lo, hi)) };
-    }
-    out
-}
-
 /// A spot of a known shape, fitted over the pixels within a pixel of its edge zone around the
 /// start (fixed for the fit, so that every pass sums the same pixels): beyond it the model and
 /// its gradient are zero and a pixel says nothing of the centre or the plateau, whatever it
@@ -362,6 +314,13 @@ impl SpotModel<SHAPED> for Shaped<'_> {
         old_weights: Option<&[f64]>,
         new_weights: &mut [f64],
     ) -> Pass<SHAPED> {
+        #[cfg(target_arch = "x86_64")]
+        if win.avx512 {
+            // SAFETY: `avx512` is set only by `measure_avx512` (through `Win::avx512`), called
+            // only where the CPU has AVX-512 F, and by the tests where it has.
+            #[allow(unsafe_code)]
+            return unsafe { self.evaluate_avx512(win, p, old_weights, new_weights) };
+        }
         let sh = self.shape;
         let a = p[2];
         let outer2 = (sh.r + sh.b) * (sh.r + sh.b);
@@ -392,7 +351,7 @@ impl SpotModel<SHAPED> for Shaped<'_> {
                     u[l] = i as f64 - p[0];
                     counted[l] = l >= first && i <= self.cols.1 && status[l] == 0.0;
                 }
-                let [gt, gu, gv] = sh.at_lanes(&u, &[dy; LANES], win.avx512);
+                let [gt, gu, gv] = sh.at_lanes(&u, &[dy; LANES]);
                 let (mut r, mut wgt) = ([0.0; LANES], [0.0; LANES]);
                 let mut d = [[0.0; LANES]; SHAPED];
                 for l in 0..LANES {
@@ -445,6 +404,320 @@ impl SpotModel<SHAPED> for Shaped<'_> {
         asymmetric_outlier(win, p[0], p[1], p[2], k, |i, j| {
             p[2] * self.shape.pixel(i - p[0], j - p[1])
         })
+    }
+}
+
+impl Shaped<'_> {
+    /// [`evaluate`](SpotModel::evaluate)'s pass with AVX-512, operation for operation on each
+    /// pixel (the same bits: `the_avx512_shared_pass_is_the_portable_one`), in three loops
+    /// over a batch of up to [`BATCH`] eights: their zones, and the edge pixels' offsets packed
+    /// together; the table's model of the packed edge pixels, eight at a time; and the eights'
+    /// sums, each pixel's model unpacked into its lane. The portable pass computes the table's
+    /// model in every lane, about half of them dark or on the plateau, and this CPU's AVX-512
+    /// units run about one operation a cycle on it, so the table's ~100 operations an eight
+    /// were most of its time. A lane's twelve coefficients come by permutes of each
+    /// coefficient's 24 intervals, three vectors (one of the first sixteen, a masked one of the
+    /// last eight), where a gather would load them one by one.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    #[allow(unsafe_code)]
+    unsafe fn evaluate_avx512(
+        &self,
+        win: &Win<'_>,
+        p: &[f64; SHAPED],
+        old_weights: Option<&[f64]>,
+        new_weights: &mut [f64],
+    ) -> Pass<SHAPED> {
+        use core::arch::x86_64::*;
+        const _: () = assert!(INTERVALS == 3 * LANES);
+        /// `0.0, 1.0, …` by index: rows and columns are counted in floats too, since a scalar
+        /// integer-to-float conversion writes the low lane of a register the compiler picks
+        /// among those the loop wrote, and so made each eight wait for the last one's work.
+        const SMALL: [f64; LANES] = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0];
+        let sh = self.shape;
+        let n = win.w * win.h;
+        // The slices are read and written eight at a time from `start ≤ n − LANES`.
+        assert!(win.raw.len() >= n && win.status.len() >= n && new_weights.len() >= n);
+        assert!(old_weights.is_none_or(|ow| ow.len() >= n));
+        let set = _mm512_set1_pd;
+        let zero = _mm512_setzero_pd();
+        let (ge, le, gt, lt) = (_CMP_GE_OQ, _CMP_LE_OQ, _CMP_GT_OQ, _CMP_LT_OQ);
+        let cmp = |x: __m512d, y: __m512d, op: i32| -> __mmask8 {
+            match op {
+                _CMP_GE_OQ => _mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, y),
+                _CMP_LE_OQ => _mm512_cmp_pd_mask::<_CMP_LE_OQ>(x, y),
+                _CMP_GT_OQ => _mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, y),
+                _ => _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, y),
+            }
+        };
+        let a_s = p[2];
+        // `−(a·x)` is `(−a)·x`, to the bit (the product's sign is the signs' exclusive or).
+        let (a, minus_a) = (set(a_s), set(-a_s));
+        let outer = sh.r + sh.b;
+        let (outer2, d02) = (set(outer * outer), set(sh.d0 * sh.d0));
+        let (inner, inv_gain, sigma2) = (set(sh.inner), set(win.inv_gain), set(win.sigma2));
+        let (s_lo, inv_step) = (set(sh.s_lo), set(sh.inv_step));
+        let (one, two, three, four, eight, half) =
+            (set(1.0), set(2.0), set(3.0), set(4.0), set(8.0), set(0.5));
+        let (top, last, two_52) = (
+            set(INTERVALS as f64),
+            set((INTERVALS - 1) as f64),
+            set(4_503_599_627_370_496.0),
+        );
+        let (hot_z2, hot_level) = (set(64.0), set(0.1 * a_s));
+        let sixteen = _mm512_set1_epi64(16);
+        let lane = _mm512_set_pd(7.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.0, 0.0);
+        let x0 = set(p[0]);
+        // `LaneSums`' sums, in registers.
+        let mut jtj = [zero; 6];
+        let mut jtr = [zero; SHAPED];
+        let (mut chi2_old, mut chi2) = (zero, zero);
+        let mut used = 0usize;
+        let mut worst_z2 = [0.0f64; LANES];
+        let mut worst_k = [0usize; LANES];
+        // A batch's eights: first pixel, lanes counted, zones; and its edge pixels packed,
+        // their offsets and then their models (one eight of room beyond the last).
+        const PACKED: usize = (BATCH + 1) * LANES;
+        let mut at_start = [0usize; BATCH];
+        let mut at_mask = [[0u8; 4]; BATCH];
+        // Not initialised (zeroing them took a tenth of the pass): every lane read is
+        // written first (the offsets up to `packed` and an eight beyond, the models in whole
+        // eights up to `packed`, and only `packed`'s lanes unpacked).
+        let mut buffers = [core::mem::MaybeUninit::<[f64; PACKED]>::uninit(); 5];
+        let [pu, pv, pg, pgu, pgv] = buffers.each_mut().map(|b| b.as_mut_ptr().cast::<f64>());
+        // Where the pass is: row `j` (as a float `jf`) and column `i0` (`i0f`).
+        let mut j = self.rows.0;
+        let mut jf = self.rows.0 as f64;
+        let i0f_start = self.cols.0 as f64;
+        let (mut i0, mut i0f) = (self.cols.0, i0f_start);
+        let (mut ny2, mut fy2, mut dy) = (zero, zero, zero);
+        let mut more = self.rows.0 <= self.rows.1 && self.cols.0 <= self.cols.1;
+        while more {
+            // The eights' zones, and their edge pixels packed.
+            let (mut batch, mut packed) = (0, 0);
+            while more && batch < BATCH {
+                if i0 == self.cols.0 {
+                    let dy_s = jf - p[1];
+                    let ay = math::abs(dy_s);
+                    let (ny, fy) = ((ay - 0.5).max(0.0), ay + 0.5);
+                    (ny2, fy2, dy) = (set(ny * ny), set(fy * fy), set(dy_s));
+                }
+                let at = j * win.w + i0;
+                let start = at.min(n - LANES);
+                let first = at - start;
+                // Lanes from `first` to the last column are counted, if their status is 0.
+                let span = (self.cols.1 - i0 + first).min(LANES - 1);
+                #[allow(clippy::cast_possible_truncation)] // below 2⁸
+                let lanes = ((u16::MAX << first) & !(u16::MAX << (span + 1))) as u8;
+                // SAFETY: `start + LANES ≤ n`, within each slice (asserted above).
+                let status = unsafe { _mm512_loadu_pd(win.status.as_ptr().add(start)) };
+                let counted = lanes & _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(status, zero);
+                // Counted lanes' columns are `i0 − first + l` (the others' do not matter).
+                let u = _mm512_sub_pd(_mm512_add_pd(set(i0f - SMALL[first]), lane), x0);
+                let ax = _mm512_abs_pd(u);
+                let nx = _mm512_max_pd(_mm512_sub_pd(ax, half), zero);
+                let fx = _mm512_add_pd(ax, half);
+                let dark = cmp(_mm512_add_pd(_mm512_mul_pd(nx, nx), ny2), outer2, ge);
+                let inside = cmp(_mm512_add_pd(_mm512_mul_pd(fx, fx), fy2), d02, le);
+                let edge = !dark & !inside;
+                // SAFETY: `packed + LANES ≤ PACKED`: at most `LANES` a batch's eight.
+                unsafe {
+                    _mm512_storeu_pd(pu.add(packed), _mm512_maskz_compress_pd(edge, u));
+                    _mm512_storeu_pd(pv.add(packed), dy);
+                }
+                at_start[batch] = start;
+                #[allow(clippy::cast_possible_truncation)] // at most `LANES`
+                let edges = edge.count_ones() as u8;
+                at_mask[batch] = [counted, edge, !dark, edges];
+                packed += usize::from(edges);
+                batch += 1;
+                i0 += LANES - first;
+                i0f += SMALL[LANES - 1 - first] + 1.0;
+                if i0 > self.cols.1 {
+                    j += 1;
+                    jf += 1.0;
+                    (i0, i0f) = (self.cols.0, i0f_start);
+                    more = j <= self.rows.1;
+                }
+            }
+            // SAFETY: `packed + LANES ≤ PACKED`, as above.
+            unsafe {
+                _mm512_storeu_pd(pu.add(packed), zero);
+                _mm512_storeu_pd(pv.add(packed), zero);
+            }
+            // The table's model of the packed pixels (`at_lanes`), eight at a time (the last
+            // eight's lanes beyond `packed` computed and not read).
+            let mut e = 0;
+            while e < packed {
+                // SAFETY: `e + LANES ≤ PACKED`.
+                let (u, v) = unsafe { (_mm512_loadu_pd(pu.add(e)), _mm512_loadu_pd(pv.add(e))) };
+                let (uu, vv) = (_mm512_mul_pd(u, u), _mm512_mul_pd(v, v));
+                let s = _mm512_add_pd(uu, vv);
+                let t = _mm512_mul_pd(_mm512_sub_pd(s, s_lo), inv_step);
+                let t = _mm512_mask_mov_pd(t, cmp(t, zero, lt), zero);
+                let t = _mm512_mask_mov_pd(t, cmp(t, top, gt), top);
+                // `interval_of`.
+                let tz = _mm512_maskz_mov_pd(cmp(t, zero, ge), t);
+                let nearest = _mm512_sub_pd(_mm512_add_pd(tz, two_52), two_52);
+                let floor = _mm512_mask_sub_pd(nearest, cmp(nearest, tz, gt), nearest, one);
+                let k = _mm512_min_pd(floor, last);
+                let f = _mm512_sub_pd(t, k);
+                // The interval in the low bits of each lane (the permutes read four).
+                let idx = _mm512_castpd_si512(_mm512_add_pd(k, two_52));
+                let high = _mm512_test_epi64_mask(idx, sixteen);
+                let coef = |o: usize| -> __m512d {
+                    let col = sh.cols[o].as_ptr();
+                    // SAFETY: `col` holds 24 values.
+                    let (x, y, z) = unsafe {
+                        (
+                            _mm512_loadu_pd(col),
+                            _mm512_loadu_pd(col.add(8)),
+                            _mm512_loadu_pd(col.add(16)),
+                        )
+                    };
+                    _mm512_mask_permutexvar_pd(_mm512_permutex2var_pd(x, idx, y), high, idx, z)
+                };
+                let f3 = _mm512_mul_pd(f, three);
+                let mut value = [zero; 3];
+                let mut slope = [zero; 3];
+                for h in 0..3 {
+                    let [c0, c1, c2, c3] = [
+                        coef(4 * h),
+                        coef(4 * h + 1),
+                        coef(4 * h + 2),
+                        coef(4 * h + 3),
+                    ];
+                    let v = _mm512_add_pd(c2, _mm512_mul_pd(f, c3));
+                    let v = _mm512_add_pd(c1, _mm512_mul_pd(f, v));
+                    value[h] = _mm512_add_pd(c0, _mm512_mul_pd(f, v));
+                    let d = _mm512_add_pd(_mm512_mul_pd(two, c2), _mm512_mul_pd(f3, c3));
+                    let d = _mm512_add_pd(c1, _mm512_mul_pd(f, d));
+                    slope[h] = _mm512_mul_pd(d, inv_step);
+                }
+                let [c0, c4, c8] = value;
+                let [d0, d4, d8] = slope;
+                let inv_s = _mm512_maskz_div_pd(cmp(s, set(1e-18), gt), one, s);
+                let q = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(uu, vv), inv_s), inv_s);
+                let cos4 = _mm512_sub_pd(one, _mm512_mul_pd(eight, q));
+                let cos8 = _mm512_sub_pd(_mm512_mul_pd(_mm512_mul_pd(two, cos4), cos4), one);
+                let k3 = _mm512_mul_pd(two, _mm512_sub_pd(vv, uu));
+                let k3 = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(k3, inv_s), inv_s), inv_s);
+                let dq_du = _mm512_mul_pd(_mm512_mul_pd(u, vv), k3);
+                let dq_dv = _mm512_castsi512_pd(_mm512_xor_si512(
+                    _mm512_castpd_si512(_mm512_mul_pd(_mm512_mul_pd(v, uu), k3)),
+                    _mm512_castpd_si512(set(-0.0)),
+                ));
+                let radial = _mm512_add_pd(
+                    _mm512_add_pd(d0, _mm512_mul_pd(d4, cos4)),
+                    _mm512_mul_pd(d8, cos8),
+                );
+                let radial = _mm512_mul_pd(two, radial);
+                let angular = _mm512_mul_pd(_mm512_mul_pd(four, c8), cos4);
+                let angular = _mm512_mul_pd(set(-8.0), _mm512_add_pd(c4, angular));
+                let model = _mm512_add_pd(
+                    _mm512_add_pd(c0, _mm512_mul_pd(c4, cos4)),
+                    _mm512_mul_pd(c8, cos8),
+                );
+                let gu = _mm512_add_pd(_mm512_mul_pd(radial, u), _mm512_mul_pd(angular, dq_du));
+                let gv = _mm512_add_pd(_mm512_mul_pd(radial, v), _mm512_mul_pd(angular, dq_dv));
+                // SAFETY: as above.
+                unsafe {
+                    _mm512_storeu_pd(pg.add(e), model);
+                    _mm512_storeu_pd(pgu.add(e), gu);
+                    _mm512_storeu_pd(pgv.add(e), gv);
+                }
+                e += LANES;
+            }
+            // The eights' sums (`evaluate`'s lanes and `LaneSums::add`).
+            let mut e = 0;
+            for q in 0..batch {
+                let start = at_start[q];
+                let [counted, edge, lit, edges] = at_mask[q];
+                // SAFETY: `start + LANES ≤ n` and `e + LANES ≤ PACKED`, as above.
+                let (raw, gt_, gu, gv) = unsafe {
+                    (
+                        _mm512_loadu_pd(win.raw.as_ptr().add(start)),
+                        _mm512_maskz_expandloadu_pd(edge, pg.add(e)),
+                        _mm512_maskz_expandloadu_pd(edge, pgu.add(e)),
+                        _mm512_maskz_expandloadu_pd(edge, pgv.add(e)),
+                    )
+                };
+                e += usize::from(edges);
+                // Dark: model and gradient 0; plateau: the plateau, gradient 0 but in A.
+                let inside = lit & !edge;
+                let g = _mm512_maskz_mov_pd(lit, _mm512_mask_mov_pd(gt_, inside, inner));
+                let m = _mm512_mul_pd(a, g);
+                let r = _mm512_sub_pd(raw, m);
+                let wgt = _mm512_div_pd(one, super::var_avx512(m, inv_gain, sigma2));
+                // The centre moving is the offset moving the other way.
+                let d = [
+                    _mm512_maskz_mul_pd(edge, minus_a, gu),
+                    _mm512_maskz_mul_pd(edge, minus_a, gv),
+                    g,
+                ];
+                let rr = _mm512_mul_pd(r, r);
+                if let Some(ow) = old_weights {
+                    // SAFETY: as above.
+                    let ow = unsafe { _mm512_loadu_pd(ow.as_ptr().add(start)) };
+                    let t = _mm512_maskz_mov_pd(counted, _mm512_mul_pd(rr, ow));
+                    chi2_old = _mm512_add_pd(chi2_old, t);
+                }
+                let z2 = _mm512_mul_pd(rr, wgt);
+                chi2 = _mm512_add_pd(chi2, _mm512_maskz_mov_pd(counted, z2));
+                used += counted.count_ones() as usize;
+                // Hot-pixel candidates are rare: one test of the eight lanes (`LaneSums::add`).
+                let candidate =
+                    counted & cmp(r, zero, gt) & cmp(z2, hot_z2, gt) & cmp(r, hot_level, gt);
+                if candidate != 0 {
+                    let mut cz = [0.0f64; LANES];
+                    // SAFETY: a store of a whole `[f64; 8]`.
+                    unsafe {
+                        _mm512_storeu_pd(cz.as_mut_ptr(), _mm512_maskz_mov_pd(candidate, z2));
+                    }
+                    for l in 0..LANES {
+                        let worse = cz[l] > worst_z2[l];
+                        worst_z2[l] = if worse { cz[l] } else { worst_z2[l] };
+                        worst_k[l] = if worse { start + l } else { worst_k[l] };
+                    }
+                }
+                let dw = d.map(|d| _mm512_maskz_mul_pd(counted, d, wgt));
+                let mut o = 0;
+                for b in 0..SHAPED {
+                    jtr[b] = _mm512_add_pd(jtr[b], _mm512_mul_pd(dw[b], r));
+                    for c in 0..=b {
+                        jtj[o] = _mm512_add_pd(jtj[o], _mm512_mul_pd(dw[b], d[c]));
+                        o += 1;
+                    }
+                }
+                // SAFETY: as above.
+                unsafe {
+                    _mm512_mask_storeu_pd(new_weights.as_mut_ptr().add(start), counted, wgt);
+                }
+            }
+        }
+        let mut sums = LaneSums::default();
+        let store = |v: __m512d, to: &mut [f64; LANES]| {
+            // SAFETY: a store of a whole `[f64; 8]`.
+            unsafe { _mm512_storeu_pd(to.as_mut_ptr(), v) };
+        };
+        let mut o = 0;
+        for b in 0..SHAPED {
+            store(jtr[b], &mut sums.jtr[b]);
+            for c in 0..=b {
+                store(jtj[o], &mut sums.jtj[b][c]);
+                o += 1;
+            }
+        }
+        store(chi2_old, &mut sums.chi2_old_weights);
+        store(chi2, &mut sums.chi2);
+        sums.used[0] = used;
+        sums.worst_z2 = worst_z2;
+        sums.worst_k = worst_k;
+        sums.pass()
     }
 }
 
@@ -676,18 +949,6 @@ mod tests {
                     lanes.cols.map(|col| col.map(f64::to_bits)),
                     shape.cols.map(|col| col.map(f64::to_bits))
                 );
-                // And its coefficients fetched by permutes are the ones loaded lane by lane,
-                // over the whole table and beyond it.
-                for q in 0..64usize {
-                    let u: [f64; LANES] =
-                        core::array::from_fn(|l| (r + b + 1.5) * ((q * 8 + l) as f64 / 512.0));
-                    let v: [f64; LANES] = core::array::from_fn(|l| 0.37 * u[(l + 3) % LANES]);
-                    let bits = |m: [[f64; LANES]; 3]| m.map(|a| a.map(f64::to_bits));
-                    assert_eq!(
-                        bits(shape.at_lanes(&u, &v, true)),
-                        bits(shape.at_lanes(&u, &v, false))
-                    );
-                }
             }
             let prof = Profile::new(r, b);
             let p = [0.0, 0.0, 1.0, r, b];
@@ -725,6 +986,116 @@ mod tests {
             }
             assert!(worst < bound, "R {r} b {b}: {worst:.2e}");
         }
+    }
+
+    /// The AVX-512 pass is the portable one to the bit: its sums, χ², candidate and new
+    /// weights, on windows wider and narrower than a pass's eight lanes (whose eights then
+    /// span rows, and whose last eight is moved back into the window), fitted pixels anywhere in
+    /// them, centres in and beyond them and on a pixel's centre (where `s = 0`), pixels left
+    /// out, hot pixels, and with and without the previous pass's weights.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx512_shared_pass_is_the_portable_one() {
+        if crate::cpu::level() < crate::cpu::Level::Avx512 {
+            return;
+        }
+        const MAX: usize = 17 * 15;
+        let mut seed = 99u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24)
+        };
+        let bits = |p: &Pass<SHAPED>| {
+            (
+                p.jtj.map(|r| r.map(f64::to_bits)),
+                p.jtr.map(f64::to_bits),
+                [
+                    p.chi2.to_bits(),
+                    p.chi2_old_weights.to_bits(),
+                    p.worst.0.to_bits(),
+                ],
+                [p.used, p.worst.1],
+            )
+        };
+        let (mut compared, mut with_candidate) = (0, 0);
+        for (r, b) in [(2.0, 0.555), (3.0, 0.3), (1.5, 1.0), (0.8, 1.2)] {
+            let shape = SpotShape::new(r, b, false).expect("a shape");
+            for case in 0..120 {
+                let (w, h) = [(15, 15), (17, 15), (5, 5), (9, 4), (8, 3), (3, 7)][case % 6];
+                let n = w * h;
+                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // small
+                let pick = |x: f64, m: usize| ((x * m as f64) as usize).min(m - 1);
+                let (c0, c1) = (pick(next(), w), pick(next(), w));
+                let (r0, r1) = (pick(next(), h), pick(next(), h));
+                let model = Shaped {
+                    shape: &shape,
+                    cols: (c0.min(c1), c0.max(c1)),
+                    rows: (r0.min(r1), r0.max(r1)),
+                };
+                let mut p = [
+                    (w as f64 + 2.0) * next() - 1.0,
+                    (h as f64 + 2.0) * next() - 1.0,
+                    200.0 + 2000.0 * next(),
+                ];
+                if case % 5 == 0 {
+                    p[0] = crate::math::floor(p[0]);
+                    p[1] = crate::math::floor(p[1]);
+                }
+                let (mut raw, mut status) = ([0.0f64; MAX], [0.0f64; MAX]);
+                for k in 0..n {
+                    let (u, v) = ((k % w) as f64 - p[0], (k / w) as f64 - p[1]);
+                    let m = p[2] * shape.pixel(u + 0.1 * next(), v);
+                    raw[k] = m + 20.0 * (next() - 0.5);
+                    if next() < 0.08 {
+                        raw[k] += 0.5 * p[2];
+                    }
+                    if next() < 0.05 {
+                        status[k] = if next() < 0.5 { 1.0 } else { super::super::HOT };
+                    }
+                }
+                let old: [f64; MAX] = core::array::from_fn(|_| 0.01 * next());
+                let garbage: [f64; MAX] = core::array::from_fn(|_| next());
+                for with_old in [false, true] {
+                    let mut weights = [garbage, garbage];
+                    let mut clean = raw;
+                    let mut passes = [None, None];
+                    for (build, avx512) in [false, true].into_iter().enumerate() {
+                        // (Copies: the pass reads the window and writes only the weights.)
+                        let (mut raw, mut status) = (raw, status);
+                        let win = Win {
+                            w,
+                            h,
+                            raw: &mut raw[..n],
+                            clean: &mut clean[..n],
+                            status: &mut status[..n],
+                            sigma2: 16.0,
+                            inv_gain: 0.2,
+                            avx512,
+                        };
+                        let old = with_old.then_some(&old[..n]);
+                        passes[build] =
+                            Some(model.evaluate(&win, &p, old, &mut weights[build][..n]));
+                    }
+                    let [Some(portable), Some(lanes)] = passes else {
+                        unreachable!()
+                    };
+                    let what = (r, b, case, with_old);
+                    assert_eq!(bits(&lanes), bits(&portable), "{what:?}");
+                    assert_eq!(
+                        weights[1].map(f64::to_bits),
+                        weights[0].map(f64::to_bits),
+                        "{what:?}"
+                    );
+                    compared += 1;
+                    with_candidate += usize::from(portable.worst.1 != usize::MAX);
+                }
+            }
+        }
+        // The hot pixels made candidates in a good share of the passes, not in all.
+        assert!(
+            with_candidate > compared / 5 && with_candidate < compared,
+            "{with_candidate}"
+        );
     }
 
     /// `interval_of` is `t as i32` clamped to the last interval, on every value `at_lanes`
