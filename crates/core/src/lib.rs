@@ -73,8 +73,9 @@
 //!   cannot be told from it.
 //! - The spot finder costs about 0.85 passes over a frame in cache and 1.0–1.2 over one in no
 //!   cache (a plain streaming sum over it being one), `com` then ~0.3 µs per spot, the profile
-//!   fit ~3 µs for a spot with its shape free and ~0.6 µs for each further spot of a frame that
-//!   shares it (the shape tabulated once a frame, ~3 µs, where another spot follows), on a
+//!   fit ~3 µs for a spot with its shape free and ~0.5 µs for each further spot of a frame that
+//!   shares it (its pass over the spot's pixels ~0.27 µs of it in AVX-512; the shape tabulated
+//!   once a frame, ~3 µs, where another spot follows), on a
 //!   2026 x86-64 server core with AVX-512 (`cargo bench -p sunline-core --bench centroid`
 //!   prints them in passes).
 //!   On x86-64 hosts both run compiled for AVX-512 or AVX2 where the CPU has them, with the
