@@ -432,8 +432,14 @@ impl Centroider {
         let t = cfg.com_sigma * bg.sigma;
 
         // Centre of mass, then hot-pixel cleaning by symmetry, then again.
-        // `clean` is `raw` so far: its peak is the one just found.
-        let mut com = centre_of_mass_peaked(&win, t, peak);
+        // `clean` is `raw` so far: its peak is the one just found. Where a shared-shape fit may
+        // follow, without the spread it gives of its own (again with it if the fit does not).
+        let may_share = cfg.method == Method::Fit && !cut && shape.is_some();
+        let mut com = if may_share {
+            centre_of_mass_peaked::<false>(&win, t, peak)
+        } else {
+            centre_of_mass_peaked::<true>(&win, t, peak)
+        };
         // The symmetry test needs a resolved spot: on one a pixel or two across (a binned or
         // defocus-free spot), no pixel has a mirror image and the test would cut the spot.
         let resolved = f64::from(com.n_half)
@@ -472,6 +478,10 @@ impl Centroider {
                     }
                 }
             }
+        }
+        if may_share && shared.is_none() {
+            // The same window (the fit's test changed statuses only, and put them back).
+            com = centre_of_mass_peaked::<true>(&win, t, peak);
         }
         // Two spots in one region: neither the symmetry test (which would take the second
         // spot's pixels for hot ones) nor the one-spot profile applies.
@@ -1100,12 +1110,15 @@ struct Com {
 
 #[inline(always)]
 fn centre_of_mass(win: &Win<'_>, t: f64) -> Com {
-    centre_of_mass_peaked(win, t, math::max_of(win.clean))
+    centre_of_mass_peaked::<true>(win, t, math::max_of(win.clean))
 }
 
-/// [`centre_of_mass`] of a window whose clean values' highest is `peak`.
+/// [`centre_of_mass`] of a window whose clean values' highest is `peak`; its spread (`sx`,
+/// `sy`) only if `SPREAD` (else NaN), where a shared-shape fit that gives its own is likely
+/// to follow (the AVX-512 sums then skip the spread's four: ~30 % of a lit eight's operations,
+/// and its two square roots and divisions; every other field the same bits).
 #[inline(always)]
-fn centre_of_mass_peaked(win: &Win<'_>, t: f64, peak: f64) -> Com {
+fn centre_of_mass_peaked<const SPREAD: bool>(win: &Win<'_>, t: f64, peak: f64) -> Com {
     let half = 0.5 * peak;
     #[cfg(target_arch = "x86_64")]
     let sums = if win.avx512 {
@@ -1113,7 +1126,7 @@ fn centre_of_mass_peaked(win: &Win<'_>, t: f64, peak: f64) -> Com {
         // tests that check the CPU.
         #[allow(unsafe_code)]
         unsafe {
-            com_sums_avx512(win, t, half)
+            com_sums_avx512::<SPREAD>(win, t, half)
         }
     } else if crate::cpu::level() >= crate::cpu::Level::Avx2 {
         // SAFETY: the CPU has AVX2 (just checked).
@@ -1133,13 +1146,18 @@ fn centre_of_mass_peaked(win: &Win<'_>, t: f64, peak: f64) -> Com {
     } else {
         ((win.w as f64 - 1.0) / 2.0, (win.h as f64 - 1.0) / 2.0)
     };
-    let vx = (vx2 - 2.0 * cx * vx1 + cx * cx * v0).max(0.0);
-    let vy = (vy2 - 2.0 * cy * vy1 + cy * cy * v0).max(0.0);
+    let (sx, sy) = if SPREAD {
+        let vx = (vx2 - 2.0 * cx * vx1 + cx * cx * v0).max(0.0);
+        let vy = (vy2 - 2.0 * cy * vy1 + cy * cy * v0).max(0.0);
+        (math::sqrt(vx) / s, math::sqrt(vy) / s)
+    } else {
+        (f64::NAN, f64::NAN)
+    };
     Com {
         cx,
         cy,
-        sx: math::sqrt(vx) / s,
-        sy: math::sqrt(vy) / s,
+        sx,
+        sy,
         npix: sums.npix,
         flux_window: fw,
         snr: if v0 > 0.0 { lit / math::sqrt(v0) } else { 0.0 },
@@ -1195,7 +1213,8 @@ fn com_sums(win: &Win<'_>, t: f64, half: f64) -> ComSums {
 }
 
 /// [`com_sums`] eight pixels at a time, lane by lane its operations (no fused multiply-adds;
-/// a pixel below the threshold adds nothing to its lane, as there): the same bits.
+/// a pixel below the threshold adds nothing to its lane, as there): the same bits. Without
+/// `SPREAD` the spread's four sums (`Σ x·v`, `Σ x²·v`, `Σ y·v`, `Σ y²·v`) stay 0.
 ///
 /// # Safety
 /// The CPU must have AVX-512 F.
@@ -1203,7 +1222,7 @@ fn com_sums(win: &Win<'_>, t: f64, half: f64) -> ComSums {
 #[target_feature(enable = "avx512f")]
 #[inline]
 #[allow(unsafe_code)]
-unsafe fn com_sums_avx512(win: &Win<'_>, t: f64, half: f64) -> ComSums {
+unsafe fn com_sums_avx512<const SPREAD: bool>(win: &Win<'_>, t: f64, half: f64) -> ComSums {
     use core::arch::x86_64::*;
     let n = win.w * win.h;
     let clean = win.clean.as_ptr();
@@ -1244,19 +1263,20 @@ unsafe fn com_sums_avx512(win: &Win<'_>, t: f64, half: f64) -> ComSums {
             npix += lit.count_ones();
             let v = var_avx512(e, inv_gain, sigma2);
             let q = _mm512_sub_pd(e, threshold);
-            let terms = [
-                e,
-                q,
-                _mm512_mul_pd(q, x),
-                _mm512_mul_pd(q, y),
-                v,
-                _mm512_mul_pd(x, v),
-                _mm512_mul_pd(_mm512_mul_pd(x, x), v),
-                _mm512_mul_pd(y, v),
-                _mm512_mul_pd(_mm512_mul_pd(y, y), v),
-            ];
-            for (a, term) in acc[1..].iter_mut().zip(terms) {
+            let terms = [e, q, _mm512_mul_pd(q, x), _mm512_mul_pd(q, y), v];
+            for (a, term) in acc[1..6].iter_mut().zip(terms) {
                 *a = _mm512_mask_add_pd(*a, lit, *a, term);
+            }
+            if SPREAD {
+                let spread = [
+                    _mm512_mul_pd(x, v),
+                    _mm512_mul_pd(_mm512_mul_pd(x, x), v),
+                    _mm512_mul_pd(y, v),
+                    _mm512_mul_pd(_mm512_mul_pd(y, y), v),
+                ];
+                for (a, term) in acc[6..].iter_mut().zip(spread) {
+                    *a = _mm512_mask_add_pd(*a, lit, *a, term);
+                }
             }
         }
         k0 += LANES;
@@ -4096,14 +4116,23 @@ mod tests {
             let want = com_sums(&scalar, t, half);
             // SAFETY: the CPU has AVX-512 F and AVX2 (checked above).
             #[allow(unsafe_code)]
-            let (got, got_avx2) = unsafe {
+            let (got, got_avx2, lite) = unsafe {
                 (
-                    com_sums_avx512(&scalar, t, half),
+                    com_sums_avx512::<true>(&scalar, t, half),
                     com_sums_avx2(&scalar, t, half),
+                    com_sums_avx512::<false>(&scalar, t, half),
                 )
             };
             let bits = |s: &ComSums| (s.lanes.map(|l| l.map(f64::to_bits)), s.npix, s.n_half);
             assert_eq!(bits(&got), bits(&want), "case {case}: {w} × {h}, t {t}");
+            // Without the spread: the same first six sums and counts, the spread's four 0.
+            let mut cut = want.lanes;
+            cut[6..].fill([0.0; LANES]);
+            assert_eq!(
+                bits(&lite),
+                (cut.map(|l| l.map(f64::to_bits)), want.npix, want.n_half),
+                "case {case} (no spread): {w} × {h}, t {t}"
+            );
             assert_eq!(
                 bits(&got_avx2),
                 bits(&want),
