@@ -445,15 +445,6 @@ impl Shaped<'_> {
         assert!(old_weights.is_none_or(|ow| ow.len() >= n));
         let set = _mm512_set1_pd;
         let zero = _mm512_setzero_pd();
-        let (ge, le, gt, lt) = (_CMP_GE_OQ, _CMP_LE_OQ, _CMP_GT_OQ, _CMP_LT_OQ);
-        let cmp = |x: __m512d, y: __m512d, op: i32| -> __mmask8 {
-            match op {
-                _CMP_GE_OQ => _mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, y),
-                _CMP_LE_OQ => _mm512_cmp_pd_mask::<_CMP_LE_OQ>(x, y),
-                _CMP_GT_OQ => _mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, y),
-                _ => _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, y),
-            }
-        };
         let a_s = p[2];
         // `−(a·x)` is `(−a)·x`, to the bit (the product's sign is the signs' exclusive or).
         let (a, minus_a) = (set(a_s), set(-a_s));
@@ -521,8 +512,14 @@ impl Shaped<'_> {
                 let ax = _mm512_abs_pd(u);
                 let nx = _mm512_max_pd(_mm512_sub_pd(ax, half), zero);
                 let fx = _mm512_add_pd(ax, half);
-                let dark = cmp(_mm512_add_pd(_mm512_mul_pd(nx, nx), ny2), outer2, ge);
-                let inside = cmp(_mm512_add_pd(_mm512_mul_pd(fx, fx), fy2), d02, le);
+                let dark = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(
+                    _mm512_add_pd(_mm512_mul_pd(nx, nx), ny2),
+                    outer2,
+                );
+                let inside = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
+                    _mm512_add_pd(_mm512_mul_pd(fx, fx), fy2),
+                    d02,
+                );
                 let edge = !dark & !inside;
                 // SAFETY: `packed + LANES ≤ PACKED`: at most `LANES` a batch's eight.
                 unsafe {
@@ -558,12 +555,17 @@ impl Shaped<'_> {
                 let (uu, vv) = (_mm512_mul_pd(u, u), _mm512_mul_pd(v, v));
                 let s = _mm512_add_pd(uu, vv);
                 let t = _mm512_mul_pd(_mm512_sub_pd(s, s_lo), inv_step);
-                let t = _mm512_mask_mov_pd(t, cmp(t, zero, lt), zero);
-                let t = _mm512_mask_mov_pd(t, cmp(t, top, gt), top);
+                let t = _mm512_mask_mov_pd(t, _mm512_cmp_pd_mask::<_CMP_LT_OQ>(t, zero), zero);
+                let t = _mm512_mask_mov_pd(t, _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t, top), top);
                 // `interval_of`.
-                let tz = _mm512_maskz_mov_pd(cmp(t, zero, ge), t);
+                let tz = _mm512_maskz_mov_pd(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, zero), t);
                 let nearest = _mm512_sub_pd(_mm512_add_pd(tz, two_52), two_52);
-                let floor = _mm512_mask_sub_pd(nearest, cmp(nearest, tz, gt), nearest, one);
+                let floor = _mm512_mask_sub_pd(
+                    nearest,
+                    _mm512_cmp_pd_mask::<_CMP_GT_OQ>(nearest, tz),
+                    nearest,
+                    one,
+                );
                 let k = _mm512_min_pd(floor, last);
                 let f = _mm512_sub_pd(t, k);
                 // The interval in the low bits of each lane (the permutes read four).
@@ -600,7 +602,8 @@ impl Shaped<'_> {
                 }
                 let [c0, c4, c8] = value;
                 let [d0, d4, d8] = slope;
-                let inv_s = _mm512_maskz_div_pd(cmp(s, set(1e-18), gt), one, s);
+                let inv_s =
+                    _mm512_maskz_div_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(s, set(1e-18)), one, s);
                 let q = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(uu, vv), inv_s), inv_s);
                 let cos4 = _mm512_sub_pd(one, _mm512_mul_pd(eight, q));
                 let cos8 = _mm512_sub_pd(_mm512_mul_pd(_mm512_mul_pd(two, cos4), cos4), one);
@@ -670,8 +673,10 @@ impl Shaped<'_> {
                 chi2 = _mm512_add_pd(chi2, _mm512_maskz_mov_pd(counted, z2));
                 used += counted.count_ones() as usize;
                 // Hot-pixel candidates are rare: one test of the eight lanes (`LaneSums::add`).
-                let candidate =
-                    counted & cmp(r, zero, gt) & cmp(z2, hot_z2, gt) & cmp(r, hot_level, gt);
+                let candidate = counted
+                    & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(r, zero)
+                    & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(z2, hot_z2)
+                    & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(r, hot_level);
                 if candidate != 0 {
                     let mut cz = [0.0f64; LANES];
                     // SAFETY: a store of a whole `[f64; 8]`.
@@ -714,6 +719,7 @@ impl Shaped<'_> {
         }
         store(chi2_old, &mut sums.chi2_old_weights);
         store(chi2, &mut sums.chi2);
+        // (`pass` adds the lanes' counts: one holds them all.)
         sums.used[0] = used;
         sums.worst_z2 = worst_z2;
         sums.worst_k = worst_k;
