@@ -410,6 +410,13 @@ impl Centroider {
             unsafe {
                 build_window_u16_avx512(image, (x0, y0, w, h), levels, saturation, cells)
             }
+        } else if avx2 {
+            // SAFETY: `avx2` is set only by `measure_avx2` and `measure_avx512` (the CPU has
+            // AVX2) and by tests that check the CPU.
+            #[allow(unsafe_code)]
+            unsafe {
+                build_window_u16_avx2(image, (x0, y0, w, h), levels, saturation, cells)
+            }
         } else {
             Err(cells)
         };
@@ -869,6 +876,77 @@ unsafe fn build_window_u16_avx512<'c, P: Pixel>(
         }
     }
     Ok((_mm512_reduce_max_pd(peak), any_saturated != 0))
+}
+
+/// [`build_window`] for 16-bit pixels with AVX2, four of a row at a time and the row's last
+/// `w mod 4` one by one, as [`build_window_u16_avx512`] does eight: the same values.
+/// `Ok((peak, saturated))`, or the cells back for another pixel type.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn build_window_u16_avx2<'c, P: Pixel>(
+    image: &ImageView<'_, P>,
+    (x0, y0, w, h): (usize, usize, usize, usize),
+    levels: &[f64],
+    saturation: f64,
+    cells: [&'c mut [f64]; 3],
+) -> Result<(f64, bool), [&'c mut [f64]; 3]> {
+    use core::arch::x86_64::*;
+    const LANES: usize = 4;
+    let n = w * h;
+    if P::as_u16(image.row(y0)).is_none() || levels.len() < w || cells.iter().any(|c| c.len() < n) {
+        return Err(cells);
+    }
+    let [raw, clean, status] = cells;
+    let (sat, saturated_status) = (_mm256_set1_pd(saturation), _mm256_set1_pd(SATURATED));
+    let mut peak = _mm256_set1_pd(f64::NEG_INFINITY);
+    let (mut peak_tail, mut any_saturated) = (f64::NEG_INFINITY, 0);
+    let whole = w - w % LANES;
+    for (j, y) in (y0..y0 + h).enumerate() {
+        let Some(src) = P::as_u16(&image.row(y)[x0..x0 + w]) else {
+            unreachable!("a view's rows are of one pixel type");
+        };
+        let row = j * w;
+        for k0 in (0..whole).step_by(LANES) {
+            let at = row + k0;
+            // SAFETY: pixels `k0..k0 + 4` of row `src` (`k0 + 4 ≤ w`), of `levels`
+            // (`levels.len() ≥ w`) and of the cells' row `j` (they hold `w·h`).
+            unsafe {
+                let px = _mm_loadl_epi64(src.as_ptr().add(k0).cast());
+                let v = _mm256_cvtepi32_pd(_mm_cvtepu16_epi32(px));
+                let r = _mm256_sub_pd(v, _mm256_loadu_pd(levels.as_ptr().add(k0)));
+                _mm256_storeu_pd(raw.as_mut_ptr().add(at), r);
+                _mm256_storeu_pd(clean.as_mut_ptr().add(at), r);
+                let s = _mm256_cmp_pd::<_CMP_GE_OQ>(v, sat);
+                any_saturated |= _mm256_movemask_pd(s);
+                _mm256_storeu_pd(
+                    status.as_mut_ptr().add(at),
+                    _mm256_and_pd(s, saturated_status),
+                );
+                peak = _mm256_max_pd(peak, r);
+            }
+        }
+        for k in whole..w {
+            let v = f64::from(src[k]);
+            let r = v - levels[k];
+            let s = v >= saturation;
+            (raw[row + k], clean[row + k]) = (r, r);
+            status[row + k] = if s { SATURATED } else { 0.0 };
+            any_saturated |= i32::from(s);
+            peak_tail = peak_tail.max(r);
+        }
+    }
+    let mut lanes = [0.0; LANES];
+    // SAFETY: a store of four values into four.
+    unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), peak) };
+    Ok((
+        lanes.iter().fold(peak_tail, |m, &v| m.max(v)),
+        any_saturated != 0,
+    ))
 }
 
 /// Whether the symmetry test's replacements form a patch rather than hot pixels: three or more,
@@ -4289,76 +4367,93 @@ mod tests {
         true
     }
 
-    /// The window's build for 16-bit pixels in AVX-512 is the portable one, to the bit:
-    /// windows 1 to 21 pixels wide anywhere in a frame (its last column too), saturated pixels,
-    /// levels with fractions; and it declines other pixel types.
+    /// The window's builds for 16-bit pixels in AVX-512 and AVX2 are the portable one, to the
+    /// bit: windows 1 to 21 pixels wide anywhere in a frame (its last column too), saturated
+    /// pixels, levels with fractions; and they decline other pixel types.
     #[test]
     #[cfg(target_arch = "x86_64")]
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // sides below 40
-    fn the_avx512_window_build_is_the_portable_one() {
-        if crate::cpu::level() < crate::cpu::Level::Avx512 {
-            return; // nothing to compare on this CPU
-        }
+    fn the_vector_window_builds_are_the_portable_one() {
+        type Build = for<'c> fn(
+            &ImageView<'_, u16>,
+            (usize, usize, usize, usize),
+            &[f64],
+            f64,
+            [&'c mut [f64]; 3],
+        ) -> Result<(f64, bool), [&'c mut [f64]; 3]>;
+        // SAFETY (both): each runs only where `cpu::level()` says the CPU has its features.
+        #[allow(unsafe_code)]
+        let builds: [(crate::cpu::Level, &str, Build); 2] = [
+            (crate::cpu::Level::Avx2, "AVX2", |i, r, l, s, c| unsafe {
+                build_window_u16_avx2(i, r, l, s, c)
+            }),
+            (
+                crate::cpu::Level::Avx512,
+                "AVX-512",
+                |i, r, l, s, c| unsafe { build_window_u16_avx512(i, r, l, s, c) },
+            ),
+        ];
         let mut next = uniforms(23);
         let (fw, fh) = (40usize, 30usize);
-        for case in 0..2000 {
-            let px: [u16; 1200] = core::array::from_fn(|_| {
-                if next() < 0.05 {
-                    4095
-                } else {
-                    (100.0 + 3000.0 * next()) as u16
-                }
-            });
-            let image = ImageView::new(&px, fw, fh).unwrap();
-            let levels: [f64; 40] = core::array::from_fn(|_| 95.0 + 10.0 * next());
-            let (w, h) = (1 + (next() * 21.0) as usize, 1 + (next() * 12.0) as usize);
-            let (x0, y0) = (
-                (next() * (fw - w + 1) as f64) as usize,
-                (next() * (fh - h + 1) as f64) as usize,
-            );
-            let saturation = if case % 2 == 0 { 4095.0 } else { 3000.5 };
-            let mut a = [[0.0f64; 252]; 3];
-            let mut b = [[7.0f64; 252]; 3];
-            let [ra, ca, sa] = &mut a;
-            let want = build_window(
-                &image,
-                (x0, y0, w, h),
-                &levels[x0..],
-                saturation,
-                [ra, ca, sa],
-            );
-            let [rb, cb, sb] = &mut b;
-            // SAFETY: the CPU has AVX-512 F, BW and VL (checked above).
-            #[allow(unsafe_code)]
-            let got = unsafe {
-                build_window_u16_avx512(
+        for (level, name, build) in builds {
+            if crate::cpu::level() < level {
+                continue; // nothing to compare on this CPU
+            }
+            for case in 0..2000 {
+                let px: [u16; 1200] = core::array::from_fn(|_| {
+                    if next() < 0.05 {
+                        4095
+                    } else {
+                        (100.0 + 3000.0 * next()) as u16
+                    }
+                });
+                let image = ImageView::new(&px, fw, fh).unwrap();
+                let levels: [f64; 40] = core::array::from_fn(|_| 95.0 + 10.0 * next());
+                let (w, h) = (1 + (next() * 21.0) as usize, 1 + (next() * 12.0) as usize);
+                let (x0, y0) = (
+                    (next() * (fw - w + 1) as f64) as usize,
+                    (next() * (fh - h + 1) as f64) as usize,
+                );
+                let saturation = if case % 2 == 0 { 4095.0 } else { 3000.5 };
+                let mut a = [[0.0f64; 252]; 3];
+                let mut b = [[7.0f64; 252]; 3];
+                let [ra, ca, sa] = &mut a;
+                let want = build_window(
+                    &image,
+                    (x0, y0, w, h),
+                    &levels[x0..],
+                    saturation,
+                    [ra, ca, sa],
+                );
+                let [rb, cb, sb] = &mut b;
+                let got = build(
                     &image,
                     (x0, y0, w, h),
                     &levels[x0..],
                     saturation,
                     [rb, cb, sb],
-                )
-            };
-            let Ok((peak, saturated)) = got else {
-                panic!("case {case}: declined a u16 view");
-            };
-            assert_eq!(
-                (peak.to_bits(), saturated),
-                (want.0.to_bits(), want.1),
-                "case {case}"
-            );
-            let n = w * h;
-            for (x, y) in a.iter().zip(&b) {
-                let same = x[..n]
-                    .iter()
-                    .zip(&y[..n])
-                    .all(|(p, q)| p.to_bits() == q.to_bits());
-                assert!(same, "case {case}: {w} × {h} at ({x0}, {y0})");
-                // Nothing written past the window.
-                assert!(
-                    y[n..].iter().all(|v| v.to_bits() == 7f64.to_bits()),
-                    "case {case}"
                 );
+                let Ok((peak, saturated)) = got else {
+                    panic!("{name} case {case}: declined a u16 view");
+                };
+                assert_eq!(
+                    (peak.to_bits(), saturated),
+                    (want.0.to_bits(), want.1),
+                    "{name} case {case}"
+                );
+                let n = w * h;
+                for (x, y) in a.iter().zip(&b) {
+                    let same = x[..n]
+                        .iter()
+                        .zip(&y[..n])
+                        .all(|(p, q)| p.to_bits() == q.to_bits());
+                    assert!(same, "{name} case {case}: {w} × {h} at ({x0}, {y0})");
+                    // Nothing written past the window.
+                    assert!(
+                        y[n..].iter().all(|v| v.to_bits() == 7f64.to_bits()),
+                        "{name} case {case}"
+                    );
+                }
             }
         }
         // Other pixel types go the portable way.
@@ -4366,11 +4461,22 @@ mod tests {
         let image = ImageView::new(&px, 4, 4).unwrap();
         let mut c = [[0.0f64; 16]; 3];
         let [r, cl, st] = &mut c;
-        // SAFETY: as above.
-        #[allow(unsafe_code)]
-        let got =
-            unsafe { build_window_u16_avx512(&image, (0, 0, 4, 4), &[0.0; 4], 2.0, [r, cl, st]) };
-        assert!(got.is_err());
+        if crate::cpu::level() >= crate::cpu::Level::Avx2 {
+            // SAFETY: the CPU has AVX2.
+            #[allow(unsafe_code)]
+            let got =
+                unsafe { build_window_u16_avx2(&image, (0, 0, 4, 4), &[0.0; 4], 2.0, [r, cl, st]) };
+            assert!(got.is_err());
+        }
+        let [r, cl, st] = &mut c;
+        if crate::cpu::level() >= crate::cpu::Level::Avx512 {
+            // SAFETY: the CPU has AVX-512 F, BW and VL.
+            #[allow(unsafe_code)]
+            let got = unsafe {
+                build_window_u16_avx512(&image, (0, 0, 4, 4), &[0.0; 4], 2.0, [r, cl, st])
+            };
+            assert!(got.is_err());
+        }
     }
 
     /// The centre of mass's lane sums in AVX-512 and in AVX2 are the portable ones, to the bit, and add
