@@ -303,7 +303,7 @@ impl SpotFinder {
             crate::cpu::Level::Avx2 => return unsafe { self.find_avx2(image, scratch) },
             crate::cpu::Level::Baseline => {}
         }
-        self.find_body(image, scratch, false)
+        self.find_body(image, scratch, Simd::NONE)
     }
 
     /// [`find`](Self::find) compiled for AVX2.
@@ -314,7 +314,7 @@ impl SpotFinder {
         image: &ImageView<'_, P>,
         scratch: &'s mut Scratch<'_>,
     ) -> Result<Spots<'s>, FindError> {
-        self.find_body(image, scratch, false)
+        self.find_body(image, scratch, Simd::AVX2)
     }
 
     /// [`find`](Self::find) compiled for AVX-512 (F, BW, VL).
@@ -325,17 +325,17 @@ impl SpotFinder {
         image: &ImageView<'_, P>,
         scratch: &'s mut Scratch<'_>,
     ) -> Result<Spots<'s>, FindError> {
-        self.find_body(image, scratch, true)
+        self.find_body(image, scratch, Simd::AVX512)
     }
 
     /// [`find`](Self::find) without dispatch (the baseline build, and the tests' reference);
-    /// `avx512`: the caller is compiled for AVX-512 F (the noise's median takes its compress).
+    /// `simd`: the vector instructions the caller is compiled for.
     #[inline(always)]
     pub(crate) fn find_body<'s, P: Pixel>(
         &self,
         image: &ImageView<'_, P>,
         scratch: &'s mut Scratch<'_>,
-        avx512: bool,
+        simd: Simd,
     ) -> Result<Spots<'s>, FindError> {
         let cfg = &self.config;
         if !(cfg.detect_sigma.is_finite() && cfg.detect_sigma > 0.0) {
@@ -372,7 +372,7 @@ impl SpotFinder {
             .unwrap_or(if P::INTEGER { 1.0 } else { 0.0 })
             .max(0.0);
         let near = Brackets::from_pilot(samples);
-        let (level0, mad0) = median_mad(samples, near, work, avx512);
+        let (level0, mad0) = median_mad(samples, near, work, simd);
         let sigma0 = noise_sigma(samples, mad0, quantum);
         let threshold = level0 + cfg.detect_sigma * sigma0;
         let thr = P::threshold_below(threshold);
@@ -388,7 +388,7 @@ impl SpotFinder {
         counts.fill(0);
         let flush_every = P::rows_per_flush(thr).max(2);
         let mut since_flush = 0usize;
-        let mut runs = RunBuilder::new(&mut *scratch.runs, avx512);
+        let mut runs = RunBuilder::new(&mut *scratch.runs, simd);
         // Integer frames sum one pair of rows in `pair_stride` into the column levels, so
         // that at least BACKGROUND_ROWS rows are summed (all of them in a frame with fewer);
         // the others are only tested against the threshold, which costs a third as much.
@@ -456,7 +456,7 @@ impl SpotFinder {
             scratch.samples,
             (level0, sigma0),
             quantum,
-            avx512,
+            simd,
         );
         if !background_ok {
             flags.insert(Flags::BACKGROUND_UNRELIABLE);
@@ -484,7 +484,7 @@ impl SpotFinder {
         // the single threshold; the centroid window's margin takes them back.)
         let margin = cfg.detect_sigma * sigma;
         let n_runs = if levels.iter().any(|&l| l + 2.0 * sigma > threshold) {
-            let mut again = RunBuilder::new(&mut *scratch.runs, avx512);
+            let mut again = RunBuilder::new(&mut *scratch.runs, simd);
             for y in 0..h {
                 again.scan_levels(image.row(y), y, levels, margin);
             }
@@ -792,21 +792,53 @@ fn grid_pixels<P: Pixel>(image: &ImageView<'_, P>, grid: usize, mut f: impl FnMu
     }
 }
 
+/// The vector instructions a build of the finder is compiled for, and so may use: its
+/// dispatched builds pass theirs down to the parts written in them. The answers are the same
+/// bits whichever (tested).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))] // read on x86-64 only
+pub(crate) struct Simd {
+    /// AVX2: the noise's selections copy keys by permutes, the scan compares words.
+    avx2: bool,
+    /// AVX-512 F, BW and VL (and AVX2): the same by compress and mask compares.
+    avx512: bool,
+}
+
+impl Simd {
+    /// The baseline build: none.
+    pub(crate) const NONE: Self = Self {
+        avx2: false,
+        avx512: false,
+    };
+    /// The AVX2 build.
+    #[cfg(target_arch = "x86_64")]
+    pub(crate) const AVX2: Self = Self {
+        avx2: true,
+        avx512: false,
+    };
+    /// The AVX-512 build.
+    #[cfg(target_arch = "x86_64")]
+    pub(crate) const AVX512: Self = Self {
+        avx2: true,
+        avx512: true,
+    };
+}
+
 /// Median and median absolute deviation of `v` (finite values), which it leaves in their
 /// order less the median: what is summed from them next ([`noise_sigma`]) is then summed in
 /// the grid's order, not in the order a selection left them in (which the next release of a
 /// quickselect may change). Each is selected among the values near where `near` expects it
 /// ([`middle_of`]), or among all of them where its bracket is NaN: the same values either
 /// way. `work` holds at least `v.len()` values.
-fn median_mad(v: &mut [f64], near: Brackets, work: &mut [f64], avx512: bool) -> (f64, f64) {
+fn median_mad(v: &mut [f64], near: Brackets, work: &mut [f64], simd: Simd) -> (f64, f64) {
     if v.is_empty() {
         return (0.0, 0.0);
     }
-    let med = middle_of(v, Key::Value, near.median, work, avx512);
+    let med = middle_of(v, Key::Value, near.median, work, simd);
     for x in v.iter_mut() {
         *x -= med;
     }
-    (med, middle_of(v, Key::Magnitude, near.mad, work, avx512))
+    (med, middle_of(v, Key::Magnitude, near.mad, work, simd))
 }
 
 /// Where [`median_mad`] expects the median and the MAD: a centre and a half-width each.
@@ -881,7 +913,7 @@ impl Key {
 /// among them; otherwise those within four times the half-width; otherwise all of them.
 /// Selected among fewer, the same middle: its rank among all is its rank among those
 /// selected plus the count below (a key below the bracket is below every key in it).
-fn middle_of(v: &[f64], key: Key, near: (f64, f64), work: &mut [f64], avx512: bool) -> f64 {
+fn middle_of(v: &[f64], key: Key, near: (f64, f64), work: &mut [f64], simd: Simd) -> f64 {
     let n = v.len();
     if n == 0 {
         return 0.0;
@@ -895,7 +927,7 @@ fn middle_of(v: &[f64], key: Key, near: (f64, f64), work: &mut [f64], avx512: bo
         if !(lo <= hi) {
             break;
         }
-        let (below, m) = keys_within(v, key, (lo, hi), work, avx512);
+        let (below, m) = keys_within(v, key, (lo, hi), work, simd);
         if below <= lowest && k < below + m {
             return middle_rank(&mut work[..m], k - below, even);
         }
@@ -925,15 +957,19 @@ fn keys_within(
     key: Key,
     (lo, hi): (f64, f64),
     work: &mut [f64],
-    avx512: bool,
+    simd: Simd,
 ) -> (usize, usize) {
     #[cfg(target_arch = "x86_64")]
-    if avx512 {
+    if simd.avx512 {
         // SAFETY: `avx512` says the caller runs compiled for AVX-512 F, on a CPU that has it.
         #[allow(unsafe_code)]
         return unsafe { keys_within_avx512(v, key, (lo, hi), work) };
+    } else if simd.avx2 {
+        // SAFETY: `avx2` says the caller runs compiled for AVX2, on a CPU that has it.
+        #[allow(unsafe_code)]
+        return unsafe { keys_within_avx2(v, key, (lo, hi), work) };
     }
-    let _ = avx512;
+    let _ = simd;
     keys_within_from(v, key, (lo, hi), work, 0, 0)
 }
 
@@ -998,6 +1034,77 @@ unsafe fn keys_within_avx512(
     keys_within_from(chunks.remainder(), key, (lo, hi), work, below, m)
 }
 
+/// [`keys_within`] four keys at a time, as [`keys_within_avx512`] eight: AVX2 has no
+/// compress, so the four keys' 32-bit halves are permuted to the front by a table indexed by
+/// the mask of those within.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+unsafe fn keys_within_avx2(
+    v: &[f64],
+    key: Key,
+    (lo, hi): (f64, f64),
+    work: &mut [f64],
+) -> (usize, usize) {
+    use core::arch::x86_64::*;
+    const LANES: usize = 4;
+    /// Per mask of four lanes, the 32-bit lanes that bring the masked ones to the front in
+    /// their order (the rest: lane 0, never kept).
+    const COMPRESS: [[i32; 8]; 16] = {
+        let mut t = [[0i32; 8]; 16];
+        let mut mask = 0;
+        while mask < 16 {
+            let (mut lane, mut to) = (0, 0);
+            while lane < LANES {
+                if mask & (1 << lane) != 0 {
+                    #[allow(clippy::cast_possible_wrap, clippy::cast_possible_truncation)]
+                    // below 8
+                    let half = 2 * lane as i32;
+                    (t[mask][2 * to], t[mask][2 * to + 1]) = (half, half + 1);
+                    to += 1;
+                }
+                lane += 1;
+            }
+            mask += 1;
+        }
+        t
+    };
+    let (vlo, vhi) = (_mm256_set1_pd(lo), _mm256_set1_pd(hi));
+    let sign = _mm256_set1_pd(-0.0);
+    let (mut below, mut m) = (0usize, 0usize);
+    let mut chunks = v.chunks_exact(LANES);
+    for c in &mut chunks {
+        // SAFETY: an unaligned load of the four values of `c`.
+        let mut x = unsafe { _mm256_loadu_pd(c.as_ptr()) };
+        if let Key::Magnitude = key {
+            // `math::abs`: the sign bit cleared.
+            x = _mm256_andnot_pd(sign, x);
+        }
+        // Ordered comparisons, as the scalar ones (a NaN is neither below nor within).
+        let is_below = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(x, vlo));
+        let within = _mm256_movemask_pd(_mm256_and_pd(
+            _mm256_cmp_pd::<_CMP_GE_OQ>(x, vlo),
+            _mm256_cmp_pd::<_CMP_LE_OQ>(x, vhi),
+        ));
+        #[allow(clippy::cast_sign_loss)] // a movemask of four lanes: 0..16
+        let within = within as usize;
+        // SAFETY: an unaligned load of one table row, eight `i32`.
+        let order = unsafe { _mm256_loadu_si256(COMPRESS[within].as_ptr().cast()) };
+        let packed = _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(x), order));
+        // `m` is at most the count of keys before `c`, so the four places are in `work`
+        // (bounds-checked all the same).
+        let dst = &mut work[m..m + LANES];
+        // SAFETY: an unaligned store of four values to `dst`, four values long.
+        unsafe { _mm256_storeu_pd(dst.as_mut_ptr(), packed) };
+        m += within.count_ones() as usize;
+        below += is_below.count_ones() as usize;
+    }
+    keys_within_from(chunks.remainder(), key, (lo, hi), work, below, m)
+}
+
 fn select_median(v: &mut [f64]) -> f64 {
     let n = v.len();
     let (_, hi, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
@@ -1021,15 +1128,15 @@ struct RunBuilder<'r> {
     full: bool,
     /// A non-finite pixel was seen (float frames).
     non_finite: bool,
-    /// The scan runs compiled for AVX-512 (F, BW). Read on x86-64 only.
+    /// The vector instructions the scan runs compiled for. Read on x86-64 only.
     #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-    avx512: bool,
+    simd: Simd,
 }
 
 impl<'r> RunBuilder<'r> {
-    /// A builder with no run yet, writing to `runs`; `avx512`: the scan runs compiled for
-    /// AVX-512 (F, BW).
-    fn new(runs: &'r mut [Run], avx512: bool) -> Self {
+    /// A builder with no run yet, writing to `runs`; `simd`: the vector instructions the
+    /// scan runs compiled for.
+    fn new(runs: &'r mut [Run], simd: Simd) -> Self {
         Self {
             runs,
             n: 0,
@@ -1037,7 +1144,7 @@ impl<'r> RunBuilder<'r> {
             prev_y: u32::MAX,
             full: false,
             non_finite: false,
-            avx512,
+            simd,
         }
     }
 
@@ -1077,14 +1184,23 @@ impl<'r> RunBuilder<'r> {
                 .fold(false, |any, &v| any | (v > thr) | !v.finite());
             let (mut above, mut bad) = (0u64, 0u64);
             if !dark {
-                // A whole word of u16 pixels in the AVX-512 build: two compares.
+                // A whole word of u16 pixels in the AVX-512 build: two compares; in AVX2's,
+                // four, and packs.
                 #[cfg(target_arch = "x86_64")]
-                if let (true, Some(p), Some(&[t])) = (self.avx512, P::as_u16(px), P::as_u16(&[thr]))
+                if let (true, Some(p), Some(&[t])) =
+                    (self.simd.avx2, P::as_u16(px), P::as_u16(&[thr]))
                     && let Ok(p) = <&[u16; WORD]>::try_from(p)
                 {
-                    // SAFETY: `avx512` says the caller runs compiled for AVX-512 (F, BW).
+                    // SAFETY: `simd` says the caller runs compiled for AVX-512 (F, BW), or
+                    // for AVX2.
                     #[allow(unsafe_code)]
-                    let bits = unsafe { above_u16_avx512(p, t) };
+                    let bits = unsafe {
+                        if self.simd.avx512 {
+                            above_u16_avx512(p, t)
+                        } else {
+                            above_u16_avx2(p, t)
+                        }
+                    };
                     above = bits;
                 }
                 if above == 0 {
@@ -1262,6 +1378,35 @@ unsafe fn above_u16_avx512(px: &[u16; 64], thr: u16) -> u64 {
     u64::from(_mm512_cmpgt_epu16_mask(a, t)) | (u64::from(_mm512_cmpgt_epu16_mask(b, t)) << 32)
 }
 
+/// [`above_u16_avx512`] in AVX2: unsigned compares by signed ones with the sign bits flipped,
+/// the four masks of 16 lanes packed to bytes (which `packs` interleaves by 128-bit halves,
+/// a permute puts back), their bytes' top bits the word.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn above_u16_avx2(px: &[u16; 64], thr: u16) -> u64 {
+    use core::arch::x86_64::*;
+    let flip = _mm256_set1_epi16(i16::MIN);
+    #[allow(clippy::cast_possible_wrap)] // the same 16 bits, compared as unsigned
+    let t = _mm256_xor_si256(_mm256_set1_epi16(thr as i16), flip);
+    // SAFETY: unaligned loads of pixels `16 q..16 q + 16` of `px`, `q < 4`.
+    let above = |q: usize| unsafe {
+        let v = _mm256_loadu_si256(px.as_ptr().add(16 * q).cast());
+        _mm256_cmpgt_epi16(_mm256_xor_si256(v, flip), t)
+    };
+    let bytes = |a: __m256i, b: __m256i| {
+        let packed = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_packs_epi16(a, b));
+        #[allow(clippy::cast_sign_loss)] // the 32 bits of the mask
+        let bits = _mm256_movemask_epi8(packed) as u32;
+        u64::from(bits)
+    };
+    bytes(above(0), above(1)) | (bytes(above(2), above(3)) << 32)
+}
+
 /// `m` without its lowest run of set bits (adding the lowest set bit carries through the run).
 #[inline(always)]
 fn clear_lowest_run(m: u64) -> u64 {
@@ -1332,7 +1477,7 @@ fn column_levels<P: Pixel>(
     samples: &mut [f64],
     (level0, sigma0): (f64, f64),
     quantum: f64,
-    avx512: bool,
+    simd: Simd,
 ) -> (bool, Option<f64>) {
     // The grid's samples, and room to select them in.
     let (samples, work) = samples.split_at_mut(NOISE_GRID * NOISE_GRID);
@@ -1404,7 +1549,7 @@ fn column_levels<P: Pixel>(
     let n_s = sample_grid(image, samples, NOISE_GRID, Some(&out[..w]));
     let sigma = if n_s > 0 {
         let grid = &mut samples[..n_s];
-        let (_, mad) = median_mad(grid, Brackets::about_zero(sigma0), work, avx512);
+        let (_, mad) = median_mad(grid, Brackets::about_zero(sigma0), work, simd);
         Some(noise_sigma(grid, mad, quantum))
     } else {
         None
@@ -1616,7 +1761,7 @@ mod tests {
     /// same pixels out of the background sums: rows of every width from 1 to 300 pixels (runs
     /// across words, words wholly lit, short last words), lit at random densities, for `u16`
     /// and `f32` with NaN and ±∞ among the pixels, summed or not; in the baseline build and
-    /// in AVX-512's (its `u16` compares).
+    /// in AVX2's and AVX-512's (their `u16` compares).
     #[test]
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // pixels 0..1000
     fn the_scan_by_words_is_the_scan_by_pixels() {
@@ -1629,22 +1774,36 @@ mod tests {
                     check_avx512(row, thr, summed, case);
                 }
             }
-            check_with(row, thr, summed, case, false);
+            #[cfg(target_arch = "x86_64")]
+            if crate::cpu::level() >= crate::cpu::Level::Avx2 {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                #[allow(unsafe_code)]
+                unsafe {
+                    check_avx2(row, thr, summed, case);
+                }
+            }
+            check_with(row, thr, summed, case, Simd::NONE);
         }
         /// The scan compiled for AVX-512, as in the finder's build for it.
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
         fn check_avx512<P: Pixel>(row: &[P], thr: P, summed: bool, case: usize) {
-            check_with(row, thr, summed, case, true);
+            check_with(row, thr, summed, case, Simd::AVX512);
+        }
+        /// The scan compiled for AVX2, as in the finder's build for it.
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn check_avx2<P: Pixel>(row: &[P], thr: P, summed: bool, case: usize) {
+            check_with(row, thr, summed, case, Simd::AVX2);
         }
         #[inline(always)]
-        fn check_with<P: Pixel>(row: &[P], thr: P, summed: bool, case: usize, avx512: bool) {
+        fn check_with<P: Pixel>(row: &[P], thr: P, summed: bool, case: usize, simd: Simd) {
             let w = row.len();
             let (mut partial, mut counts) = ([1u32 << 20; 300], [0u32; 300]);
             let (mut p2, mut c2) = (partial, counts);
             let (want, n, non_finite) = runs_by_pixel(row, thr, summed, &mut p2, &mut c2);
             let mut records = [Run::default(); 160];
-            let mut b = RunBuilder::new(&mut records, avx512);
+            let mut b = RunBuilder::new(&mut records, simd);
             b.scan(row, 0, thr, summed, &mut partial[..w], &mut counts[..w]);
             let (got_n, got_non_finite) = (b.n, b.non_finite);
             assert_eq!(got_n, n, "case {case}, width {w}: the count of runs");
@@ -1713,10 +1872,19 @@ mod tests {
     #[allow(clippy::cast_precision_loss)] // counts below 2^53
     fn the_middle_of_the_keys_near_it_is_the_median() {
         let mut next = uniforms(7);
+        // The builds this CPU can run, the baseline first (the others are compared with it).
         #[cfg(target_arch = "x86_64")]
-        let avx512 = crate::cpu::level() == crate::cpu::Level::Avx512;
+        let builds = [
+            (Simd::NONE, true),
+            (Simd::AVX2, crate::cpu::level() >= crate::cpu::Level::Avx2),
+            (
+                Simd::AVX512,
+                crate::cpu::level() == crate::cpu::Level::Avx512,
+            ),
+        ];
         #[cfg(not(target_arch = "x86_64"))]
-        let avx512 = false;
+        let builds = [(Simd::NONE, true)];
+        let builds = builds.into_iter().filter_map(|(b, ok)| ok.then_some(b));
         let (mut v, mut work) = ([0.0f64; 1024], [0.0f64; 1024]);
         let (mut hits, mut misses) = (0, 0);
         for case in 0..4000 {
@@ -1751,19 +1919,19 @@ mod tests {
             let pilot = Brackets::from_pilot(&v[..n]);
             for (near, simd) in [Brackets::about_zero(spread), pilot]
                 .into_iter()
-                .flat_map(|near| [(near, false), (near, avx512)])
+                .flat_map(|near| builds.clone().map(move |b| (near, b)))
             {
                 let mut u = v;
                 let got = median_mad(&mut u[..n], near, &mut work, simd);
                 assert_eq!(
                     got.0.to_bits(),
                     med.to_bits(),
-                    "case {case}, n {n}, simd {simd}, {near:?}"
+                    "case {case}, n {n}, simd {simd:?}, {near:?}"
                 );
                 assert_eq!(
                     got.1.to_bits(),
                     mad.to_bits(),
-                    "case {case}, n {n}, simd {simd}, {near:?}"
+                    "case {case}, n {n}, simd {simd:?}, {near:?}"
                 );
                 for (a, b) in u[..n].iter().zip(&v[..n]) {
                     assert_eq!(a.to_bits(), (b - med).to_bits(), "case {case}: order kept");
@@ -1783,14 +1951,14 @@ mod tests {
                     select_median(&mut keys[..n])
                 };
                 let mut lanes = (0, 0, [0.0f64; 1024]);
-                for simd in [false, avx512] {
+                for simd in builds.clone() {
                     let got = middle_of(&v[..n], key, (want + offset, half), &mut work, simd);
                     if n > 0 {
-                        assert_eq!(got.to_bits(), want.to_bits(), "case {case}, simd {simd}");
+                        assert_eq!(got.to_bits(), want.to_bits(), "case {case}, simd {simd:?}");
                     }
                     let (lo, hi) = (want + offset - half, want + offset + half);
                     let (below, m) = keys_within(&v[..n], key, (lo, hi), &mut work, simd);
-                    if simd {
+                    if simd != Simd::NONE {
                         assert_eq!((below, m), (lanes.0, lanes.1), "case {case}: the counts");
                         assert_eq!(work[..m], lanes.2[..m], "case {case}: the keys copied");
                     } else {
@@ -1857,7 +2025,7 @@ mod tests {
                     });
                     let spots = match build {
                         Build::Dispatched => f.find(&img, scratch),
-                        Build::Baseline => f.find_body(&img, scratch, false),
+                        Build::Baseline => f.find_body(&img, scratch, Simd::NONE),
                         // SAFETY: only asked for where the CPU has AVX2 (below).
                         #[cfg(target_arch = "x86_64")]
                         #[allow(unsafe_code)]
