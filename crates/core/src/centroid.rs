@@ -640,7 +640,7 @@ impl Centroider {
         {
             let com = Com { cx, cy, ..com };
             *shape = None;
-            if let Some(mut sh) = SpotShape::new(f.radii[0], f.radii[1], win.avx512)
+            if let Some(mut sh) = SpotShape::new(f.radii[0], f.radii[1], (win.avx2, win.avx512))
                 && let Some(g) = fit_shaped(
                     &sh,
                     &mut win,
@@ -2989,6 +2989,183 @@ unsafe fn edge_integrals_avx512<const RADII: bool>(
     out
 }
 
+/// [`edge_integrals_avx512`] in AVX2, four lanes at a time: lanes `0..4` of `dx`, `dy`, then
+/// `4..8` if `used > 4` (else those results are 0 and not to be read). AVX2 has no two-table
+/// permute, so each lane's row of the table (`Profile::flux`, eight coefficients) is loaded
+/// whole and the four rows transposed; the arithmetic is `flux_through_sides`'s, operation for
+/// operation: the same bits (test `the_vector_integrals_are_the_scalar_ones`).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+unsafe fn edge_integrals_avx2<const RADII: bool>(
+    prof: &Profile,
+    dx: &[f64; LANES],
+    dy: &[f64; LANES],
+    nodes: &[(f64, f64)],
+    used: usize,
+) -> [[f64; LANES]; NP] {
+    use core::arch::x86_64::*;
+    const QUAD: usize = 4;
+    let s0 = _mm256_set1_pd(prof.s0);
+    let inv = _mm256_set1_pd(prof.inv_step);
+    let zero = _mm256_setzero_pd();
+    let last = _mm256_set1_pd(TABLE as f64 - 0.5);
+    let table = _mm256_set1_pd(TABLE as f64);
+    let (one, minus_one) = (_mm256_set1_pd(1.0), _mm256_set1_pd(-1.0));
+    let (two, three) = (_mm256_set1_pd(2.0), _mm256_set1_pd(3.0));
+    let half = _mm256_set1_pd(0.5);
+    let inner = prof.flux_inner.map(|v| _mm256_set1_pd(v));
+    let outer = prof.flux_outer.map(|v| _mm256_set1_pd(v));
+    // Four rows of four coefficients to four vectors of a coefficient each.
+    let transpose = |r: [__m256d; QUAD]| -> [__m256d; QUAD] {
+        let (t0, t1) = (
+            _mm256_unpacklo_pd(r[0], r[1]),
+            _mm256_unpackhi_pd(r[0], r[1]),
+        );
+        let (t2, t3) = (
+            _mm256_unpacklo_pd(r[2], r[3]),
+            _mm256_unpackhi_pd(r[2], r[3]),
+        );
+        [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ]
+    };
+    // [F, ∂F/∂s, ∂F/∂R, ∂F/∂b] at s, as `Profile::flux_at`.
+    let flux_at = |s: __m256d| -> [__m256d; 4] {
+        let u = _mm256_mul_pd(_mm256_sub_pd(s, s0), inv);
+        // vmaxpd gives its second operand for a NaN: k = 0 there, as `as i32` gives.
+        let k32 = _mm256_cvttpd_epi32(_mm256_min_pd(_mm256_max_pd(u, zero), last));
+        let f = _mm256_sub_pd(u, _mm256_cvtepi32_pd(k32));
+        let mut k = [0i32; QUAD];
+        // SAFETY: a store of four `i32` into four.
+        unsafe { _mm_storeu_si128(k.as_mut_ptr().cast(), k32) };
+        // `k` is in 0..TABLE (clamped above).
+        #[allow(clippy::cast_sign_loss)]
+        let rows = k.map(|k| &prof.flux[k as usize]);
+        // SAFETY: loads of four of a row's eight coefficients.
+        let low = rows.map(|row| unsafe { _mm256_loadu_pd(row.as_ptr()) });
+        let [c0, c1, c2, c3] = transpose(low);
+        // c0 + f (c1 + f (c2 + f c3))
+        let v0 = _mm256_add_pd(
+            c0,
+            _mm256_mul_pd(
+                f,
+                _mm256_add_pd(
+                    c1,
+                    _mm256_mul_pd(f, _mm256_add_pd(c2, _mm256_mul_pd(f, c3))),
+                ),
+            ),
+        );
+        // (c1 + f (2 c2 + (f·3) c3)) / step
+        let v1 = _mm256_mul_pd(
+            _mm256_add_pd(
+                c1,
+                _mm256_mul_pd(
+                    f,
+                    _mm256_add_pd(
+                        _mm256_mul_pd(two, c2),
+                        _mm256_mul_pd(_mm256_mul_pd(f, three), c3),
+                    ),
+                ),
+            ),
+            inv,
+        );
+        // Beyond the zone: M/s, −(M/s)/s, (∂M/∂R)/s, (∂M/∂b)/s.
+        let q = _mm256_div_pd(one, s);
+        let fo = _mm256_mul_pd(outer[0], q);
+        let inside = _mm256_cmp_pd::<_CMP_LE_OQ>(u, zero);
+        let beyond = _mm256_cmp_pd::<_CMP_GE_OQ>(u, table);
+        let pick = |v: __m256d, i: __m256d, o: __m256d| {
+            _mm256_blendv_pd(_mm256_blendv_pd(v, i, inside), o, beyond)
+        };
+        let (f0, f1) = (
+            pick(v0, inner[0], fo),
+            pick(v1, zero, _mm256_mul_pd(_mm256_mul_pd(fo, q), minus_one)),
+        );
+        if !RADII {
+            return [f0, f1, zero, zero];
+        }
+        // SAFETY: loads of the other four of a row's eight coefficients.
+        let high = rows.map(|row| unsafe { _mm256_loadu_pd(row[4..].as_ptr()) });
+        let [c4, c5, c6, c7] = transpose(high);
+        let v2 = _mm256_add_pd(c4, _mm256_mul_pd(f, c5));
+        let v3 = _mm256_add_pd(c6, _mm256_mul_pd(f, c7));
+        [
+            f0,
+            f1,
+            pick(v2, inner[1], _mm256_mul_pd(outer[1], q)),
+            pick(v3, inner[2], _mm256_mul_pd(outer[2], q)),
+        ]
+    };
+    let mut out = [[0.0; LANES]; NP];
+    for part in (0..LANES)
+        .step_by(QUAD)
+        .take(if used > QUAD { 2 } else { 1 })
+    {
+        // SAFETY: loads of four of the eight values.
+        let (dx, dy) = unsafe {
+            (
+                _mm256_loadu_pd(dx[part..].as_ptr()),
+                _mm256_loadu_pd(dy[part..].as_ptr()),
+            )
+        };
+        let mut acc = [zero; NP];
+        // Right and left sides.
+        for (x, sign) in [
+            (_mm256_add_pd(dx, half), 1.0),
+            (_mm256_sub_pd(dx, half), -1.0),
+        ] {
+            for &(t, w) in nodes {
+                let y = _mm256_add_pd(dy, _mm256_set1_pd(t));
+                let v = flux_at(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
+                let ws = _mm256_set1_pd(sign * w);
+                let v1x2 = _mm256_mul_pd(v[1], two);
+                acc[0] = _mm256_add_pd(acc[0], _mm256_mul_pd(ws, _mm256_mul_pd(v[0], x)));
+                let d1 = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(v1x2, x), x), v[0]);
+                acc[1] = _mm256_sub_pd(acc[1], _mm256_mul_pd(ws, d1));
+                let d2 = _mm256_mul_pd(_mm256_mul_pd(v1x2, y), x);
+                acc[2] = _mm256_sub_pd(acc[2], _mm256_mul_pd(ws, d2));
+                if RADII {
+                    acc[3] = _mm256_add_pd(acc[3], _mm256_mul_pd(ws, _mm256_mul_pd(v[2], x)));
+                    acc[4] = _mm256_add_pd(acc[4], _mm256_mul_pd(ws, _mm256_mul_pd(v[3], x)));
+                }
+            }
+        }
+        // Top and bottom sides.
+        for (y, sign) in [
+            (_mm256_add_pd(dy, half), 1.0),
+            (_mm256_sub_pd(dy, half), -1.0),
+        ] {
+            for &(t, w) in nodes {
+                let x = _mm256_add_pd(dx, _mm256_set1_pd(t));
+                let v = flux_at(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
+                let ws = _mm256_set1_pd(sign * w);
+                let v1x2 = _mm256_mul_pd(v[1], two);
+                acc[0] = _mm256_add_pd(acc[0], _mm256_mul_pd(ws, _mm256_mul_pd(v[0], y)));
+                let d1 = _mm256_mul_pd(_mm256_mul_pd(v1x2, x), y);
+                acc[1] = _mm256_sub_pd(acc[1], _mm256_mul_pd(ws, d1));
+                let d2 = _mm256_add_pd(_mm256_mul_pd(_mm256_mul_pd(v1x2, y), y), v[0]);
+                acc[2] = _mm256_sub_pd(acc[2], _mm256_mul_pd(ws, d2));
+                if RADII {
+                    acc[3] = _mm256_add_pd(acc[3], _mm256_mul_pd(ws, _mm256_mul_pd(v[2], y)));
+                    acc[4] = _mm256_add_pd(acc[4], _mm256_mul_pd(ws, _mm256_mul_pd(v[3], y)));
+                }
+            }
+        }
+        for (o, a) in out.iter_mut().zip(acc) {
+            // SAFETY: a store of four values into lanes `part..part + 4` of eight.
+            unsafe { _mm256_storeu_pd(o[part..].as_mut_ptr(), a) };
+        }
+    }
+    out
+}
+
 /// Pixels of the window taken per segment by [`evaluate`]: their models are computed first
 /// (the edge pixels `LANES` at a time), then summed into the normal equations in raster order.
 const SEGMENT: usize = 64;
@@ -3054,13 +3231,13 @@ fn evaluate(
                 model[q] = a * g[0];
                 grad[q] = [0.0, 0.0, g[0], a * g[1], a * g[2]];
                 zone[q] = Zone::Plateau;
-            } else if win.avx512 {
+            } else if win.avx512 || win.avx2 {
                 zone[q] = Zone::Edge;
                 (edge[n_edge], edge_dx[n_edge], edge_dy[n_edge]) = (q, dx, dy);
                 n_edge += 1;
             } else {
-                // Without AVX-512, one pixel at a time: its branches skip the samples on the
-                // plateau and in the dark, which lanes cannot (the same bits either way).
+                // In the baseline build, one pixel at a time: its branches skip the samples on
+                // the plateau and in the dark, which lanes cannot (the same bits either way).
                 let (m, z) = pixel_model(p, &prof, pi as f64, pj as f64, &mut grad[q]);
                 (model[q], zone[q]) = (m, z);
             }
@@ -3071,10 +3248,17 @@ fn evaluate(
             let lane = |l: usize| b0 + l.min(block.len() - 1);
             let dx: [f64; LANES] = core::array::from_fn(|l| edge_dx[lane(l)]);
             let dy: [f64; LANES] = core::array::from_fn(|l| edge_dy[lane(l)]);
-            // SAFETY: `avx512` (the only way into `edge`) is set only by `measure_avx512`,
-            // called only where the CPU has AVX-512 F.
+            // SAFETY: `avx512` and `avx2` (the only ways into `edge`) are set only by
+            // `measure_avx512`, called only where the CPU has AVX-512 F (and AVX2), and
+            // `measure_avx2`, where it has AVX2.
             #[allow(unsafe_code)]
-            let acc = unsafe { edge_integrals_avx512::<true>(&prof, &dx, &dy, &SIDE_NODES) };
+            let acc = unsafe {
+                if win.avx512 {
+                    edge_integrals_avx512::<true>(&prof, &dx, &dy, &SIDE_NODES)
+                } else {
+                    edge_integrals_avx2::<true>(&prof, &dx, &dy, &SIDE_NODES, block.len())
+                }
+            };
             for (l, &q) in block.iter().enumerate() {
                 // As `pixel_model`.
                 grad[q] = [
@@ -3680,48 +3864,87 @@ mod tests {
         }
     }
 
-    /// The AVX-512 integrals are `flux_through_sides`'s, to the bit, for pixels anywhere (their
-    /// sides inside the plateau, across the edge, beyond it), a narrow and a wide edge, with
-    /// the fit's three nodes a side and the shape table's six.
+    /// The AVX-512 and AVX2 integrals are `flux_through_sides`'s, to the bit, for pixels
+    /// anywhere (their sides inside the plateau, across the edge, beyond it), a narrow and a
+    /// wide edge, with the fit's three nodes a side and the shape table's six; AVX2's with
+    /// four lanes used or all eight.
     #[test]
     #[cfg(target_arch = "x86_64")]
-    fn the_avx512_integrals_are_the_scalar_ones() {
-        if crate::cpu::level() < crate::cpu::Level::Avx512 {
-            return; // nothing to compare on this CPU
+    fn the_vector_integrals_are_the_scalar_ones() {
+        type Lanes = [[f64; LANES]; NP];
+        type Integrals = fn(&Profile, &[f64; LANES], &[f64; LANES], &[(f64, f64)]) -> Lanes;
+        // SAFETY (all): each runs only where `cpu::level()` says the CPU has its features.
+        #[allow(unsafe_code)]
+        let builds: [(crate::cpu::Level, usize, [Integrals; 2]); 3] = [
+            (
+                crate::cpu::Level::Avx512,
+                LANES,
+                [
+                    |p, x, y, n| unsafe { edge_integrals_avx512::<true>(p, x, y, n) },
+                    |p, x, y, n| unsafe { edge_integrals_avx512::<false>(p, x, y, n) },
+                ],
+            ),
+            (
+                crate::cpu::Level::Avx2,
+                LANES,
+                [
+                    |p, x, y, n| unsafe { edge_integrals_avx2::<true>(p, x, y, n, LANES) },
+                    |p, x, y, n| unsafe { edge_integrals_avx2::<false>(p, x, y, n, LANES) },
+                ],
+            ),
+            (
+                crate::cpu::Level::Avx2,
+                4,
+                [
+                    |p, x, y, n| unsafe { edge_integrals_avx2::<true>(p, x, y, n, 4) },
+                    |p, x, y, n| unsafe { edge_integrals_avx2::<false>(p, x, y, n, 4) },
+                ],
+            ),
+        ];
+        for (level, used, [with_radii, without]) in builds {
+            if crate::cpu::level() < level {
+                continue; // nothing to compare on this CPU
+            }
+            compare(with_radii, without, used);
         }
-        let mut seed = 99u32;
-        let mut next = || {
-            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
-            f64::from(seed >> 8) / f64::from(1u32 << 24)
-        };
-        for (r, b) in [(2.0, 0.555), (1.5, 1.0), (3.0, 0.05), (0.8, 1.2)] {
-            let prof = Profile::new(r, b);
-            for _ in 0..400 {
-                let dx: [f64; LANES] = core::array::from_fn(|_| 9.0 * next() - 4.5);
-                let dy: [f64; LANES] = core::array::from_fn(|_| 9.0 * next() - 4.5);
-                // SAFETY: the CPU has AVX-512 F (checked above).
-                #[allow(unsafe_code)]
-                for nodes in [&SIDE_NODES[..], &FINE_SIDE_NODES[..]] {
-                    let acc = unsafe { edge_integrals_avx512::<true>(&prof, &dx, &dy, nodes) };
-                    // Without the radii's derivatives: the others the same, those 0.
-                    let part = unsafe { edge_integrals_avx512::<false>(&prof, &dx, &dy, nodes) };
-                    for l in 0..LANES {
-                        let want = flux_through_sides_at::<true>(&prof, dx[l], dy[l], nodes);
-                        let want_part = flux_through_sides_at::<false>(&prof, dx[l], dy[l], nodes);
-                        for c in 0..NP {
-                            assert_eq!(
-                                acc[c][l].to_bits(),
-                                want[c].to_bits(),
-                                "R {r} b {b} ({c}, {} nodes)",
-                                nodes.len()
-                            );
-                            let expect = if c < 3 { want[c] } else { 0.0 };
-                            assert_eq!(part[c][l].to_bits(), expect.to_bits(), "R {r} b {b} ({c})");
-                            assert_eq!(
-                                want_part[c].to_bits(),
-                                expect.to_bits(),
-                                "R {r} b {b} ({c})"
-                            );
+        fn compare(with_radii: Integrals, without: Integrals, used: usize) {
+            let mut seed = 99u32;
+            let mut next = || {
+                seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                f64::from(seed >> 8) / f64::from(1u32 << 24)
+            };
+            for (r, b) in [(2.0, 0.555), (1.5, 1.0), (3.0, 0.05), (0.8, 1.2)] {
+                let prof = Profile::new(r, b);
+                for _ in 0..400 {
+                    let dx: [f64; LANES] = core::array::from_fn(|_| 9.0 * next() - 4.5);
+                    let dy: [f64; LANES] = core::array::from_fn(|_| 9.0 * next() - 4.5);
+                    for nodes in [&SIDE_NODES[..], &FINE_SIDE_NODES[..]] {
+                        let acc = with_radii(&prof, &dx, &dy, nodes);
+                        // Without the radii's derivatives: the others the same, those 0.
+                        let part = without(&prof, &dx, &dy, nodes);
+                        for l in 0..used {
+                            let want = flux_through_sides_at::<true>(&prof, dx[l], dy[l], nodes);
+                            let want_part =
+                                flux_through_sides_at::<false>(&prof, dx[l], dy[l], nodes);
+                            for c in 0..NP {
+                                assert_eq!(
+                                    acc[c][l].to_bits(),
+                                    want[c].to_bits(),
+                                    "R {r} b {b} ({c}, {} nodes)",
+                                    nodes.len()
+                                );
+                                let expect = if c < 3 { want[c] } else { 0.0 };
+                                assert_eq!(
+                                    part[c][l].to_bits(),
+                                    expect.to_bits(),
+                                    "R {r} b {b} ({c})"
+                                );
+                                assert_eq!(
+                                    want_part[c].to_bits(),
+                                    expect.to_bits(),
+                                    "R {r} b {b} ({c})"
+                                );
+                            }
                         }
                     }
                 }
@@ -3889,7 +4112,7 @@ mod tests {
                         method.name()
                     );
                     // And with a frame's shape (the fit's centre and plateau only).
-                    let shape = SpotShape::new(2.4, 0.6, false).expect("a shape");
+                    let shape = SpotShape::new(2.4, 0.6, (false, false)).expect("a shape");
                     let sa = c.measure_sharing(
                         &img,
                         &found.background,

@@ -22,13 +22,13 @@
 //! benchmark's spot, where the free fit sums its whole window): beyond, the model and its
 //! gradient are zero and a pixel says nothing of the centre or the plateau.
 
-#[cfg(target_arch = "x86_64")]
-use super::edge_integrals_avx512;
 use super::{
     Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Win,
     asymmetric_outlier, flux_through_sides_at, hot_candidate, lane_sum, leading_variances,
     levenberg_marquardt,
 };
+#[cfg(target_arch = "x86_64")]
+use super::{edge_integrals_avx2, edge_integrals_avx512};
 use crate::math;
 
 /// Pixels of a row that a pass takes together (and edge models computed together).
@@ -78,9 +78,9 @@ const _: () = assert!(INTERVALS <= ROW);
 impl SpotShape {
     /// The shape of radii `r` (hole) and `b` (sun), its reference χ² 1 until its own spot's
     /// shared fit gives it; `None` for radii that are not positive and finite. The nodes'
-    /// integrals in AVX-512 if `avx512` (only where the CPU has it).
+    /// integrals in AVX-512 if `avx512`, else in AVX2 if `avx2` (only where the CPU has them).
     #[inline(always)]
-    pub(crate) fn new(r: f64, b: f64, avx512: bool) -> Option<Self> {
+    pub(crate) fn new(r: f64, b: f64, (avx2, avx512): (bool, bool)) -> Option<Self> {
         if !(r > 0.0 && b > 0.0 && r.is_finite() && b.is_finite()) {
             return None;
         }
@@ -97,7 +97,7 @@ impl SpotShape {
             (HALF_DIAGONAL, HALF_DIAGONAL),
         ];
         // The pixel model and its gradient at node k on ray q (lane `3k + q`), eight at a time
-        // with AVX-512 (the same bits: `the_avx512_integrals_are_the_scalar_ones`).
+        // with AVX-512 or AVX2 (the same bits: `the_vector_integrals_are_the_scalar_ones`).
         const POINTS: usize = 3 * (INTERVALS + 1);
         let mut at = [[0.0f64; 3]; POINTS];
         let point = |n: usize| -> (f64, f64, f64) {
@@ -109,7 +109,7 @@ impl SpotShape {
         };
         let mut n = 0;
         #[cfg(target_arch = "x86_64")]
-        if avx512 {
+        if avx512 || avx2 {
             while n < POINTS {
                 let lane = |l: usize| point((n + l).min(POINTS - 1));
                 let dx: [f64; LANES] = core::array::from_fn(|l| {
@@ -120,18 +120,25 @@ impl SpotShape {
                     let (rk, _, s) = lane(l);
                     rk * s
                 });
-                // SAFETY: `avx512` is set only where the CPU has AVX-512 F (`Win::avx512`).
+                let used = LANES.min(POINTS - n);
+                // SAFETY: `avx512` and `avx2` are set only where the CPU has AVX-512 F, and
+                // AVX2 (`Win::avx512`, `Win::avx2`).
                 #[allow(unsafe_code)]
-                let acc =
-                    unsafe { edge_integrals_avx512::<false>(&prof, &dx, &dy, &FINE_SIDE_NODES) };
-                for l in 0..LANES.min(POINTS - n) {
+                let acc = unsafe {
+                    if avx512 {
+                        edge_integrals_avx512::<false>(&prof, &dx, &dy, &FINE_SIDE_NODES)
+                    } else {
+                        edge_integrals_avx2::<false>(&prof, &dx, &dy, &FINE_SIDE_NODES, used)
+                    }
+                };
+                for l in 0..used {
                     at[n + l] = [acc[0][l], acc[1][l], acc[2][l]];
                 }
                 n += LANES;
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
-        let _ = avx512;
+        let _ = (avx2, avx512);
         while n < POINTS {
             let (rk, c, s) = point(n);
             let acc = flux_through_sides_at::<false>(&prof, rk * c, rk * s, &FINE_SIDE_NODES);
@@ -1415,15 +1422,21 @@ mod tests {
             (1.5, 1.0, 7e-4),
             (0.8, 1.2, 3e-4),
         ] {
-            let shape = SpotShape::new(r, b, false).expect("a shape");
-            // Its nodes' integrals in AVX-512 are the scalar ones, to the bit.
+            let shape = SpotShape::new(r, b, (false, false)).expect("a shape");
+            // Its nodes' integrals in AVX-512 and in AVX2 are the scalar ones, to the bit.
             #[cfg(target_arch = "x86_64")]
-            if crate::cpu::level() >= crate::cpu::Level::Avx512 {
-                let lanes = SpotShape::new(r, b, true).expect("a shape");
-                assert_eq!(
-                    lanes.cols.map(|col| col.map(f32::to_bits)),
-                    shape.cols.map(|col| col.map(f32::to_bits))
-                );
+            for (level, build) in [
+                (crate::cpu::Level::Avx2, (true, false)),
+                (crate::cpu::Level::Avx512, (true, true)),
+            ] {
+                if crate::cpu::level() >= level {
+                    let lanes = SpotShape::new(r, b, build).expect("a shape");
+                    assert_eq!(
+                        lanes.cols.map(|col| col.map(f32::to_bits)),
+                        shape.cols.map(|col| col.map(f32::to_bits)),
+                        "{build:?}"
+                    );
+                }
             }
             let prof = Profile::new(r, b);
             let p = [0.0, 0.0, 1.0, r, b];
@@ -1506,7 +1519,7 @@ mod tests {
         };
         let (mut compared, mut with_candidate) = (0, 0);
         for (r, b) in [(2.0, 0.555), (3.0, 0.3), (1.5, 1.0), (0.8, 1.2)] {
-            let shape = SpotShape::new(r, b, false).expect("a shape");
+            let shape = SpotShape::new(r, b, (false, false)).expect("a shape");
             for case in 0..120 {
                 let (w, h) = [(15, 15), (17, 15), (5, 5), (9, 4), (8, 3), (3, 7)][case % 6];
                 let n = w * h;
@@ -1626,7 +1639,7 @@ mod tests {
     fn the_shared_fit_masks_a_hot_pixel() {
         const W: usize = 15;
         const N: usize = W * W;
-        let shape = SpotShape::new(2.0, 0.555, false).expect("a shape");
+        let shape = SpotShape::new(2.0, 0.555, (false, false)).expect("a shape");
         let (cx, cy, a) = (7.3, 6.8, 1000.0);
         let mut seed = 5u32;
         let mut next = || {
