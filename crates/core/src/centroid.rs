@@ -878,9 +878,10 @@ unsafe fn build_window_u16_avx512<'c, P: Pixel>(
     Ok((_mm512_reduce_max_pd(peak), any_saturated != 0))
 }
 
-/// [`build_window`] for 16-bit pixels with AVX2, four of a row at a time and the row's last
-/// `w mod 4` one by one, as [`build_window_u16_avx512`] does eight: the same values.
-/// `Ok((peak, saturated))`, or the cells back for another pixel type.
+/// [`build_window`] for 16-bit pixels with AVX2, four of a row at a time (the row's last
+/// `w mod 4` by masked loads and stores, their pixels copied out first), as
+/// [`build_window_u16_avx512`] does eight: the same values. `Ok((peak, saturated))`, or the
+/// cells back for another pixel type.
 ///
 /// # Safety
 /// The CPU must have AVX2.
@@ -903,9 +904,17 @@ unsafe fn build_window_u16_avx2<'c, P: Pixel>(
     }
     let [raw, clean, status] = cells;
     let (sat, saturated_status) = (_mm256_set1_pd(saturation), _mm256_set1_pd(SATURATED));
-    let mut peak = _mm256_set1_pd(f64::NEG_INFINITY);
-    let (mut peak_tail, mut any_saturated) = (f64::NEG_INFINITY, 0);
+    let low = _mm256_set1_pd(f64::NEG_INFINITY);
+    let mut peak = low;
+    let mut any_saturated = 0;
     let whole = w - w % LANES;
+    // The tail's lanes: all bits set in the first `w mod 4`.
+    #[allow(clippy::cast_possible_wrap)] // 0..4
+    let tail = _mm256_cmpgt_epi64(
+        _mm256_set1_epi64x((w - whole) as i64),
+        _mm256_set_epi64x(3, 2, 1, 0),
+    );
+    let tail_pd = _mm256_castsi256_pd(tail);
     for (j, y) in (y0..y0 + h).enumerate() {
         let Some(src) = P::as_u16(&image.row(y)[x0..x0 + w]) else {
             unreachable!("a view's rows are of one pixel type");
@@ -930,21 +939,31 @@ unsafe fn build_window_u16_avx2<'c, P: Pixel>(
                 peak = _mm256_max_pd(peak, r);
             }
         }
-        for k in whole..w {
-            let v = f64::from(src[k]);
-            let r = v - levels[k];
-            let s = v >= saturation;
-            (raw[row + k], clean[row + k]) = (r, r);
-            status[row + k] = if s { SATURATED } else { 0.0 };
-            any_saturated |= i32::from(s);
-            peak_tail = peak_tail.max(r);
+        if whole < w {
+            let mut px = [0u16; LANES];
+            px[..w - whole].copy_from_slice(&src[whole..]);
+            let at = row + whole;
+            // SAFETY: the lanes below `w − whole` of `levels` and of the cells' row `j` (as
+            // above); the others are neither read nor written.
+            unsafe {
+                let v = _mm256_cvtepi32_pd(_mm_cvtepu16_epi32(_mm_loadl_epi64(px.as_ptr().cast())));
+                let l = _mm256_maskload_pd(levels.as_ptr().add(whole), tail);
+                let r = _mm256_sub_pd(v, l);
+                _mm256_maskstore_pd(raw.as_mut_ptr().add(at), tail, r);
+                _mm256_maskstore_pd(clean.as_mut_ptr().add(at), tail, r);
+                let s = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(v, sat), tail_pd);
+                any_saturated |= _mm256_movemask_pd(s);
+                let st = _mm256_and_pd(s, saturated_status);
+                _mm256_maskstore_pd(status.as_mut_ptr().add(at), tail, st);
+                peak = _mm256_max_pd(peak, _mm256_blendv_pd(low, r, tail_pd));
+            }
         }
     }
     let mut lanes = [0.0; LANES];
     // SAFETY: a store of four values into four.
     unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), peak) };
     Ok((
-        lanes.iter().fold(peak_tail, |m, &v| m.max(v)),
+        lanes.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v)),
         any_saturated != 0,
     ))
 }
@@ -3045,9 +3064,11 @@ unsafe fn edge_integrals_avx2<const RADII: bool>(
         let mut k = [0i32; QUAD];
         // SAFETY: a store of four `i32` into four.
         unsafe { _mm_storeu_si128(k.as_mut_ptr().cast(), k32) };
-        // `k` is in 0..TABLE (clamped above).
+        // `k` is in 0..TABLE (clamped above); the mask, which keeps it, spares the bounds
+        // checks (TABLE is a power of two).
+        const _: () = assert!(TABLE.is_power_of_two());
         #[allow(clippy::cast_sign_loss)]
-        let rows = k.map(|k| &prof.flux[k as usize]);
+        let rows = k.map(|k| &prof.flux[k as usize & (TABLE - 1)]);
         // SAFETY: loads of four of a row's eight coefficients.
         let low = rows.map(|row| unsafe { _mm256_loadu_pd(row.as_ptr()) });
         let [c0, c1, c2, c3] = transpose(low);
