@@ -410,7 +410,7 @@ impl SpotFinder {
                 let summed = !P::INTEGER || (y / 2).is_multiple_of(pair_stride);
                 let (lit_a, lit_b) = if summed {
                     summed_rows += 2;
-                    P::accumulate_rows(a, b, thr, partial, totals, counts)
+                    accumulate_rows(a, b, thr, partial, totals, counts, simd)
                 } else {
                     (P::any_above(a, thr), P::any_above(b, thr))
                 };
@@ -1407,6 +1407,98 @@ unsafe fn above_u16_avx2(px: &[u16; 64], thr: u16) -> u64 {
     bytes(above(0), above(1)) | (bytes(above(2), above(3)) << 32)
 }
 
+/// [`Pixel::accumulate_rows`], for 16-bit pixels in the AVX2 build by
+/// [`accumulate_rows_u16_avx2`] (the same sums: integer adds).
+#[inline(always)]
+fn accumulate_rows<P: Pixel>(
+    a: &[P],
+    b: &[P],
+    thr: P,
+    partial: &mut [u32],
+    totals: &mut [f64],
+    counts: &mut [u32],
+    simd: Simd,
+) -> (bool, bool) {
+    #[cfg(target_arch = "x86_64")]
+    if let (true, Some(a), Some(b), Some(&[t])) =
+        (simd.avx2, P::as_u16(a), P::as_u16(b), P::as_u16(&[thr]))
+    {
+        // SAFETY: `simd` says the caller runs compiled for AVX2, on a CPU that has it.
+        #[allow(unsafe_code)]
+        return unsafe { accumulate_rows_u16_avx2(a, b, t, partial) };
+    }
+    let _ = simd;
+    P::accumulate_rows(a, b, thr, partial, totals, counts)
+}
+
+/// Rows `a` and `b` added to `partial` (as `u32`), and whether each has a pixel above `thr`,
+/// sixteen columns at a time: the sums loaded and stored whole, aligned (from the first
+/// column whose sum is 32-byte aligned; the columns before it and after the last sixteen one
+/// by one). The compiler's loop for the portable code split each unaligned 32-byte load and
+/// store in two (the tuning of the `x86-64-v2` target, a Sandy Bridge's), which cost the
+/// finder ~10 % on a Zen 3.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn accumulate_rows_u16_avx2(
+    a: &[u16],
+    b: &[u16],
+    thr: u16,
+    partial: &mut [u32],
+) -> (bool, bool) {
+    use core::arch::x86_64::*;
+    const LANES: usize = 16;
+    let n = partial.len().min(a.len()).min(b.len());
+    let (partial, a, b) = (&mut partial[..n], &a[..n], &b[..n]);
+    let head = partial.as_ptr().align_offset(32).min(n);
+    let (mut ma, mut mb) = (0u16, 0u16);
+    let mut one = |x: usize, partial: &mut [u32]| {
+        partial[x] += u32::from(a[x]) + u32::from(b[x]);
+        ma = ma.max(a[x]);
+        mb = mb.max(b[x]);
+    };
+    for x in 0..head {
+        one(x, partial);
+    }
+    let body = head + (n - head) / LANES * LANES;
+    let (mut va, mut vb) = (_mm_setzero_si128(), _mm_setzero_si128());
+    for x in (head..body).step_by(LANES) {
+        // SAFETY: columns `x..x + 16` of each (`x + 16 ≤ body ≤ n`); `partial + x` is
+        // 32-byte aligned (`head` aligns it, and 16 `u32` are 64 bytes).
+        unsafe {
+            let (a0, a1) = (
+                _mm_loadu_si128(a.as_ptr().add(x).cast()),
+                _mm_loadu_si128(a.as_ptr().add(x + 8).cast()),
+            );
+            let (b0, b1) = (
+                _mm_loadu_si128(b.as_ptr().add(x).cast()),
+                _mm_loadu_si128(b.as_ptr().add(x + 8).cast()),
+            );
+            let p = partial.as_mut_ptr().add(x).cast::<__m256i>();
+            let lo = _mm256_add_epi32(_mm256_cvtepu16_epi32(a0), _mm256_cvtepu16_epi32(b0));
+            let hi = _mm256_add_epi32(_mm256_cvtepu16_epi32(a1), _mm256_cvtepu16_epi32(b1));
+            _mm256_store_si256(p, _mm256_add_epi32(_mm256_load_si256(p), lo));
+            _mm256_store_si256(p.add(1), _mm256_add_epi32(_mm256_load_si256(p.add(1)), hi));
+            va = _mm_max_epu16(va, _mm_max_epu16(a0, a1));
+            vb = _mm_max_epu16(vb, _mm_max_epu16(b0, b1));
+        }
+    }
+    for x in body..n {
+        one(x, partial);
+    }
+    let lanes = |v: __m128i| {
+        let mut l = [0u16; 8];
+        // SAFETY: a store of eight `u16` into eight.
+        unsafe { _mm_storeu_si128(l.as_mut_ptr().cast(), v) };
+        l.into_iter().fold(0, u16::max)
+    };
+    (ma.max(lanes(va)) > thr, mb.max(lanes(vb)) > thr)
+}
+
 /// `m` without its lowest run of set bits (adding the lowest set bit carries through the run).
 #[inline(always)]
 fn clear_lowest_run(m: u64) -> u64 {
@@ -1755,6 +1847,44 @@ mod tests {
             }
         }
         (runs, n, non_finite)
+    }
+
+    /// The AVX2 row sums are the portable ones: rows 0 to 100 pixels wide, the sums' slice at
+    /// every alignment, pixels across the whole 16-bit range, the threshold below, at and above
+    /// each row's maximum.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // pixels below 2^16
+    fn the_avx2_row_sums_are_the_portable_ones() {
+        if crate::cpu::level() < crate::cpu::Level::Avx2 {
+            return; // nothing to compare on this CPU
+        }
+        let mut next = uniforms(31);
+        for case in 0..3000 {
+            let w = case % 101;
+            let shift = (case / 101) % 8;
+            let a: [u16; 100] = core::array::from_fn(|_| (65535.0 * next()) as u16);
+            let b: [u16; 100] = core::array::from_fn(|_| (4095.0 * next()) as u16);
+            let start: [u32; 108] = core::array::from_fn(|_| (1e6 * next()) as u32);
+            let top = a[..w].iter().chain(&b[..w]).copied().max().unwrap_or(0);
+            let thr = [top.saturating_sub(1), top, top.saturating_add(1), 100][case % 4];
+            let (mut want, mut got) = (start, start);
+            let expect = u16::accumulate_rows(
+                &a[..w],
+                &b[..w],
+                thr,
+                &mut want[shift..shift + w],
+                &mut [],
+                &mut [],
+            );
+            // SAFETY: the CPU has AVX2 (checked above).
+            #[allow(unsafe_code)]
+            let lit = unsafe {
+                accumulate_rows_u16_avx2(&a[..w], &b[..w], thr, &mut got[shift..shift + w])
+            };
+            assert_eq!(lit, expect, "case {case}: width {w}, shift {shift}");
+            assert_eq!(got, want, "case {case}: width {w}, shift {shift}");
+        }
     }
 
     /// The scan by 64-pixel words finds the runs the pixel-by-pixel scan finds and takes the
