@@ -1408,7 +1408,9 @@ unsafe fn above_u16_avx2(px: &[u16; 64], thr: u16) -> u64 {
 }
 
 /// [`Pixel::accumulate_rows`], for 16-bit pixels in the AVX2 build by
-/// [`accumulate_rows_u16_avx2`] (the same sums: integer adds).
+/// [`accumulate_rows_u16_avx2`] (the same sums: integer adds). Not in the AVX-512 build,
+/// whose loop from the portable code was measured on the CPUs that have it (this one was
+/// measured on a Zen 3, which has not).
 #[inline(always)]
 fn accumulate_rows<P: Pixel>(
     a: &[P],
@@ -1420,9 +1422,12 @@ fn accumulate_rows<P: Pixel>(
     simd: Simd,
 ) -> (bool, bool) {
     #[cfg(target_arch = "x86_64")]
-    if let (true, Some(a), Some(b), Some(&[t])) =
-        (simd.avx2, P::as_u16(a), P::as_u16(b), P::as_u16(&[thr]))
-    {
+    if let (true, Some(a), Some(b), Some(&[t])) = (
+        simd.avx2 && !simd.avx512,
+        P::as_u16(a),
+        P::as_u16(b),
+        P::as_u16(&[thr]),
+    ) {
         // SAFETY: `simd` says the caller runs compiled for AVX2, on a CPU that has it.
         #[allow(unsafe_code)]
         return unsafe { accumulate_rows_u16_avx2(a, b, t, partial) };
