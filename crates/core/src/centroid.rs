@@ -2449,7 +2449,7 @@ struct Profile {
     /// The flux field's table, laid out as `t`: `F(s) = M(s)/s`, `M(s) = ½∫₀ˢ g ds'` (the
     /// profile's cumulative integral `∫₀ʳ g ρ dρ`), as a cubic Hermite in `s` from its exact
     /// slopes `F' = (g/2 − F)/s`, then `∂F/∂R` and `∂F/∂b` linear.
-    flux: [[f64; 8]; TABLE],
+    flux: Aligned<[[f64; 8]; TABLE]>,
     /// `F`, `∂F/∂R`, `∂F/∂b` inside the zone (half the plateau's `inner`).
     flux_inner: [f64; 3],
     /// `M`, `∂M/∂R`, `∂M/∂b` beyond the zone (`R²/2`, `R`, `0` but for the table's error, which
@@ -2459,6 +2459,13 @@ struct Profile {
     #[cfg(target_arch = "x86_64")]
     cols: [[f64; TABLE]; 8],
 }
+
+/// `T` at a 32-byte aligned address: read by aligned vector loads, which the compiler does not
+/// split in two as it does unaligned 32-byte ones for the `x86-64-v2` target (whose tuning is a
+/// Sandy Bridge's).
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
+struct Aligned<T>(T);
 
 impl Profile {
     #[inline(always)]
@@ -2562,7 +2569,7 @@ impl Profile {
             #[cfg(test)]
             t,
             inner,
-            flux,
+            flux: Aligned(flux),
             flux_inner,
             flux_outer: m[TABLE],
             #[cfg(target_arch = "x86_64")]
@@ -2587,7 +2594,7 @@ impl Profile {
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
         let k = u as i32 as usize;
         let f = u - k as f64;
-        let c = &self.flux[k];
+        let c = &self.flux.0[k];
         [
             c[0] + f * (c[1] + f * (c[2] + f * c[3])),
             (c[1] + f * (2.0 * c[2] + f * 3.0 * c[3])) * self.inv_step,
@@ -3068,9 +3075,10 @@ unsafe fn edge_integrals_avx2<const RADII: bool>(
         // checks (TABLE is a power of two).
         const _: () = assert!(TABLE.is_power_of_two());
         #[allow(clippy::cast_sign_loss)]
-        let rows = k.map(|k| &prof.flux[k as usize & (TABLE - 1)]);
-        // SAFETY: loads of four of a row's eight coefficients.
-        let low = rows.map(|row| unsafe { _mm256_loadu_pd(row.as_ptr()) });
+        let rows = k.map(|k| &prof.flux.0[k as usize & (TABLE - 1)]);
+        // SAFETY: aligned loads of four of a row's eight coefficients (the rows are 64 bytes
+        // from a 32-byte aligned start).
+        let low = rows.map(|row| unsafe { _mm256_load_pd(row.as_ptr()) });
         let [c0, c1, c2, c3] = transpose(low);
         // c0 + f (c1 + f (c2 + f c3))
         let v0 = _mm256_add_pd(
@@ -3112,8 +3120,8 @@ unsafe fn edge_integrals_avx2<const RADII: bool>(
         if !RADII {
             return [f0, f1, zero, zero];
         }
-        // SAFETY: loads of the other four of a row's eight coefficients.
-        let high = rows.map(|row| unsafe { _mm256_loadu_pd(row[4..].as_ptr()) });
+        // SAFETY: aligned loads of the other four of a row's eight coefficients.
+        let high = rows.map(|row| unsafe { _mm256_load_pd(row[4..].as_ptr()) });
         let [c4, c5, c6, c7] = transpose(high);
         let v2 = _mm256_add_pd(c4, _mm256_mul_pd(f, c5));
         let v3 = _mm256_add_pd(c6, _mm256_mul_pd(f, c7));

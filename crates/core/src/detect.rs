@@ -1051,9 +1051,13 @@ unsafe fn keys_within_avx2(
 ) -> (usize, usize) {
     use core::arch::x86_64::*;
     const LANES: usize = 4;
+    /// Rows 32-byte aligned: read by aligned loads, which the compiler does not split in two
+    /// as it does unaligned ones for the `x86-64-v2` target.
+    #[repr(C, align(32))]
+    struct Permutes([[i32; 8]; 16]);
     /// Per mask of four lanes, the 32-bit lanes that bring the masked ones to the front in
     /// their order (the rest: lane 0, never kept).
-    const COMPRESS: [[i32; 8]; 16] = {
+    static COMPRESS: Permutes = Permutes({
         let mut t = [[0i32; 8]; 16];
         let mut mask = 0;
         while mask < 16 {
@@ -1071,7 +1075,7 @@ unsafe fn keys_within_avx2(
             mask += 1;
         }
         t
-    };
+    });
     let (vlo, vhi) = (_mm256_set1_pd(lo), _mm256_set1_pd(hi));
     let sign = _mm256_set1_pd(-0.0);
     let (mut below, mut m) = (0usize, 0usize);
@@ -1091,8 +1095,8 @@ unsafe fn keys_within_avx2(
         ));
         #[allow(clippy::cast_sign_loss)] // a movemask of four lanes: 0..16
         let within = within as usize;
-        // SAFETY: an unaligned load of one table row, eight `i32`.
-        let order = unsafe { _mm256_loadu_si256(COMPRESS[within].as_ptr().cast()) };
+        // SAFETY: an aligned load of one table row, eight `i32`, 32-byte aligned.
+        let order = unsafe { _mm256_load_si256(COMPRESS.0[within].as_ptr().cast()) };
         let packed = _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(x), order));
         // `m` is at most the count of keys before `c`, so the four places are in `work`
         // (bounds-checked all the same).

@@ -926,9 +926,9 @@ impl Shaped<'_> {
                 let edge = !dark & !inside;
                 let u = _mm256_set_m128(_mm256_cvtpd_ps(u[1]), _mm256_cvtpd_ps(u[0]));
                 // SAFETY: `packed + LANES ≤ PACKED`: at most `LANES` a batch's eight; the
-                // table's rows are whole eights of `i32`.
+                // table's rows are whole eights of `i32`, 32-byte aligned.
                 unsafe {
-                    let idx = _mm256_loadu_si256(COMPRESS[usize::from(edge)].as_ptr().cast());
+                    let idx = _mm256_load_si256(COMPRESS.0[usize::from(edge)].as_ptr().cast());
                     _mm256_storeu_ps(pu.add(packed), _mm256_permutevar8x32_ps(u, idx));
                     _mm256_storeu_ps(pv.add(packed), dy);
                 }
@@ -1062,9 +1062,9 @@ impl Shaped<'_> {
                 // another pixel's, and the edge mask below takes them out).
                 let unpack = |from: *const f32| -> [__m256d; 2] {
                     // SAFETY: `e + LANES ≤ packed + LANES`, all written (above); the table's
-                    // rows are whole eights of `i32`.
+                    // rows are whole eights of `i32`, 32-byte aligned.
                     let m = unsafe {
-                        let idx = _mm256_loadu_si256(EXPAND[usize::from(edge)].as_ptr().cast());
+                        let idx = _mm256_load_si256(EXPAND.0[usize::from(edge)].as_ptr().cast());
                         _mm256_permutevar8x32_ps(_mm256_loadu_ps(from.add(e)), idx)
                     };
                     [
@@ -1173,14 +1173,20 @@ impl Shaped<'_> {
     }
 }
 
+/// A table of permutes, one a row, its rows 32-byte aligned: read by aligned loads, which the
+/// compiler does not split in two as it does unaligned ones for the `x86-64-v2` target.
+#[cfg(target_arch = "x86_64")]
+#[repr(C, align(32))]
+struct Permutes([[i32; LANES]; 256]);
+
 /// For each mask of eight lanes, the lanes set, in order, then zeros: the indices of the
 /// permute that packs a mask's lanes to the front (AVX2 has no compress).
 #[cfg(target_arch = "x86_64")]
-static COMPRESS: [[i32; LANES]; 256] = lane_tables().0;
+static COMPRESS: Permutes = Permutes(lane_tables().0);
 /// For each mask of eight lanes, each lane's index among the lanes set (0 for the others):
 /// the indices of the permute that unpacks a mask's lanes from the front (no expand either).
 #[cfg(target_arch = "x86_64")]
-static EXPAND: [[i32; LANES]; 256] = lane_tables().1;
+static EXPAND: Permutes = Permutes(lane_tables().1);
 
 /// [`COMPRESS`] and [`EXPAND`].
 #[cfg(target_arch = "x86_64")]
