@@ -1567,7 +1567,9 @@ impl Mirror {
 /// the grid frame, the same replacements to the bit. The AVX-512 build screens eight pixels at
 /// a time into bit masks, a band of rows in one call ([`symmetry_masks_avx512`]; the same
 /// test checks it): pixel by pixel, the screens' branches went one way or the other in no
-/// pattern a new frame repeats (grid frames with `com` ~101 → ~85 µs, alternated). (Tried and
+/// pattern a new frame repeats (grid frames with `com` ~101 → ~85 µs, alternated). The AVX2
+/// build does the same four at a time ([`symmetry_masks_avx2`]; minima of 16 grid frames with
+/// `com`, alternated, on a Zen 5 made to run it: 101–107 → 93–95 µs). (Tried and
 /// dropped: the whole test inlined into the measurement's vector build, which spilled the
 /// centre of mass's sums; one call a row, ~2 µs slower a grid frame.)
 fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
@@ -1598,7 +1600,7 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     };
     let candidate = |win: &Win<'_>, k: usize| win.raw[k] > t && win.status[k] != HOT;
     #[cfg(target_arch = "x86_64")]
-    if win.avx512 && w <= SYMMETRY_MASK_WORDS * 64 {
+    if (win.avx512 || win.avx2) && w <= SYMMETRY_MASK_WORDS * 64 {
         // The pixels that need the full test as bit masks, a band of rows at a time (64
         // pixels a word), then the full tests in raster order.
         let words = w.div_ceil(64);
@@ -1607,11 +1609,16 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
         let mut j0 = 0;
         while j0 < h {
             let j1 = (j0 + band).min(h);
-            // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F) and by
-            // tests that check the CPU; `(j1 − j0)·words ≤ masks.len()`, `j1 ≤ h`.
+            // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F), `avx2`
+            // only by it and `measure_avx2` (the CPU has AVX2), and both by tests that check
+            // the CPU; `(j1 − j0)·words ≤ masks.len()`, `j1 ≤ h`.
             #[allow(unsafe_code)]
             unsafe {
-                symmetry_masks_avx512(win, &mirror, t, (j0, j1), &mut masks);
+                if win.avx512 {
+                    symmetry_masks_avx512(win, &mirror, t, (j0, j1), &mut masks);
+                } else {
+                    symmetry_masks_avx2(win, &mirror, t, (j0, j1), &mut masks);
+                }
             }
             for (j, row) in (j0..j1).zip(masks.chunks_exact(words)) {
                 for (word, &m) in row.iter().enumerate() {
@@ -1819,6 +1826,166 @@ unsafe fn symmetry_masks_avx512(
                         _mm512_mul_pd(share, spread),
                     ),
                 );
+                (within_noise | within_share) & lanes
+            };
+            out[i / 64] &= !(u64::from(skipped) << (i % 64));
+            i += m;
+        }
+    }
+}
+
+/// [`symmetry_masks_avx512`] with AVX2, four pixels at a time, the same masks: lane by lane
+/// the scalar code's operations (no fused multiply-adds), the mirror cells read in reverse
+/// by a permute of their 32-bit halves; four where a pixel or its mirror's value is NaN are
+/// screened by the scalar code instead. (Pixel by pixel the screens' branches went one way or
+/// the other in no pattern a new frame repeats: ~16 % of the grid frame's instructions with
+/// `com` on the AVX2 build.)
+///
+/// # Safety
+/// The CPU must have AVX2; `j1 ≤ h`, `(j1 − j0)·⌈w / 64⌉ ≤ masks.len()`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+unsafe fn symmetry_masks_avx2(
+    win: &Win<'_>,
+    mirror: &Mirror,
+    t: f64,
+    (j0, j1): (usize, usize),
+    masks: &mut [u64],
+) {
+    use core::arch::x86_64::*;
+    const LANES: usize = 4;
+    /// Per count `m` of lanes, the 32-bit indices that reverse a vector's lowest `m` 64-bit
+    /// lanes (lane `k` from lane `m − 1 − k`); the lanes above take lanes `m..` (zeros, as
+    /// loaded).
+    #[repr(C, align(32))]
+    struct Reverse([[i32; 8]; LANES + 1]);
+    static REVERSE: Reverse = Reverse({
+        let mut t = [[0i32; 8]; LANES + 1];
+        let mut m = 0;
+        while m <= LANES {
+            let mut k = 0;
+            while k < LANES {
+                #[allow(clippy::cast_possible_truncation, clippy::cast_possible_wrap)] // < 8
+                let from = ((m + LANES - 1 - k) % LANES) as i32;
+                t[m][2 * k] = 2 * from;
+                t[m][2 * k + 1] = 2 * from + 1;
+                k += 1;
+            }
+            m += 1;
+        }
+        t
+    });
+    let (w, h) = (win.w, win.h);
+    let words = w.div_ceil(64);
+    debug_assert!(j1 <= h && (j1 - j0) * words <= masks.len());
+    let (fx, fy) = (_mm256_set1_pd(mirror.fx), _mm256_set1_pd(mirror.fy));
+    let (gx, gy) = (
+        _mm256_set1_pd(1.0 - mirror.fx),
+        _mm256_set1_pd(1.0 - mirror.fy),
+    );
+    let zero = _mm256_setzero_pd();
+    let (inv_gain, sigma2) = (_mm256_set1_pd(win.inv_gain), _mm256_set1_pd(win.sigma2));
+    let (noise, share) = (
+        _mm256_set1_pd(NOISE_SCREEN),
+        _mm256_set1_pd(INTERPOLATION_SHARE),
+    );
+    let (threshold, hot) = (_mm256_set1_pd(t), _mm256_set1_pd(HOT));
+    // `Win::var`: the value where positive, else 0, times `inv_gain`, plus `sigma2`.
+    let var = |x: __m256d| {
+        let pos = _mm256_and_pd(x, _mm256_cmp_pd::<_CMP_GT_OQ>(x, zero));
+        _mm256_add_pd(_mm256_mul_pd(pos, inv_gain), sigma2)
+    };
+    // Lanes below `m` all bits set, the others none: a masked load's mask.
+    #[allow(clippy::cast_possible_wrap)] // m ≤ 4
+    let mask_of =
+        |m: usize| _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0));
+    let bits_of = |m: usize| (1u8 << m) - 1;
+    let bits = |v: __m256d| {
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // four bits
+        let b = _mm256_movemask_pd(v) as u8;
+        b
+    };
+    let (raw, status, clean) = (win.raw.as_ptr(), win.status.as_ptr(), win.clean.as_ptr());
+    for (j, out) in (j0..j1).zip(masks.chunks_exact_mut(words)) {
+        let row = j * w;
+        // The candidates.
+        for (word, out) in out.iter_mut().enumerate() {
+            let mut cand = 0u64;
+            for k0 in (word * 64..w.min(word * 64 + 64)).step_by(LANES) {
+                let m = (w - k0).min(LANES);
+                let mask = mask_of(m);
+                // SAFETY: the lanes below the row's end (in the window); others are not read.
+                let (e, st) = unsafe {
+                    (
+                        _mm256_maskload_pd(raw.add(row + k0), mask),
+                        _mm256_maskload_pd(status.add(row + k0), mask),
+                    )
+                };
+                let c = _mm256_and_pd(
+                    _mm256_cmp_pd::<_CMP_GT_OQ>(e, threshold),
+                    _mm256_cmp_pd::<_CMP_NEQ_UQ>(st, hot),
+                );
+                cand |= u64::from(bits(c) & bits_of(m)) << (k0 % 64);
+            }
+            *out = cand;
+        }
+        if out.iter().all(|&m| m == 0) {
+            continue; // no candidate in the row (the window's margin, mostly)
+        }
+        // Less those the screens skip, of the columns whose mirror cells are in the window.
+        let (r, lo, hi) = mirror.span(j, w, h);
+        let mut i = lo;
+        while i <= hi {
+            let m = (hi + 1 - i).min(LANES).min(64 - i % 64);
+            let lanes = bits_of(m);
+            if (out[i / 64] >> (i % 64)) & u64::from(lanes) == 0 {
+                i += m;
+                continue; // no candidate to screen (the window's margin, mostly)
+            }
+            let mask = mask_of(m);
+            // Pixel i + k's cell starts at column ix − i − k: the m columns from
+            // ix − i − m + 1 up, loaded in order and reversed.
+            let c_lo = mirror.ix + 1 - i - m;
+            // SAFETY: a row of the aligned table (`m ≤ 4`).
+            let reverse = unsafe { _mm256_load_si256(REVERSE.0[m].as_ptr().cast()) };
+            let cells = |at: usize| {
+                // SAFETY: the lanes below m of columns c_lo.. of the row at `at`: the cells of
+                // pixels lo..=hi, in the window (`Mirror::span`); the others are not read.
+                let v = unsafe { _mm256_maskload_pd(clean.add(at + c_lo), mask) };
+                _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), reverse))
+            };
+            let (q0, q1, q2, q3) = (
+                cells(r * w),
+                cells(r * w + 1),
+                cells((r + 1) * w),
+                cells((r + 1) * w + 1),
+            );
+            // SAFETY: the lanes below m of pixels i.., in the row (`hi < w`).
+            let e = unsafe { _mm256_maskload_pd(raw.add(row + i), mask) };
+            let a = _mm256_add_pd(_mm256_mul_pd(q0, gx), _mm256_mul_pd(q1, fx));
+            let b = _mm256_add_pd(_mm256_mul_pd(q2, gx), _mm256_mul_pd(q3, fx));
+            let er = _mm256_add_pd(_mm256_mul_pd(a, gy), _mm256_mul_pd(b, fy));
+            let skipped = if bits(_mm256_cmp_pd::<_CMP_UNORD_Q>(e, er)) & lanes != 0 {
+                screened_scalar(win, mirror, row, r, (i, m))
+            } else {
+                let d = _mm256_sub_pd(e, er);
+                let within_noise = !bits(_mm256_cmp_pd::<_CMP_GT_OQ>(d, zero))
+                    | bits(_mm256_cmp_pd::<_CMP_LE_OQ>(
+                        _mm256_mul_pd(d, d),
+                        _mm256_mul_pd(noise, _mm256_add_pd(var(e), var(er))),
+                    ));
+                let spread = _mm256_sub_pd(
+                    _mm256_max_pd(_mm256_max_pd(_mm256_max_pd(q0, q1), q2), q3),
+                    _mm256_min_pd(_mm256_min_pd(_mm256_min_pd(q0, q1), q2), q3),
+                );
+                let within_share = bits(_mm256_cmp_pd::<_CMP_LE_OQ>(
+                    d,
+                    _mm256_min_pd(
+                        _mm256_mul_pd(share, _mm256_max_pd(e, er)),
+                        _mm256_mul_pd(share, spread),
+                    ),
+                ));
                 (within_noise | within_share) & lanes
             };
             out[i / 64] &= !(u64::from(skipped) << (i % 64));
@@ -3788,10 +3955,20 @@ mod tests {
     /// A `w × h` window over `raw`, `clean` and `status` (each at least `w·h` long), with the
     /// noise `sigma2 + inv_gain·e` of a pixel of signal `e`.
     fn test_win<'a>(
+        dims: (usize, usize),
+        cells: [&'a mut [f64]; 3],
+        noise: (f64, f64),
+        avx512: bool,
+    ) -> Win<'a> {
+        test_win_built(dims, cells, noise, (avx512, avx512))
+    }
+
+    /// [`test_win`] for the build `(avx2, avx512)`.
+    fn test_win_built<'a>(
         (w, h): (usize, usize),
         [raw, clean, status]: [&'a mut [f64]; 3],
         (sigma2, inv_gain): (f64, f64),
-        avx512: bool,
+        (avx2, avx512): (bool, bool),
     ) -> Win<'a> {
         let n = w * h;
         Win {
@@ -3803,7 +3980,7 @@ mod tests {
             sigma2,
             inv_gain,
             avx512,
-            avx2: avx512,
+            avx2,
         }
     }
 
@@ -4951,6 +5128,7 @@ mod tests {
             let mut clean = raw;
             let (mut raw2, mut clean2, mut status2) = (raw, clean, status);
             let (mut raw3, mut clean3, mut status3) = (raw, clean, status);
+            let (mut raw4, mut clean4, mut status4) = (raw, clean, status);
             let inv_gain = if case % 2 == 0 { 0.2 } else { 0.0 };
             let noise = (400.0, inv_gain);
             let mut a = test_win((w, h), [&mut raw, &mut clean, &mut status], noise, false);
@@ -4962,6 +5140,14 @@ mod tests {
                 [&mut raw3, &mut clean3, &mut status3],
                 noise,
                 avx512,
+            );
+            // And the AVX2 screens where the CPU has them.
+            let avx2 = crate::cpu::level() >= crate::cpu::Level::Avx2;
+            let mut v2 = test_win_built(
+                (w, h),
+                [&mut raw4, &mut clean4, &mut status4],
+                noise,
+                (avx2, false),
             );
             // Centres near the spot's and anywhere in the window, on and off the half-pixel
             // lattice.
@@ -4977,12 +5163,13 @@ mod tests {
                 calls += 1;
                 let t = 60.0;
                 #[cfg(target_arch = "x86_64")]
-                if v.avx512
+                if v2.avx2
                     && let Some(mirror) = Mirror::new(cx, cy)
                 {
-                    // The AVX-512 masks are the scalar screens' verdicts, pixel by pixel (a
-                    // screen that fails to skip changes no result, only the time: compared
-                    // here), in one band of rows and in bands of one row.
+                    // The AVX-512 and AVX2 masks are the scalar screens' verdicts, pixel by
+                    // pixel (a screen that fails to skip changes no result, only the time:
+                    // compared here), in one band of rows and in bands of one row. (The
+                    // windows hold the same pixels so far.)
                     let words = w.div_ceil(64);
                     let mut want = [0u64; 256];
                     for k in 0..n {
@@ -5002,29 +5189,44 @@ mod tests {
                             want[j * words + i / 64] |= 1 << (i % 64);
                         }
                     }
-                    let (mut whole, mut rows) = ([0u64; 256], [0u64; 256]);
-                    // SAFETY: the CPU has AVX-512 F (checked); h·words ≤ 256.
-                    #[allow(unsafe_code)]
-                    unsafe {
-                        symmetry_masks_avx512(&v, &mirror, t, (0, h), &mut whole);
-                        for (j, out) in rows.chunks_exact_mut(words).take(h).enumerate() {
-                            symmetry_masks_avx512(&v, &mirror, t, (j, j + 1), out);
+                    for build in ["AVX2", "AVX-512"] {
+                        if build == "AVX-512" && !v.avx512 {
+                            continue;
                         }
+                        let (mut whole, mut rows) = ([0u64; 256], [0u64; 256]);
+                        // SAFETY: the CPU has AVX2, and AVX-512 F for that build (checked);
+                        // h·words ≤ 256.
+                        #[allow(unsafe_code)]
+                        unsafe {
+                            let masks = if build == "AVX2" {
+                                symmetry_masks_avx2
+                            } else {
+                                symmetry_masks_avx512
+                            };
+                            masks(&v2, &mirror, t, (0, h), &mut whole);
+                            for (j, out) in rows.chunks_exact_mut(words).take(h).enumerate() {
+                                masks(&v2, &mirror, t, (j, j + 1), out);
+                            }
+                        }
+                        assert_eq!(whole, want, "{build} case {case}");
+                        assert_eq!(rows, want, "{build} case {case}");
                     }
-                    assert_eq!(whole, want, "case {case}");
-                    assert_eq!(rows, want, "case {case}");
                 }
                 let got = clean_by_symmetry(&mut a, cx, cy, t);
                 let want = clean_by_symmetry_unscreened(&mut b, cx, cy, t);
                 let vector = clean_by_symmetry(&mut v, cx, cy, t);
+                let vector2 = clean_by_symmetry(&mut v2, cx, cy, t);
                 assert_eq!(got, want, "case {case}");
                 assert_eq!(vector, want, "case {case}");
+                assert_eq!(vector2, want, "case {case}");
                 let same =
                     |p: &[f64], q: &[f64]| p.iter().zip(q).all(|(u, v)| u.to_bits() == v.to_bits());
                 assert!(same(a.clean, b.clean), "case {case}");
                 assert!(same(a.status, b.status), "case {case}");
                 assert!(same(v.clean, b.clean), "case {case}");
                 assert!(same(v.status, b.status), "case {case}");
+                assert!(same(v2.clean, b.clean), "case {case}");
+                assert!(same(v2.status, b.status), "case {case}");
                 if !got {
                     break;
                 }
