@@ -987,9 +987,10 @@ fn replaced_a_patch(win: &Win<'_>) -> bool {
 /// window's border (which is the margin around the region, or where a border of the view cut
 /// it). `peak` is the window's highest value.
 ///
-/// The AVX-512 build finds the local maxima eight pixels at a time ([`local_peaks_avx512`];
-/// test `the_avx512_second_peak_test_is_the_scalar_one`), skipping eights with no pixel above
-/// the floor; the valley test stays scalar (it runs for a second spot's peak, rarely).
+/// The AVX-512 build finds the local maxima eight pixels at a time ([`local_peaks_avx512`]),
+/// the AVX2 build four ([`local_peaks_avx2`]; test `the_vector_second_peak_tests_are_the_scalar_one`),
+/// skipping those with no pixel above the floor; the valley test stays scalar (it runs for a
+/// second spot's peak, rarely).
 fn second_peak(win: &Win<'_>, peak: f64) -> bool {
     let (w, h) = (win.w, win.h);
     if w < 3 || h < 3 {
@@ -1019,7 +1020,7 @@ fn second_peak(win: &Win<'_>, peak: f64) -> bool {
     // the brightest resolved one.
     let inner = |j: usize| &e[j * w + 1..j * w + w - 1];
     // (`peak` is one of the values: the first equal to it, to the bit.)
-    let at_peak = position_of_bits(e, peak, win.avx512);
+    let at_peak = position_of_bits(e, peak, (win.avx2, win.avx512));
     let (mut k1, mut p1) = (at_peak.unwrap_or(0), peak);
     let off_border = |k: usize| (1..w - 1).contains(&(k % w)) && (1..h - 1).contains(&(k / w));
     if !(p1 > 0.0 && off_border(k1) && resolved(k1, p1)) {
@@ -1060,15 +1061,22 @@ fn second_peak(win: &Win<'_>, peak: f64) -> bool {
     };
     for j in 1..h - 1 {
         #[cfg(target_arch = "x86_64")]
-        if win.avx512 {
-            // The resolved local maxima of at least `floor`, eight pixels at a time.
+        if win.avx512 || win.avx2 {
+            // The resolved local maxima of at least `floor`, eight (four) pixels at a time.
             let mut i0 = 1;
             while i0 < w - 1 {
                 let n = (w - 1 - i0).min(PEAKS_RUN);
-                // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F) and
-                // by tests that check the CPU; the run is off the window's border.
+                // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F),
+                // `avx2` only by it and `measure_avx2` (the CPU has AVX2), and both by tests
+                // that check the CPU; the run is off the window's border.
                 #[allow(unsafe_code)]
-                let mut peaks = unsafe { local_peaks_avx512(e, w, j, (i0, n), floor) };
+                let mut peaks = unsafe {
+                    if win.avx512 {
+                        local_peaks_avx512(e, w, j, (i0, n), floor)
+                    } else {
+                        local_peaks_avx2(e, w, j, (i0, n), floor)
+                    }
+                };
                 while peaks != 0 {
                     let i = i0 + peaks.trailing_zeros() as usize;
                     if beyond_valley(i, j, e[j * w + i]) {
@@ -1094,18 +1102,52 @@ fn second_peak(win: &Win<'_>, peak: f64) -> bool {
 }
 
 /// The first index of `v` whose value is `x` to the bit; eight values to a compare in the
-/// AVX-512 build (`avx512`).
+/// AVX-512 build (`avx512`), four in the AVX2 build (`avx2`).
 #[inline(always)]
-fn position_of_bits(v: &[f64], x: f64, avx512: bool) -> Option<usize> {
+fn position_of_bits(v: &[f64], x: f64, (avx2, avx512): (bool, bool)) -> Option<usize> {
     #[cfg(target_arch = "x86_64")]
     if avx512 {
         // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F) and by
         // tests that check the CPU.
         #[allow(unsafe_code)]
         return unsafe { position_of_bits_avx512(v, x) };
+    } else if avx2 {
+        // SAFETY: `avx2` is set only by `measure_avx2` and `measure_avx512` (the CPU has
+        // AVX2) and by tests that check the CPU.
+        #[allow(unsafe_code)]
+        return unsafe { position_of_bits_avx2(v, x) };
     }
-    let _ = avx512;
+    let _ = (avx2, avx512);
     v.iter().position(|e| e.to_bits() == x.to_bits())
+}
+
+/// [`position_of_bits`] by AVX2 compares of the values' bits.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+#[inline]
+unsafe fn position_of_bits_avx2(v: &[f64], x: f64) -> Option<usize> {
+    use core::arch::x86_64::*;
+    const LANES: usize = 4;
+    #[allow(clippy::cast_possible_wrap)] // the same 64 bits
+    let bits = _mm256_set1_epi64x(x.to_bits() as i64);
+    for k in (0..v.len()).step_by(LANES) {
+        let m = (v.len() - k).min(LANES);
+        #[allow(clippy::cast_possible_wrap)] // m ≤ 4
+        let mask = _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0));
+        // SAFETY: the lanes below the slice's end; the others are not read.
+        let e = unsafe { _mm256_maskload_epi64(v.as_ptr().add(k).cast(), mask) };
+        #[allow(clippy::cast_sign_loss)] // four bits
+        let hit = _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(e, bits))) as u32
+            & ((1 << m) - 1);
+        if hit != 0 {
+            return Some(k + hit.trailing_zeros() as usize);
+        }
+    }
+    None
 }
 
 /// [`position_of_bits`] by AVX-512 compares of the values' bits.
@@ -1189,6 +1231,69 @@ unsafe fn local_peaks_avx512(
             & le(load(wi + 1));
         let h = _mm512_mul_pd(half, v);
         let gt = |x: __m512d| _mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, h);
+        let (a, b, c, d) = (gt(left), gt(right), gt(up), gt(down));
+        // Three of the four or more.
+        let resolved = (a & b & (c | d)) | (c & d & (a | b));
+        let chunk = high & local & resolved;
+        peaks |= u64::from(chunk) << k0;
+        k0 += m;
+    }
+    peaks
+}
+
+/// [`local_peaks_avx512`] with AVX2, four pixels at a time, the same bits.
+///
+/// # Safety
+/// The CPU must have AVX2; the run is off the window's border (`1 ≤ j`, `(j + 2)·w ≤`
+/// `e.len()`, `1 ≤ i0`, `i0 + n ≤ w − 1`), `1 ≤ n ≤ 64`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+unsafe fn local_peaks_avx2(
+    e: &[f64],
+    w: usize,
+    j: usize,
+    (i0, n): (usize, usize),
+    floor: f64,
+) -> u64 {
+    use core::arch::x86_64::*;
+    const LANES: usize = 4;
+    debug_assert!(j >= 1 && (j + 2) * w <= e.len() && i0 >= 1 && i0 + n < w);
+    debug_assert!((1..=PEAKS_RUN).contains(&n));
+    let (floor, half) = (_mm256_set1_pd(floor), _mm256_set1_pd(0.5));
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // four bits
+    let bits = |v: __m256d| _mm256_movemask_pd(v) as u8;
+    let mut peaks = 0u64;
+    let mut k0 = 0;
+    while k0 < n {
+        let m = (n - k0).min(LANES);
+        let lanes = (1u8 << m) - 1;
+        #[allow(clippy::cast_possible_wrap)] // m ≤ 4
+        let mask = _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0));
+        let at = j * w + i0 + k0;
+        // SAFETY: the lanes below m of the pixels at offset `d` from the chunk's, in the
+        // window as the caller promises (the others are not read).
+        let load = |d: isize| unsafe { _mm256_maskload_pd(e.as_ptr().add(at).offset(d), mask) };
+        #[allow(clippy::cast_possible_wrap)] // a window side is far below isize::MAX
+        let wi = w as isize;
+        let v = load(0);
+        let high = bits(_mm256_cmp_pd::<_CMP_GE_OQ>(v, floor)) & lanes;
+        if high == 0 {
+            k0 += m;
+            continue; // nothing bright enough here (the spot's skirt and the margin, mostly)
+        }
+        let (left, right, up, down) = (load(-1), load(1), load(-wi), load(wi));
+        let le = |x: __m256d| bits(_mm256_cmp_pd::<_CMP_LE_OQ>(x, v));
+        let local = le(left)
+            & le(right)
+            & le(up)
+            & le(down)
+            & le(load(-wi - 1))
+            & le(load(-wi + 1))
+            & le(load(wi - 1))
+            & le(load(wi + 1));
+        let h = _mm256_mul_pd(half, v);
+        let gt = |x: __m256d| bits(_mm256_cmp_pd::<_CMP_GT_OQ>(x, h));
         let (a, b, c, d) = (gt(left), gt(right), gt(up), gt(down));
         // Three of the four or more.
         let resolved = (a & b & (c | d)) | (c & d & (a | b));
@@ -4989,10 +5094,11 @@ mod tests {
     /// (apart or overlapping), whole-DN plateaus (ties), hot pixels and NaNs.
     #[test]
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // sides 3..80
-    fn the_avx512_second_peak_test_is_the_scalar_one() {
-        if crate::cpu::level() < crate::cpu::Level::Avx512 {
+    fn the_vector_second_peak_tests_are_the_scalar_one() {
+        if crate::cpu::level() < crate::cpu::Level::Avx2 {
             return; // nothing to compare on this CPU
         }
+        let avx512 = crate::cpu::level() >= crate::cpu::Level::Avx512;
         let mut next = uniforms(41);
         let (mut blended, mut cases) = (0, 0);
         for case in 0..4000 {
@@ -5040,16 +5146,54 @@ mod tests {
                     raw[jj * w + i] += excess;
                 }
             }
+            // Each row's local-peak bits, of the builds and of the scalar test, at a floor
+            // from none to most pixels.
+            let floor = (0.05 + 0.6 * next()) * math::max_of(&raw[..n]);
+            for j in 1..h - 1 {
+                let mut i0 = 1;
+                while i0 < w - 1 {
+                    let run = (w - 1 - i0).min(PEAKS_RUN);
+                    let mut want = 0u64;
+                    for k in 0..run {
+                        let at = j * w + i0 + k;
+                        let v = raw[at];
+                        let near = [at - 1, at + 1, at - w, at + w];
+                        let corners = [at - w - 1, at - w + 1, at + w - 1, at + w + 1];
+                        let local = near.iter().chain(&corners).all(|&q| raw[q] <= v);
+                        let above = near.iter().filter(|&&q| raw[q] > 0.5 * v).count();
+                        if v >= floor && local && above >= 3 {
+                            want |= 1 << k;
+                        }
+                    }
+                    // SAFETY: the CPU has AVX2 (checked), AVX-512 F where called; the run is
+                    // off the window's border.
+                    #[allow(unsafe_code)]
+                    unsafe {
+                        let e = &raw[..n];
+                        assert_eq!(local_peaks_avx2(e, w, j, (i0, run), floor), want, "{case}");
+                        if avx512 {
+                            let got = local_peaks_avx512(e, w, j, (i0, run), floor);
+                            assert_eq!(got, want, "{case}");
+                        }
+                    }
+                    i0 += run;
+                }
+            }
             let (mut clean, mut status) = ([0.0f64; 400], [0.0f64; 400]);
-            let mut raw2 = raw;
+            let (mut raw2, mut raw3) = (raw, raw);
             let (mut clean2, mut status2) = (clean, status);
-            let win = |raw: &'_ mut [f64], clean: &'_ mut [f64], status: &'_ mut [f64], avx512| {
-                let win = test_win((w, h), [raw, clean, status], (400.0, 0.2), avx512);
+            let (mut clean3, mut status3) = (clean, status);
+            let win = |raw: &'_ mut [f64], clean: &'_ mut [f64], status: &'_ mut [f64], build| {
+                let win = test_win_built((w, h), [raw, clean, status], (400.0, 0.2), build);
                 second_peak(&win, math::max_of(win.raw))
             };
-            let want = win(&mut raw, &mut clean, &mut status, false);
-            let got = win(&mut raw2, &mut clean2, &mut status2, true);
-            assert_eq!(got, want, "case {case}");
+            let want = win(&mut raw, &mut clean, &mut status, (false, false));
+            let got = win(&mut raw2, &mut clean2, &mut status2, (true, false));
+            assert_eq!(got, want, "AVX2 case {case}");
+            if avx512 {
+                let got = win(&mut raw3, &mut clean3, &mut status3, (true, true));
+                assert_eq!(got, want, "AVX-512 case {case}");
+            }
             blended += u32::from(want);
             cases += 1;
         }
