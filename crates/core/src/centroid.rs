@@ -2450,6 +2450,11 @@ fn separable_sums(win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> [f
         // that check the CPU; `gx` and `gy` hold the window's columns and rows.
         #[allow(unsafe_code)]
         return unsafe { separable_sums_avx512(win, cx, cy, gx, gy) };
+    } else if win.avx2 {
+        // SAFETY: `avx2` is set only by `measure_avx2` and `measure_avx512` (the CPU has AVX2)
+        // and by tests that check the CPU; `gx` and `gy` hold the window's columns and rows.
+        #[allow(unsafe_code)]
+        return unsafe { separable_sums_avx2(win, cx, cy, gx, gy) };
     }
     let (w, h) = (win.w, win.h);
     let mut acc = [[0.0; LANES]; 9];
@@ -2581,6 +2586,94 @@ unsafe fn separable_sums_avx512(
         let mut lanes = [0.0; LANES];
         // SAFETY: eight f64 into eight.
         unsafe { _mm512_storeu_pd(lanes.as_mut_ptr(), a) };
+        lane_sum(&lanes)
+    })
+}
+
+/// [`separable_sums`] in AVX2, its operations lane by lane: blocks of eight columns (two
+/// vectors of four; the column sums of a block are each column's own, whatever the block's
+/// width), the block's twelve column sums in registers and each column's terms into lane
+/// `column % 8` of the partial sums, in the portable code's order.
+///
+/// # Safety
+/// The CPU must have AVX2; `gx` must hold `win.w` columns, `gy` `win.h` rows.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+unsafe fn separable_sums_avx2(win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> [f64; 9] {
+    use core::arch::x86_64::*;
+    const QUARTER: usize = LANES / 2;
+    let (w, h) = (win.w, win.h);
+    debug_assert!(gx.len() >= w && gy.len() >= h && win.clean.len() >= w * h);
+    let zero = _mm256_setzero_pd();
+    let (inv_gain, sigma2) = (_mm256_set1_pd(win.inv_gain), _mm256_set1_pd(win.sigma2));
+    let iota = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
+    // Lanes below `m` all bits set, the others none.
+    #[allow(clippy::cast_possible_wrap)] // m ≤ 4
+    let mask_of =
+        |m: usize| _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0));
+    // `Win::var`: the value where positive, else 0, times `inv_gain`, plus `sigma2`.
+    let var = |x: __m256d| {
+        let pos = _mm256_and_pd(x, _mm256_cmp_pd::<_CMP_GT_OQ>(x, zero));
+        _mm256_add_pd(_mm256_mul_pd(pos, inv_gain), sigma2)
+    };
+    // Lanes 0–3 and 4–7 of each of the nine partial sums.
+    let mut acc = [[zero; 2]; 9];
+    for k0 in (0..w).step_by(LANES) {
+        let n = LANES.min(w - k0);
+        let masks = [mask_of(n.min(QUARTER)), mask_of(n.saturating_sub(QUARTER))];
+        let mut cols = [[zero; 2]; 6];
+        for (j, &g) in gy[..h].iter().enumerate() {
+            let c = iwc_row_factors(g, j as f64 - cy).map(|f| _mm256_set1_pd(f));
+            for (half, &mask) in masks.iter().enumerate() {
+                // SAFETY: the lanes below the block's end in row j (in the window); the others
+                // are not read.
+                let e = unsafe {
+                    _mm256_maskload_pd(win.clean.as_ptr().add(j * w + k0 + half * QUARTER), mask)
+                };
+                let v = var(e);
+                for b in 0..3 {
+                    cols[b][half] = _mm256_add_pd(cols[b][half], _mm256_mul_pd(c[b], e));
+                    cols[b + 3][half] =
+                        _mm256_add_pd(cols[b + 3][half], _mm256_mul_pd(c[b + 3], v));
+                }
+            }
+        }
+        for (half, &mask) in masks.iter().enumerate() {
+            let k = k0 + half * QUARTER;
+            // SAFETY: the lanes below the window's last column; the others are not read.
+            let g = unsafe { _mm256_maskload_pd(gx.as_ptr().add(k), mask) };
+            let dx = _mm256_sub_pd(
+                _mm256_add_pd(_mm256_set1_pd(k as f64), iota),
+                _mm256_set1_pd(cx),
+            );
+            let inside = _mm256_castsi256_pd(mask);
+            let c = [0, 1, 2, 3, 4, 5].map(|b| _mm256_and_pd(inside, cols[b][half]));
+            let (gd, g2) = (_mm256_mul_pd(g, dx), _mm256_mul_pd(g, g));
+            let g2d = _mm256_mul_pd(g2, dx);
+            let t = [
+                _mm256_mul_pd(g, c[0]),
+                _mm256_mul_pd(gd, c[0]),
+                _mm256_mul_pd(g, c[1]),
+                _mm256_mul_pd(_mm256_mul_pd(gd, dx), c[0]),
+                _mm256_mul_pd(gd, c[1]),
+                _mm256_mul_pd(g, c[2]),
+                _mm256_mul_pd(_mm256_mul_pd(g2d, dx), c[3]),
+                _mm256_mul_pd(g2d, c[4]),
+                _mm256_mul_pd(g2, c[5]),
+            ];
+            for (sum, t) in acc.iter_mut().zip(t) {
+                sum[half] = _mm256_add_pd(sum[half], t);
+            }
+        }
+    }
+    acc.map(|[lo, hi]| {
+        let mut lanes = [0.0; LANES];
+        // SAFETY: four f64 into lanes 0–3 of eight, four into 4–7.
+        unsafe {
+            _mm256_storeu_pd(lanes.as_mut_ptr(), lo);
+            _mm256_storeu_pd(lanes.as_mut_ptr().add(QUARTER), hi);
+        }
         lane_sum(&lanes)
     })
 }
@@ -4572,6 +4665,7 @@ mod tests {
         let mut next = uniforms(77);
         let avx512 =
             cfg!(target_arch = "x86_64") && crate::cpu::level() >= crate::cpu::Level::Avx512;
+        let avx2 = cfg!(target_arch = "x86_64") && crate::cpu::level() >= crate::cpu::Level::Avx2;
         for (w, h) in [
             (1, 1),
             (3, 5),
@@ -4635,13 +4729,17 @@ mod tests {
                         want[0]
                     );
                 }
-                if avx512 {
-                    let win = test_win((w, h), [&mut rw, &mut c, &mut st], (16.0, 0.2), true);
+                for (build, has) in [((true, false), avx2), ((true, true), avx512)] {
+                    if !has {
+                        continue;
+                    }
+                    let cells = [&mut rw[..], &mut c[..], &mut st[..]];
+                    let win = test_win_built((w, h), cells, (16.0, 0.2), build);
                     let vector = separable_sums(&win, cx, cy, &gx, &gy);
                     assert_eq!(
                         vector.map(f64::to_bits),
                         portable.map(f64::to_bits),
-                        "{w} × {h}"
+                        "{w} × {h} {build:?}"
                     );
                 }
             }
