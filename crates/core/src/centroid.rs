@@ -879,7 +879,8 @@ unsafe fn build_window_u16_avx512<'c, P: Pixel>(
 }
 
 /// [`build_window`] for 16-bit pixels with AVX2, four of a row at a time (the row's last
-/// `w mod 4` by masked loads and stores, their pixels copied out first), as
+/// `w mod 4` with its last four again, or in a window narrower than four by masked loads and
+/// stores, their pixels copied out first), as
 /// [`build_window_u16_avx512`] does eight: the same values. `Ok((peak, saturated))`, or the
 /// cells back for another pixel type.
 ///
@@ -920,7 +921,12 @@ unsafe fn build_window_u16_avx2<'c, P: Pixel>(
             unreachable!("a view's rows are of one pixel type");
         };
         let row = j * w;
-        for k0 in (0..whole).step_by(LANES) {
+        // A row's last `w mod 4` pixels with the last four again where it has four: the same
+        // values into the same cells, and the peak and the saturation are of the same values.
+        // (Their pixels copied out and masked stores cost a stall on the copy and ~3 % of
+        // `com`'s grid frame on a Zen 5.)
+        let last = (whole < w && w >= LANES).then_some(w - LANES);
+        for k0 in (0..whole).step_by(LANES).chain(last) {
             let at = row + k0;
             // SAFETY: pixels `k0..k0 + 4` of row `src` (`k0 + 4 ≤ w`), of `levels`
             // (`levels.len() ≥ w`) and of the cells' row `j` (they hold `w·h`).
@@ -939,7 +945,7 @@ unsafe fn build_window_u16_avx2<'c, P: Pixel>(
                 peak = _mm256_max_pd(peak, r);
             }
         }
-        if whole < w {
+        if whole < w && w < LANES {
             let mut px = [0u16; LANES];
             px[..w - whole].copy_from_slice(&src[whole..]);
             let at = row + whole;
