@@ -925,7 +925,7 @@ unsafe fn build_window_u16_avx2<'c, P: Pixel>(
         // values into the same cells, and the peak and the saturation are of the same values.
         // (Their pixels copied out and masked stores cost a stall on the copy and ~3 % of
         // `com`'s grid frame on a Zen 5.)
-        let last = (whole < w && w >= LANES).then_some(w - LANES);
+        let last = (whole < w && w >= LANES).then(|| w - LANES);
         for k0 in (0..whole).step_by(LANES).chain(last) {
             let at = row + k0;
             // SAFETY: pixels `k0..k0 + 4` of row `src` (`k0 + 4 ≤ w`), of `levels`
