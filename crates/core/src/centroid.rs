@@ -687,6 +687,17 @@ fn var_avx512(
     _mm512_add_pd(_mm512_mul_pd(pos, inv_gain), sigma2)
 }
 
+/// The AVX2 mask of lanes below `m` (`m ≤ 4`): all 64 bits set in each, none in the others,
+/// as masked loads and stores take it and as a select's mask.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn lanes_below_avx2(m: usize) -> core::arch::x86_64::__m256i {
+    use core::arch::x86_64::*;
+    #[allow(clippy::cast_possible_wrap)] // m ≤ 4
+    _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0))
+}
+
 /// [`com_sums`] with AVX2, four lanes at a time: lanes 0–3 in one pass over the window, then
 /// 4–7 in another (eight lanes' ten sums would not fit in its sixteen registers; the portable
 /// loop kept them in memory, ~7 % slower on the grid than the single sums before the lanes). A
@@ -736,13 +747,8 @@ unsafe fn com_sums_avx2(win: &Win<'_>, t: f64, half: f64) -> ComSums {
         let mut k0 = part;
         while k0 < n {
             let m = (n - k0).min(4);
-            // Lanes below `m` all bits set, the others none: the load's mask and the valid
-            // lanes'.
-            #[allow(clippy::cast_possible_wrap)] // 0..=4
-            let valid = _mm256_castsi256_pd(_mm256_cmpgt_epi64(
-                _mm256_set1_epi64x(m as i64),
-                _mm256_set_epi64x(3, 2, 1, 0),
-            ));
+            // The load's mask and the valid lanes'.
+            let valid = _mm256_castsi256_pd(lanes_below_avx2(m));
             // SAFETY: the lanes below `m`, in the window; the others are not read.
             let e = unsafe { _mm256_maskload_pd(clean.add(k0), _mm256_castpd_si256(valid)) };
             acc[0] = _mm256_add_pd(acc[0], _mm256_and_pd(e, valid));
@@ -909,12 +915,8 @@ unsafe fn build_window_u16_avx2<'c, P: Pixel>(
     let mut peak = low;
     let mut any_saturated = 0;
     let whole = w - w % LANES;
-    // The tail's lanes: all bits set in the first `w mod 4`.
-    #[allow(clippy::cast_possible_wrap)] // 0..4
-    let tail = _mm256_cmpgt_epi64(
-        _mm256_set1_epi64x((w - whole) as i64),
-        _mm256_set_epi64x(3, 2, 1, 0),
-    );
+    // The tail's lanes: the first `w mod 4`.
+    let tail = lanes_below_avx2(w - whole);
     let tail_pd = _mm256_castsi256_pd(tail);
     for (j, y) in (y0..y0 + h).enumerate() {
         let Some(src) = P::as_u16(&image.row(y)[x0..x0 + w]) else {
@@ -1142,8 +1144,7 @@ unsafe fn position_of_bits_avx2(v: &[f64], x: f64) -> Option<usize> {
     let bits = _mm256_set1_epi64x(x.to_bits() as i64);
     for k in (0..v.len()).step_by(LANES) {
         let m = (v.len() - k).min(LANES);
-        #[allow(clippy::cast_possible_wrap)] // m ≤ 4
-        let mask = _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0));
+        let mask = lanes_below_avx2(m);
         // SAFETY: the lanes below the slice's end; the others are not read.
         let e = unsafe { _mm256_maskload_epi64(v.as_ptr().add(k).cast(), mask) };
         #[allow(clippy::cast_sign_loss)] // four bits
@@ -1274,8 +1275,7 @@ unsafe fn local_peaks_avx2(
     while k0 < n {
         let m = (n - k0).min(LANES);
         let lanes = (1u8 << m) - 1;
-        #[allow(clippy::cast_possible_wrap)] // m ≤ 4
-        let mask = _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0));
+        let mask = lanes_below_avx2(m);
         let at = j * w + i0 + k0;
         // SAFETY: the lanes below m of the pixels at offset `d` from the chunk's, in the
         // window as the caller promises (the others are not read).
@@ -2007,10 +2007,6 @@ unsafe fn symmetry_masks_avx2(
         let pos = _mm256_and_pd(x, _mm256_cmp_pd::<_CMP_GT_OQ>(x, zero));
         _mm256_add_pd(_mm256_mul_pd(pos, inv_gain), sigma2)
     };
-    // Lanes below `m` all bits set, the others none: a masked load's mask.
-    #[allow(clippy::cast_possible_wrap)] // m ≤ 4
-    let mask_of =
-        |m: usize| _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0));
     let bits_of = |m: usize| (1u8 << m) - 1;
     let bits = |v: __m256d| {
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // four bits
@@ -2025,7 +2021,7 @@ unsafe fn symmetry_masks_avx2(
             let mut cand = 0u64;
             for k0 in (word * 64..w.min(word * 64 + 64)).step_by(LANES) {
                 let m = (w - k0).min(LANES);
-                let mask = mask_of(m);
+                let mask = lanes_below_avx2(m);
                 // SAFETY: the lanes below the row's end (in the window); others are not read.
                 let (e, st) = unsafe {
                     (
@@ -2054,7 +2050,7 @@ unsafe fn symmetry_masks_avx2(
                 i += m;
                 continue; // no candidate to screen (the window's margin, mostly)
             }
-            let mask = mask_of(m);
+            let mask = lanes_below_avx2(m);
             // Pixel i + k's cell starts at column ix − i − k: the m columns from
             // ix − i − m + 1 up, loaded in order and reversed.
             let c_lo = mirror.ix + 1 - i - m;
@@ -2614,10 +2610,6 @@ unsafe fn separable_sums_avx2(win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &
     let zero = _mm256_setzero_pd();
     let (inv_gain, sigma2) = (_mm256_set1_pd(win.inv_gain), _mm256_set1_pd(win.sigma2));
     let iota = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
-    // Lanes below `m` all bits set, the others none.
-    #[allow(clippy::cast_possible_wrap)] // m ≤ 4
-    let mask_of =
-        |m: usize| _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0));
     // `Win::var`: the value where positive, else 0, times `inv_gain`, plus `sigma2`.
     let var = |x: __m256d| {
         let pos = _mm256_and_pd(x, _mm256_cmp_pd::<_CMP_GT_OQ>(x, zero));
@@ -2627,7 +2619,10 @@ unsafe fn separable_sums_avx2(win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &
     let mut acc = [[zero; 2]; 9];
     for k0 in (0..w).step_by(LANES) {
         let n = LANES.min(w - k0);
-        let masks = [mask_of(n.min(QUARTER)), mask_of(n.saturating_sub(QUARTER))];
+        let masks = [
+            lanes_below_avx2(n.min(QUARTER)),
+            lanes_below_avx2(n.saturating_sub(QUARTER)),
+        ];
         let mut cols = [[zero; 2]; 6];
         for (j, &g) in gy[..h].iter().enumerate() {
             let c = iwc_row_factors(g, j as f64 - cy).map(|f| _mm256_set1_pd(f));
