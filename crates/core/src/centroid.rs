@@ -925,8 +925,8 @@ unsafe fn build_window_u16_avx2<'c, P: Pixel>(
         let row = j * w;
         // A row's last `w mod 4` pixels with the last four again where it has four: the same
         // values into the same cells, and the peak and the saturation are of the same values.
-        // (Their pixels copied out and masked stores cost a stall on the copy and ~3 % of
-        // `com`'s grid frame on a Zen 5.)
+        // (Their pixels copied out for masked loads and stores stalled on the copy: the grid
+        // with `com` on this build, timed on a Zen 5, medians 82–86 → 77–81 µs without it.)
         let last = (whole < w && w >= LANES).then(|| w - LANES);
         for k0 in (0..whole).step_by(LANES).chain(last) {
             let at = row + k0;
