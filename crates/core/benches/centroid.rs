@@ -15,6 +15,9 @@
 //! `SUNLINE_BENCH_FRAMES=N` frames, default 2000); `-- --passes` (accuracy and the speeds in
 //! passes, no criterion; `SUNLINE_BENCH_FRAMES=0` skips the accuracy). `SUNLINE_BENCH_FREE_SHAPE=1`
 //! fits every spot's shape (`CentroidConfig::share_shape` off), for comparison.
+//! `SUNLINE_BENCH_BUILD=baseline|avx2|avx512` caps the finder's and centroider's build
+//! (`cap_vector_build`), to time a CPU without AVX-512 on one that has it; the build run is
+//! printed first.
 
 // Benchmark frames: positions and counts in range by construction.
 #![allow(
@@ -29,7 +32,7 @@ use std::time::Instant;
 use criterion::Criterion;
 use sunline_core::{
     Centroid, CentroidConfig, Centroider, FinderConfig, FrameMeasurer, ImageView, Method,
-    SpotFinder,
+    SpotFinder, VectorBuild, cap_vector_build, vector_build,
 };
 use sunline_sim::DetectorModel;
 
@@ -570,6 +573,18 @@ fn cold_passes() -> Vec<Row> {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    // The build to time (the CPU's own unless capped): every build gives the same bits.
+    if let Ok(name) = std::env::var("SUNLINE_BENCH_BUILD") {
+        let Some(build) = VectorBuild::from_name(&name) else {
+            eprintln!("SUNLINE_BENCH_BUILD={name:?}: expected baseline, avx2 or avx512");
+            std::process::exit(2);
+        };
+        cap_vector_build(build);
+    }
+    println!(
+        "== The finder's and centroider's build: {}",
+        vector_build().name()
+    );
     let n_frames = std::env::var("SUNLINE_BENCH_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())

@@ -265,7 +265,7 @@ impl Centroider {
         leave_shape: bool,
     ) -> Centroid {
         #[cfg(target_arch = "x86_64")]
-        match crate::cpu::level() {
+        match crate::cpu::dispatched() {
             // SAFETY: the CPU has AVX-512 F, BW and VL and AVX2, and the OS saves their
             // registers (checked by `level`), which is all `measure_avx512` requires.
             #[allow(unsafe_code)]
@@ -1344,8 +1344,8 @@ fn centre_of_mass_peaked<const SPREAD: bool>(win: &Win<'_>, t: f64, peak: f64) -
         unsafe {
             com_sums_avx512::<SPREAD>(win, t, half)
         }
-    } else if crate::cpu::level() >= crate::cpu::Level::Avx2 {
-        // SAFETY: the CPU has AVX2 (just checked).
+    } else if crate::cpu::dispatched() >= crate::cpu::Level::Avx2 {
+        // SAFETY: the CPU has AVX2 (just checked: the dispatched level is at most the host's).
         #[allow(unsafe_code)]
         unsafe {
             com_sums_avx2(win, t, half)

@@ -24,6 +24,26 @@ pub(crate) enum Level {
 /// 0: not asked yet; otherwise a [`Level`].
 static LEVEL: AtomicU8 = AtomicU8::new(0);
 
+/// The highest [`Level`] the finder and centroider dispatch to ([`cap`]).
+static CAP: AtomicU8 = AtomicU8::new(Level::Avx512 as u8);
+
+/// The [`Level`] the finder and centroider dispatch to: the host's, at most the [`cap`].
+#[inline]
+pub(crate) fn dispatched() -> Level {
+    let host = level();
+    match CAP.load(Ordering::Relaxed) {
+        1 => Level::Baseline,
+        2 => host.min(Level::Avx2),
+        _ => host,
+    }
+}
+
+/// Caps the [`Level`] the finder and centroider dispatch to, process-wide (tests of the CPU's
+/// builds ask [`level`], which the cap does not change).
+pub(crate) fn cap(max: Level) {
+    CAP.store(max as u8, Ordering::Relaxed);
+}
+
 /// The host's [`Level`].
 #[inline]
 pub(crate) fn level() -> Level {

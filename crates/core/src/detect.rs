@@ -293,7 +293,7 @@ impl SpotFinder {
         scratch: &'s mut Scratch<'_>,
     ) -> Result<Spots<'s>, FindError> {
         #[cfg(target_arch = "x86_64")]
-        match crate::cpu::level() {
+        match crate::cpu::dispatched() {
             // SAFETY: the CPU has AVX-512 F, BW and VL and AVX2, and the OS saves their
             // registers (checked by `level`), which is all `find_avx512` requires.
             #[allow(unsafe_code)]

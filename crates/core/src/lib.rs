@@ -125,6 +125,69 @@ pub use model::{FocalPlanePoint, PinholeGeometry, PixelGrid, ZenithModel};
 pub use owned::FrameMeasurer;
 pub use quoted::Quoted;
 
+/// The builds of the spot finder and the centroider: the portable code (x86-64-v2 on hosts,
+/// the only one elsewhere), and on x86-64 the AVX2 and AVX-512 ones, picked at run time for
+/// the CPU. Every build gives the same bits (tested against the portable code).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum VectorBuild {
+    /// The portable code.
+    Baseline,
+    /// Compiled for AVX2.
+    Avx2,
+    /// Compiled for AVX-512 (F, BW, VL) and AVX2.
+    Avx512,
+}
+
+impl VectorBuild {
+    /// Its name: `baseline`, `avx2` or `avx512`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            VectorBuild::Baseline => "baseline",
+            VectorBuild::Avx2 => "avx2",
+            VectorBuild::Avx512 => "avx512",
+        }
+    }
+
+    /// The build of a [`name`](Self::name).
+    pub fn from_name(name: &str) -> Option<Self> {
+        [
+            VectorBuild::Baseline,
+            VectorBuild::Avx2,
+            VectorBuild::Avx512,
+        ]
+        .into_iter()
+        .find(|b| b.name() == name)
+    }
+}
+
+/// The build that [`SpotFinder::find`] and [`Centroider::measure`] run on this CPU.
+pub fn vector_build() -> VectorBuild {
+    #[cfg(target_arch = "x86_64")]
+    return match cpu::dispatched() {
+        cpu::Level::Baseline => VectorBuild::Baseline,
+        cpu::Level::Avx2 => VectorBuild::Avx2,
+        cpu::Level::Avx512 => VectorBuild::Avx512,
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    VectorBuild::Baseline
+}
+
+/// Caps the build the finder and the centroider run at `max`, process-wide, and returns the
+/// build they run now (the CPU's own where it has less than `max`). The answers are the same
+/// bits in every build, so this changes only the time: it is for timing one build against
+/// another on one machine (the benchmark's `SUNLINE_BENCH_BUILD`). No effect off x86-64.
+pub fn cap_vector_build(max: VectorBuild) -> VectorBuild {
+    #[cfg(target_arch = "x86_64")]
+    cpu::cap(match max {
+        VectorBuild::Baseline => cpu::Level::Baseline,
+        VectorBuild::Avx2 => cpu::Level::Avx2,
+        VectorBuild::Avx512 => cpu::Level::Avx512,
+    });
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = max;
+    vector_build()
+}
+
 /// Summary of one frame measured by [`measure_frame`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameReport {

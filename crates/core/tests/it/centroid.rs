@@ -1041,3 +1041,66 @@ fn the_shared_shape_does_not_hide_a_blend_or_a_lens() {
         assert_eq!(got[1], free[1], "{long}");
     }
 }
+
+/// Capped to each build in turn, the finder and the centroider give the same spots to the bit
+/// (grid of 3 × 3 spots on 16-bit pixels, every method), and the cap is what is reported: at
+/// most the build asked for, the CPU's own where it has less. (Process-wide: the other tests
+/// running meanwhile get another build, with the same bits.)
+#[test]
+fn every_vector_build_gives_the_same_bits() {
+    use sunline_core::{VectorBuild, cap_vector_build, vector_build};
+    let spots: Vec<(f64, f64, f64)> = (0..9)
+        .map(|k| {
+            (
+                20.3 + 27.1 * (k % 3) as f64,
+                21.7 + 26.4 * (k / 3) as f64,
+                FLUX,
+            )
+        })
+        .collect();
+    let px = to_type(&frame(W, W, BG, &spots, 3.0, 7), |v| v.round() as u16);
+    let img = ImageView::new(&px, W, W).unwrap();
+    let finder = SpotFinder::new(FinderConfig {
+        expected_spots: 9,
+        ..Default::default()
+    });
+    let host = vector_build();
+    let bits = |c: &sunline_core::Centroid| {
+        [c.x, c.y, c.sigma_x, c.sigma_y, c.flux, c.peak, c.snr].map(f64::to_bits)
+    };
+    for method in [Method::Com, Method::Iwc, Method::Fit] {
+        let c = centroider(method);
+        let mut runs = Vec::new();
+        for build in [
+            VectorBuild::Baseline,
+            VectorBuild::Avx2,
+            VectorBuild::Avx512,
+        ] {
+            let now = cap_vector_build(build);
+            assert!(now <= build, "{} capped at {}", now.name(), build.name());
+            if cfg!(not(target_arch = "x86_64")) {
+                assert_eq!(now, VectorBuild::Baseline);
+            }
+            let mut b = Buffers::new(W);
+            let r = b.measure(&img, &finder, &c);
+            assert_eq!(r.written, 9, "{} {}", method.name(), now.name());
+            runs.push((now, b.spots(&r).iter().map(bits).collect::<Vec<_>>()));
+        }
+        assert_eq!(vector_build(), host, "uncapped again: the host's build");
+        for (now, got) in &runs[1..] {
+            assert_eq!(
+                got,
+                &runs[0].1,
+                "{} {} against baseline",
+                method.name(),
+                now.name()
+            );
+        }
+    }
+    assert_eq!(
+        VectorBuild::from_name(host.name()),
+        Some(host),
+        "names round-trip"
+    );
+    assert_eq!(VectorBuild::from_name("sse9"), None);
+}
