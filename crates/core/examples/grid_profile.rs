@@ -1,6 +1,6 @@
-//! Measures the shipped 10 × 10 grid frame with `com` or `fit` (20 times unless told), for
+//! Measures the shipped 10 × 10 grid frame with `com`, `iwc` or `fit` (20 times unless told), for
 //! profiling:
-//! `valgrind --tool=callgrind target/release/examples/grid_profile [com|fit] [frames]`.
+//! `valgrind --tool=callgrind target/release/examples/grid_profile [com|iwc|fit] [frames]`.
 use sunline_core::*;
 
 fn main() {
@@ -23,6 +23,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let method = match args.get(1).map(String::as_str) {
         Some("fit") => Method::Fit,
+        Some("iwc") => Method::Iwc,
         _ => Method::Com,
     };
     let c = Centroider::new(CentroidConfig {

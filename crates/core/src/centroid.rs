@@ -560,7 +560,8 @@ impl Centroider {
         match cfg.method {
             Method::Com => {}
             Method::Iwc => {
-                let r = iwc_flagged(&win, &com, cfg.max_iterations, &mut flags);
+                let g = (&mut weights[..w], &mut spare[..h]);
+                let r = iwc_flagged(&win, &com, g, cfg.max_iterations, &mut flags);
                 (cx, cy, sx, sy, iterations) = (r.cx, r.cy, r.sx, r.sy, r.iterations);
             }
             Method::Fit if shared.is_none() && (!resolved || blended) => {
@@ -608,7 +609,8 @@ impl Centroider {
                     None => {
                         method = Method::Iwc;
                         flags.insert(Flags::FIT_FALLBACK);
-                        let r = iwc_flagged(&win, &com, cfg.max_iterations, &mut flags);
+                        let g = (&mut weights[..w], &mut spare[..h]);
+                        let r = iwc_flagged(&win, &com, g, cfg.max_iterations, &mut flags);
                         (cx, cy, sx, sy, iterations) = (r.cx, r.cy, r.sx, r.sy, r.iterations);
                     }
                 }
@@ -2246,51 +2248,68 @@ struct Estimate {
     converged: bool,
 }
 
-/// `g[i] = exp(−(i − c)²·k)` for every `i`, from three exponentials instead of one per sample:
-/// from the sample nearest `c` outwards, each the last times the ratio of neighbours,
-/// `exp(−k·(2·|i − c| + 1))`, which itself changes by `step = exp(−2k)` a sample. (Anchored at
-/// the centre, no factor overflows and the samples that underflow are the ones that would.)
-/// Each product adds a rounding: a sample `n` from the anchor is within ~`n·(1 + (i − c)²k)`
-/// ulps of its exponential (test `the_gaussian_samples_are_the_exponentials`).
+/// `gx[i] = exp(−(i − cx)²·k)` for every `i`, and `gy[j] = exp(−(j − cy)²·k)` for every `j`,
+/// from seven exponentials in one call of [`math::exp_lanes`] instead of one per sample: along
+/// each axis from the sample nearest the centre outwards, each the last times the ratio of
+/// neighbours, `exp(−k·(2·|i − c| + 1))`, which itself changes by `step = exp(−2k)` a sample.
+/// (Anchored at the centre, no factor overflows and the samples that underflow are the ones
+/// that would.) Each product adds a rounding: a sample `n` from the anchor is within
+/// ~`n·(1 + (i − c)²k)` ulps of its exponential (test `the_gaussian_samples_are_the_exponentials`).
+/// The seven by `libm::exp`, one by one, took ~5 % of `iwc`'s time on the grid frame.
 #[inline(always)]
-fn gaussian_samples(g: &mut [f64], c: f64, k: f64, step: f64) {
-    let n = g.len();
-    if n == 0 {
-        return;
-    }
-    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in [0, n − 1]
-    let m = math::floor(c + 0.5).clamp(0.0, (n - 1) as f64) as usize;
-    let d = m as f64 - c;
-    g[m] = math::exp(-d * d * k);
-    // Outwards to the right: the ratio g[i + 1]/g[i] = exp(−k·(2(i − c) + 1)); to the left,
-    // g[i − 1]/g[i] = exp(−k·(2(c − i) + 1)).
-    let (right, left) = (
-        math::exp(-k * (2.0 * d + 1.0)),
-        math::exp(-k * (1.0 - 2.0 * d)),
-    );
-    let (mut v, mut r) = (g[m], right);
-    for x in &mut g[m + 1..] {
-        v *= r;
-        r *= step;
-        *x = v;
-    }
-    let (mut v, mut r) = (g[m], left);
-    for x in g[..m].iter_mut().rev() {
-        v *= r;
-        r *= step;
-        *x = v;
-    }
+fn gaussian_samples(gx: &mut [f64], cx: f64, gy: &mut [f64], cy: f64, k: f64) {
+    // The sample nearest `c` (in the samples) and its offset from `c`.
+    let anchor = |n: usize, c: f64| {
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in [0, n − 1]
+        let m = math::floor(c + 0.5).clamp(0.0, n.saturating_sub(1) as f64) as usize;
+        (m, m as f64 - c)
+    };
+    let ((mx, dx), (my, dy)) = (anchor(gx.len(), cx), anchor(gy.len(), cy));
+    // Each anchor, and the ratios of its neighbours to it: g[m + 1]/g[m] = exp(−k·(2d + 1)),
+    // g[m − 1]/g[m] = exp(−k·(1 − 2d)), d = m − c.
+    let [ax, rx, lx, ay, ry, ly, step, _] = math::exp_lanes([
+        -dx * dx * k,
+        -k * (2.0 * dx + 1.0),
+        -k * (1.0 - 2.0 * dx),
+        -dy * dy * k,
+        -k * (2.0 * dy + 1.0),
+        -k * (1.0 - 2.0 * dy),
+        -2.0 * k,
+        0.0,
+    ]);
+    let fill = |g: &mut [f64], m: usize, anchor: f64, (right, left): (f64, f64)| {
+        if g.is_empty() {
+            return;
+        }
+        g[m] = anchor;
+        let (mut v, mut r) = (anchor, right);
+        for x in &mut g[m + 1..] {
+            v *= r;
+            r *= step;
+            *x = v;
+        }
+        let (mut v, mut r) = (anchor, left);
+        for x in g[..m].iter_mut().rev() {
+            v *= r;
+            r *= step;
+            *x = v;
+        }
+    };
+    fill(gx, mx, ax, (rx, lx));
+    fill(gy, my, ay, (ry, ly));
 }
-
-/// Longest window side for which `iwc` keeps its separable weights on the stack; longer
-/// windows compute the weights per pixel.
-const IWC_SIDE: usize = 128;
 
 /// [`iwc`], flagged [`Flags::NOT_CONVERGED`] when it did not converge. (A function, not a
 /// closure in the caller: a closure that is not inlined loses the caller's target features.)
 #[inline(always)]
-fn iwc_flagged(win: &Win<'_>, com: &Com, max_iterations: u32, flags: &mut Flags) -> Estimate {
-    let r = iwc(win, com, max_iterations, LAST_STEP_PX);
+fn iwc_flagged(
+    win: &Win<'_>,
+    com: &Com,
+    g: (&mut [f64], &mut [f64]),
+    max_iterations: u32,
+    flags: &mut Flags,
+) -> Estimate {
+    let r = iwc(win, com, g, max_iterations, LAST_STEP_PX);
     if !r.converged {
         flags.insert(Flags::NOT_CONVERGED);
     }
@@ -2298,35 +2317,37 @@ fn iwc_flagged(win: &Win<'_>, com: &Com, max_iterations: u32, flags: &mut Flags)
 }
 
 /// The iteratively weighted centre of mass from the centre of mass `com`. A first step shorter
-/// than `last_step_px` is taken as the last (0: iterate until a step is below 10⁻⁶ px).
+/// than `last_step_px` is taken as the last (0: iterate until a step is below 10⁻⁶ px). The
+/// weights' column and row factors are kept in `(gx, gy)`, the window's width and height
+/// long (work memory: on the stack, room for a long window's cost zeroing it for every spot).
 #[inline(always)]
-fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32, last_step_px: f64) -> Estimate {
+fn iwc(
+    win: &Win<'_>,
+    com: &Com,
+    (gx, gy): (&mut [f64], &mut [f64]),
+    max_iterations: u32,
+    last_step_px: f64,
+) -> Estimate {
     // Gaussian window of the spot's size: FWHM from the area above half maximum.
     let r_half = math::sqrt(f64::from(com.n_half.max(1)) / core::f64::consts::PI);
     let sw = (2.0 * r_half / 2.354_820_045).max(0.5);
     let inv2s2 = 1.0 / (2.0 * sw * sw);
     // The weight exp(−(dx² + dy²)/2σ²) is a product of a column and a row factor.
-    let (mut gx, mut gy) = ([0.0f64; IWC_SIDE], [0.0f64; IWC_SIDE]);
-    let separable = win.w <= IWC_SIDE && win.h <= IWC_SIDE;
-    let step = math::exp(-2.0 * inv2s2);
+    let (gx, gy) = (&mut gx[..win.w], &mut gy[..win.h]);
     // The centre solves F(c) = Σ w(x − c)·(x − c)·e = 0. Its Jacobian, with ∂w/∂c = w·(x − c)/s²,
     // is J = −Σ w·e·(1 − (x − c)(x − c)ᵀ/s²): a Newton step `c − J⁻¹F` converges in a few
     // passes, and the same J carries the noise into the centre's covariance. (SExtractor's
     // step `2·Σ w·e·(x − c)/Σ w·e` takes J as −Σ w·e/2, which holds for a Gaussian spot of
     // the window's own width; a flat-topped pinhole spot is not one: its fixed-point
     // iteration crawls and its σ from that J was 1.29 times the scatter on the benchmark.)
-    let gauss = IwcWeights { separable, inv2s2 };
     let (mut cx, mut cy) = (com.cx, com.cy);
     let mut converged = false;
     let mut iterations = 0;
     let mut last = None;
     while iterations < max_iterations {
         iterations += 1;
-        if separable {
-            gaussian_samples(&mut gx[..win.w], cx, inv2s2, step);
-            gaussian_samples(&mut gy[..win.h], cy, inv2s2, step);
-        }
-        let m = gauss.sums(win, cx, cy, &gx, &gy);
+        gaussian_samples(gx, cx, gy, cy, inv2s2);
+        let m = iwc_sums(win, cx, cy, (gx, gy), inv2s2);
         if !(m.s > 0.0) {
             break;
         }
@@ -2378,50 +2399,22 @@ fn iwc(win: &Win<'_>, com: &Com, max_iterations: u32, last_step_px: f64) -> Esti
     }
 }
 
-/// `iwc`'s Gaussian weights: from the per-column and per-row factors when the window is
-/// `separable` (no longer than [`IWC_SIDE`]), else per pixel. (Methods, not closures: a
-/// closure that is not inlined loses its caller's target features, and with them the vectors.)
-struct IwcWeights {
-    separable: bool,
-    inv2s2: f64,
-}
-
-impl IwcWeights {
-    /// The weighted sums of one pass about `(cx, cy)`, and −J from them.
-    #[inline(always)]
-    fn sums(&self, win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &[f64]) -> IwcSums {
-        let [s, sx, sy, sxx, sxy, syy, vxx, vxy, vyy] = if self.separable {
-            separable_sums(win, cx, cy, gx, gy)
-        } else {
-            self.pixel_sums(win, cx, cy)
-        };
-        let inv_s2 = 2.0 * self.inv2s2;
-        IwcSums {
-            s,
-            sx,
-            sy,
-            vxx,
-            vxy,
-            vyy,
-            jxx: s - sxx * inv_s2,
-            jxy: -sxy * inv_s2,
-            jyy: s - syy * inv_s2,
-        }
-    }
-
-    /// The sums with each pixel's weight its own exponential (a window too long for the
-    /// factors), pixel by pixel.
-    fn pixel_sums(&self, win: &Win<'_>, cx: f64, cy: f64) -> [f64; 9] {
-        let mut acc = [[0.0; 1]; 9];
-        for j in 0..win.h {
-            let dy = j as f64 - cy;
-            for i in 0..win.w {
-                let dx = i as f64 - cx;
-                let wt = math::exp(-(dx * dx + dy * dy) * self.inv2s2);
-                add_iwc_pixel(&mut acc, 0, wt, win.clean[j * win.w + i], dx, dy, win);
-            }
-        }
-        acc.map(|a| a[0])
+/// `iwc`'s weighted sums of one pass about `(cx, cy)`, the weights the products of the column
+/// factors `gx` and the row factors `gy` of `exp(−(dx² + dy²)·inv2s2)`, and −J from them.
+#[inline(always)]
+fn iwc_sums(win: &Win<'_>, cx: f64, cy: f64, (gx, gy): (&[f64], &[f64]), inv2s2: f64) -> IwcSums {
+    let [s, sx, sy, sxx, sxy, syy, vxx, vxy, vyy] = separable_sums(win, cx, cy, gx, gy);
+    let inv_s2 = 2.0 * inv2s2;
+    IwcSums {
+        s,
+        sx,
+        sy,
+        vxx,
+        vxy,
+        vyy,
+        jxx: s - sxx * inv_s2,
+        jxy: -sxy * inv_s2,
+        jyy: s - syy * inv_s2,
     }
 }
 
@@ -2681,8 +2674,8 @@ unsafe fn separable_sums_avx2(win: &Win<'_>, cx: f64, cy: f64, gx: &[f64], gy: &
 
 /// One pixel (weight `wt`, value `e`, offset `dx, dy` from the centre) into lane `l` of
 /// `iwc`'s nine sums: Σ w·e, its first and second moments, and Σ w²·var(e) times the second
-/// moments.
-#[inline(always)]
+/// moments. (The reference of test `the_separable_iwc_sums_are_the_pixel_sums`.)
+#[cfg(test)]
 fn add_iwc_pixel<const L: usize>(
     acc: &mut [[f64; L]; 9],
     l: usize,
@@ -4687,15 +4680,13 @@ mod tests {
             // Nothing past the window, its columns or its rows is read.
             raw[n..].fill(f64::NAN);
             let (mut rw, mut c, mut st) = (raw, raw, [0.0f64; 40 * 21]);
-            let (mut gx, mut gy) = ([f64::NAN; IWC_SIDE], [f64::NAN; IWC_SIDE]);
+            let (mut gx, mut gy) = ([f64::NAN; 40], [f64::NAN; 21]);
             for (cx, cy, sw) in [
                 (0.4 * w as f64, 0.6 * h as f64, 1.3),
                 (-2.0, h as f64 + 1.5, 4.0),
             ] {
                 let k = 1.0 / (2.0 * sw * sw);
-                let step = math::exp(-2.0 * k);
-                gaussian_samples(&mut gx[..w], cx, k, step);
-                gaussian_samples(&mut gy[..h], cy, k, step);
+                gaussian_samples(&mut gx[..w], cx, &mut gy[..h], cy, k);
                 let portable = {
                     let win = test_win((w, h), [&mut rw, &mut c, &mut st], (16.0, 0.2), false);
                     separable_sums(&win, cx, cy, &gx, &gy)
@@ -4752,29 +4743,33 @@ mod tests {
     /// end, off them) and the width (`iwc`'s narrowest, 0.5 px, to a wide spot's).
     #[test]
     fn the_gaussian_samples_are_the_exponentials() {
-        let mut g = [0.0; 40];
-        for &n in &[1i32, 2, 7, 15, 40] {
+        let (mut gx, mut gy) = ([0.0; 40], [0.0; 40]);
+        // Within a few ulps of the exponential per sample from the anchor, plus the lane
+        // exponential's own ulp.
+        let check = |g: &[f64], c: f64, k: f64, what: (&str, usize)| {
+            for (i, &got) in g.iter().enumerate() {
+                let d = i as f64 - c;
+                let want = math::exp(-d * d * k);
+                // A product per sample from the anchor, each rounded, and each ratio as close
+                // as an exponential of a rounded argument is: |d²k| ulps (which the direct
+                // exponential's own argument costs too).
+                let far = (i as f64 - math::floor(c + 0.5)).abs() + 3.0;
+                let tol = 4.0 * far * (1.0 + d * d * k) * f64::EPSILON * want + f64::MIN_POSITIVE;
+                assert!(
+                    (got - want).abs() <= tol,
+                    "{what:?}: c {c}, k {k}, sample {i}: {got:e} against {want:e}"
+                );
+            }
+        };
+        for (&n, &ny) in [1i32, 2, 7, 15, 40].iter().zip(&[3usize, 40, 1, 22, 0]) {
             for &sw in &[0.5, 1.0, 1.7, 4.0, 12.0] {
                 let k = 1.0 / (2.0 * sw * sw);
-                let step = math::exp(-2.0 * k);
                 for c10 in -20..(10 * n + 20) {
-                    let c = f64::from(c10) * 0.1 + 0.037;
+                    let (cx, cy) = (f64::from(c10) * 0.1 + 0.037, f64::from(c10) * 0.07 - 0.4);
                     let n = n as usize;
-                    gaussian_samples(&mut g[..n], c, k, step);
-                    for (i, &got) in g[..n].iter().enumerate() {
-                        let d = i as f64 - c;
-                        let want = math::exp(-d * d * k);
-                        // A product per sample from the anchor, each rounded, and each ratio
-                        // as close as an exponential of a rounded argument is: |d²k| ulps
-                        // (which the direct exponential's own argument costs too).
-                        let far = (i as f64 - math::floor(c + 0.5)).abs() + 3.0;
-                        let tol =
-                            4.0 * far * (1.0 + d * d * k) * f64::EPSILON * want + f64::MIN_POSITIVE;
-                        assert!(
-                            (got - want).abs() <= tol,
-                            "n {n}, σ {sw}, c {c}, sample {i}: {got:e} against {want:e}"
-                        );
-                    }
+                    gaussian_samples(&mut gx[..n], cx, &mut gy[..ny], cy, k);
+                    check(&gx[..n], cx, k, ("columns", n));
+                    check(&gy[..ny], cy, k, ("rows", ny));
                 }
             }
         }
@@ -4877,8 +4872,9 @@ mod tests {
                 let (mut rw, mut c, mut st) = (raw, raw, [0.0f64; N]);
                 let win = test_win((W, W), [&mut rw, &mut c, &mut st], (16.0, 0.2), false);
                 let com = centre_of_mass(&win, 12.0);
-                let one = iwc(&win, &com, 30, LAST_STEP_PX);
-                let full = iwc(&win, &com, 30, 0.0);
+                let (mut gx, mut gy) = ([0.0; W], [0.0; W]);
+                let one = iwc(&win, &com, (&mut gx, &mut gy), 30, LAST_STEP_PX);
+                let full = iwc(&win, &com, (&mut gx, &mut gy), 30, 0.0);
                 assert!(one.converged && full.converged, "R {r}, b {b}, A {a}");
                 let d2 = (one.cx - full.cx).powi(2) + (one.cy - full.cy).powi(2);
                 sum2 += d2;

@@ -59,10 +59,78 @@ pub(crate) fn tanh(x: f64) -> f64 {
     libm::tanh(x)
 }
 
+/// (The tests' reference; the core itself takes [`exp_lanes`].)
+#[cfg(test)]
 #[inline]
 pub(crate) fn exp(x: f64) -> f64 {
     libm::exp(x)
 }
+/// `exp` of each of `x`'s lanes, written so that the compiler can keep the lanes in vectors
+/// (no call, no branch, no table): within 1 ulp of `libm::exp` (test
+/// `the_lane_exponential_is_libms_to_one_ulp`), the same bits in every build, the flight
+/// target's included (additions and multiplications only, never fused). Results below the
+/// smallest normal number (`x` < −708.39) are 0, above `f64::MAX` ∞; NaN stays NaN.
+///
+/// `x = n·ln 2 + r`, `|r| ≤ ½ ln 2`, `n` rounded by adding and subtracting 1.5·2⁵² (exact
+/// for `|x·log₂e| < 2⁵¹`), `ln 2` in two parts so that `n·ln2_hi` is exact; `eʳ` by its
+/// Taylor series to `r¹³/13!` (the next term below 2⁻⁵⁶ of it); `2ⁿ` as two powers of two
+/// built from their bits, `2^⌊n/2⌉·2^(n − ⌊n/2⌉)`, each normal for every `n` of the range.
+#[inline(always)]
+pub(crate) fn exp_lanes<const L: usize>(x: [f64; L]) -> [f64; L] {
+    const LOG2_E: f64 = core::f64::consts::LOG2_E;
+    // fdlibm's split of ln 2 (0.693147180369123816490 and 1.90821492927058770002e-10): the
+    // high part's last 32 bits are zero.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵²
+    // ln of the smallest normal number and of f64::MAX.
+    const LOWEST: f64 = -708.396_418_532_264_1;
+    const HIGHEST: f64 = 709.782_712_893_384;
+    // 1/k!, k = 2..=13.
+    const C: [f64; 12] = [
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    // 2^k for an integral k, |k| ≤ 1022, from `t = k + SHIFT`: the low bits of `t` hold k.
+    let power = |t: f64| f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
+    let mut out = [0.0; L];
+    for (o, &x) in out.iter_mut().zip(&x) {
+        let inside = (LOWEST..=HIGHEST).contains(&x);
+        // Outside the range (or NaN) any argument will do: the result is replaced below.
+        let xc = if inside { x } else { 0.0 };
+        let n = (xc * LOG2_E + SHIFT) - SHIFT;
+        let r = (xc - n * LN2_HI) - n * LN2_LO;
+        let mut p = C[11];
+        for &c in C[..11].iter().rev() {
+            p = p * r + c;
+        }
+        let p = (p * r + 1.0) * r + 1.0;
+        let t_half = n * 0.5 + SHIFT;
+        let half = t_half - SHIFT;
+        let value = p * power(t_half) * power((n - half) + SHIFT);
+        *o = if inside {
+            value
+        } else if x > HIGHEST {
+            f64::INFINITY
+        } else if x < LOWEST {
+            0.0
+        } else {
+            x // NaN
+        };
+    }
+    out
+}
+
 #[inline]
 pub(crate) fn abs(x: f64) -> f64 {
     libm::fabs(x)
@@ -100,6 +168,47 @@ pub(crate) fn max_of(v: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The lane exponential against `libm::exp`: at most 1 ulp apart over the whole normal
+    /// range (a dense sweep of the arguments `iwc` gives it, −10..1, and a coarse one of
+    /// −708..709), 0 below it, ∞ above, NaN for NaN; and each lane the same as the lane alone.
+    #[test]
+    fn the_lane_exponential_is_libms_to_one_ulp() {
+        let ulps = |got: f64, want: f64| (got.to_bits() as i64 - want.to_bits() as i64).abs();
+        let mut worst = 0;
+        let mut check = |xs: [f64; 8]| {
+            let got = exp_lanes(xs);
+            for (&x, &g) in xs.iter().zip(&got) {
+                let want = libm::exp(x);
+                worst = worst.max(ulps(g, want));
+                assert!(ulps(g, want) <= 1, "exp({x:e}): {g:e} against {want:e}");
+                assert_eq!(exp_lanes([x])[0].to_bits(), g.to_bits(), "{x:e} alone");
+            }
+        };
+        for k in 0..200_000 {
+            let x0 = -10.0 + 11.0 * f64::from(k) / 200_000.0;
+            check(core::array::from_fn(|l| x0 + 1e-7 * l as f64));
+        }
+        for k in 0..100_000 {
+            let x0 = -708.0 + 1417.0 * f64::from(k) / 100_000.0;
+            check(core::array::from_fn(|l| (x0 + 1e-3 * l as f64).min(709.0)));
+        }
+        check([0.0, -0.0, 1e-300, -1e-300, 0.5, -0.5, 709.78, -708.39]);
+        assert_eq!(worst, 1, "the sweeps reach rounding differences");
+        let edge = exp_lanes([
+            -708.4,
+            -745.2,
+            -1e300,
+            f64::NEG_INFINITY,
+            709.79,
+            1e300,
+            f64::INFINITY,
+            f64::NAN,
+        ]);
+        assert_eq!(&edge[..4], &[0.0; 4]);
+        assert_eq!(&edge[4..7], &[f64::INFINITY; 3]);
+        assert!(edge[7].is_nan());
+    }
 
     #[test]
     fn max_of_is_the_fold() {
