@@ -73,7 +73,7 @@ pub(crate) fn exp(x: f64) -> f64 {
 ///
 /// `x = n·ln 2 + r`, `|r| ≤ ½ ln 2`, `n` rounded by adding and subtracting 1.5·2⁵² (exact
 /// for `|x·log₂e| < 2⁵¹`), `ln 2` in two parts so that `n·ln2_hi` is exact; `eʳ` by its
-/// Taylor series to `r¹³/13!` (the next term below 2⁻⁵⁶ of it); `2ⁿ` as two powers of two
+/// Taylor series to `r¹³/13!` (the next term below 2⁻⁵⁶ of it), by Estrin's scheme; `2ⁿ` as two powers of two
 /// built from their bits, `2^⌊n/2⌉·2^(n − ⌊n/2⌉)`, each normal for every `n` of the range.
 #[inline(always)]
 pub(crate) fn exp_lanes<const L: usize>(x: [f64; L]) -> [f64; L] {
@@ -110,11 +110,19 @@ pub(crate) fn exp_lanes<const L: usize>(x: [f64; L]) -> [f64; L] {
         let xc = if inside { x } else { 0.0 };
         let n = (xc * LOG2_E + SHIFT) - SHIFT;
         let r = (xc - n * LN2_HI) - n * LN2_LO;
-        let mut p = C[11];
-        for &c in C[..11].iter().rev() {
-            p = p * r + c;
-        }
-        let p = (p * r + 1.0) * r + 1.0;
+        // Estrin's scheme: pairs of terms, then sums of them by r² and r⁴ (a chain of six
+        // products and sums where Horner's rule has thirteen: `iwc`'s weights waited on its
+        // latency, ~80 cycles).
+        let (r2, pair) = (r * r, |a: f64, b: f64| a + b * r);
+        let r4 = r2 * r2;
+        let (lo, mid, hi) = (
+            pair(C[0], C[1]) + r2 * pair(C[2], C[3]),
+            pair(C[4], C[5]) + r2 * pair(C[6], C[7]),
+            pair(C[8], C[9]) + r2 * pair(C[10], C[11]),
+        );
+        // The terms beyond 1 + r, then those two last (as Horner's rule ends).
+        let tail = r2 * (lo + r4 * (mid + r4 * hi));
+        let p = 1.0 + (r + tail);
         let t_half = n * 0.5 + SHIFT;
         let half = t_half - SHIFT;
         let value = p * power(t_half) * power((n - half) + SHIFT);
