@@ -2254,8 +2254,9 @@ struct Estimate {
 /// neighbours, `exp(−k·(2·|i − c| + 1))`, which itself changes by `step = exp(−2k)` a sample.
 /// (Anchored at the centre, no factor overflows and the samples that underflow are the ones
 /// that would.) Each product adds a rounding: a sample `n` from the anchor is within
-/// ~`n·(1 + (i − c)²k)` ulps of its exponential (test `the_gaussian_samples_are_the_exponentials`).
-/// The seven by `libm::exp`, one by one, took ~5 % of `iwc`'s time on the grid frame.
+/// ~`n·(1 + (i − c)²k)` ulps of its exponential (test
+/// `the_gaussian_samples_are_the_exponentials`). The seven by `libm::exp`, one by one, took
+/// ~5 % of `iwc`'s time on the grid frame.
 #[inline(always)]
 fn gaussian_samples(gx: &mut [f64], cx: f64, gy: &mut [f64], cy: f64, k: f64) {
     // The sample nearest `c` (in the samples) and its offset from `c`.
@@ -2318,8 +2319,9 @@ fn iwc_flagged(
 
 /// The iteratively weighted centre of mass from the centre of mass `com`. A first step shorter
 /// than `last_step_px` is taken as the last (0: iterate until a step is below 10⁻⁶ px). The
-/// weights' column and row factors are kept in `(gx, gy)`, the window's width and height
-/// long (work memory: on the stack, room for a long window's cost zeroing it for every spot).
+/// weights' column and row factors are kept in `(gx, gy)`, at least the window's width and
+/// height long: work memory (two arrays on the stack long enough for any window were zeroed
+/// for every spot).
 #[inline(always)]
 fn iwc(
     win: &Win<'_>,

@@ -73,8 +73,9 @@ pub(crate) fn exp(x: f64) -> f64 {
 ///
 /// `x = n·ln 2 + r`, `|r| ≤ ½ ln 2`, `n` rounded by adding and subtracting 1.5·2⁵² (exact
 /// for `|x·log₂e| < 2⁵¹`), `ln 2` in two parts so that `n·ln2_hi` is exact; `eʳ` by its
-/// Taylor series to `r¹³/13!` (the next term below 2⁻⁵⁶ of it), by Estrin's scheme; `2ⁿ` as two powers of two
-/// built from their bits, `2^⌊n/2⌉·2^(n − ⌊n/2⌉)`, each normal for every `n` of the range.
+/// Taylor series to `r¹³/13!` (the next term below 2⁻⁵⁶ of it), by Estrin's scheme; `2ⁿ` as
+/// two powers of two built from their bits, `2^⌊n/2⌉·2^(n − ⌊n/2⌉)`, each normal for every `n`
+/// of the range.
 #[inline(always)]
 pub(crate) fn exp_lanes<const L: usize>(x: [f64; L]) -> [f64; L] {
     const LOG2_E: f64 = core::f64::consts::LOG2_E;
