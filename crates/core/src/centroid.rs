@@ -3144,6 +3144,29 @@ fn flux_through_sides(prof: &Profile, dx: f64, dy: f64) -> [f64; NP] {
     flux_through_sides_at::<true>(prof, dx, dy, &SIDE_NODES)
 }
 
+/// Which of a pixel's side nodes the vector integrals ([`edge_integrals_avx512`],
+/// [`edge_integrals_avx2`]) may take the flux of from another node, where every lane's pixel
+/// has that symmetry: the same `s = x² + y²` to the bit, so the same flux, and the sums the
+/// same operations as without. The shared shape's table ([`shape`]) samples pixels on three
+/// rays, two of them such.
+pub(super) struct Sym;
+
+impl Sym {
+    /// No node repeats another.
+    pub(super) const NONE: u8 = 0;
+    /// `dy = +0` (the ray along x) and nodes symmetric about a side's middle (`t` of node
+    /// `n − 1 − i` is −`t` of node `i`, as Gauss–Legendre's): on the right and left sides,
+    /// `y = t` and `−t` square alike; the bottom side's `y² = 0.25` is the top side's.
+    pub(super) const AXIS: u8 = 1;
+    /// `dx = dy` (the diagonal): the top side's node `i` is the right side's mirrored in the
+    /// diagonal, `x² + y²` the same two squares added the other way round (addition
+    /// commutes, to the bit); the bottom side's is the left side's.
+    pub(super) const DIAGONAL: u8 = 2;
+}
+
+/// Nodes a side that [`Sym`]'s kept fluxes have room for.
+const MAX_SIDE_NODES: usize = 6;
+
 /// Gauss–Legendre nodes and weights as [`SIDE_NODES`], six a side: the shared shape's table
 /// (`shape`), computed once a frame, takes its nodes to 5·10⁻⁵ of the plateau with them.
 const FINE_SIDE_NODES: [(f64, f64); 6] = [
@@ -3236,7 +3259,7 @@ fn pixel_model(p: &[f64; NP], prof: &Profile, i: f64, j: f64, grad: &mut [f64; N
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(unsafe_code)]
-unsafe fn edge_integrals_avx512<const RADII: bool>(
+unsafe fn edge_integrals_avx512<const RADII: bool, const SYM: u8>(
     prof: &Profile,
     dx: &[f64; LANES],
     dy: &[f64; LANES],
@@ -3326,14 +3349,30 @@ unsafe fn edge_integrals_avx512<const RADII: bool>(
         ]
     };
     let mut acc = [zero; NP];
+    // The flux at the right and left sides' nodes, and at the top side's, kept for the nodes
+    // that `SYM` says repeat them (see [`Sym`]).
+    let n = nodes.len();
+    debug_assert!(SYM == Sym::NONE || n <= MAX_SIDE_NODES);
+    let mut kept = [[zero; 4]; 2 * MAX_SIDE_NODES];
+    let mut kept_top = [[zero; 4]; MAX_SIDE_NODES];
     // Right and left sides.
-    for (x, sign) in [
+    for (side, (x, sign)) in [
         (_mm512_add_pd(dx, half), 1.0),
         (_mm512_sub_pd(dx, half), -1.0),
-    ] {
-        for &(t, w) in nodes {
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        for (i, &(t, w)) in nodes.iter().enumerate() {
             let y = _mm512_add_pd(dy, _mm512_set1_pd(t));
-            let v = flux_at(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)));
+            let v = if SYM == Sym::AXIS && 2 * i >= n {
+                kept[side * MAX_SIDE_NODES + n - 1 - i]
+            } else {
+                flux_at(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)))
+            };
+            if SYM != Sym::NONE {
+                kept[side * MAX_SIDE_NODES + i] = v;
+            }
             let ws = _mm512_set1_pd(sign * w);
             let v1x2 = _mm512_mul_pd(v[1], two);
             acc[0] = _mm512_add_pd(acc[0], _mm512_mul_pd(ws, _mm512_mul_pd(v[0], x)));
@@ -3348,13 +3387,25 @@ unsafe fn edge_integrals_avx512<const RADII: bool>(
         }
     }
     // Top and bottom sides.
-    for (y, sign) in [
+    for (side, (y, sign)) in [
         (_mm512_add_pd(dy, half), 1.0),
         (_mm512_sub_pd(dy, half), -1.0),
-    ] {
-        for &(t, w) in nodes {
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        for (i, &(t, w)) in nodes.iter().enumerate() {
             let x = _mm512_add_pd(dx, _mm512_set1_pd(t));
-            let v = flux_at(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)));
+            let v = if SYM == Sym::DIAGONAL {
+                kept[side * MAX_SIDE_NODES + i]
+            } else if SYM == Sym::AXIS && side == 1 {
+                kept_top[i]
+            } else {
+                flux_at(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)))
+            };
+            if SYM == Sym::AXIS {
+                kept_top[i] = v;
+            }
             let ws = _mm512_set1_pd(sign * w);
             let v1x2 = _mm512_mul_pd(v[1], two);
             acc[0] = _mm512_add_pd(acc[0], _mm512_mul_pd(ws, _mm512_mul_pd(v[0], y)));
@@ -3387,7 +3438,7 @@ unsafe fn edge_integrals_avx512<const RADII: bool>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(unsafe_code)]
-unsafe fn edge_integrals_avx2<const RADII: bool>(
+unsafe fn edge_integrals_avx2<const RADII: bool, const SYM: u8>(
     prof: &Profile,
     dx: &[f64; LANES],
     dy: &[f64; LANES],
@@ -3506,14 +3557,29 @@ unsafe fn edge_integrals_avx2<const RADII: bool>(
             )
         };
         let mut acc = [zero; NP];
+        // As `edge_integrals_avx512`'s: the flux kept for the nodes that `SYM` repeats.
+        let n = nodes.len();
+        debug_assert!(SYM == Sym::NONE || n <= MAX_SIDE_NODES);
+        let mut kept = [[zero; 4]; 2 * MAX_SIDE_NODES];
+        let mut kept_top = [[zero; 4]; MAX_SIDE_NODES];
         // Right and left sides.
-        for (x, sign) in [
+        for (side, (x, sign)) in [
             (_mm256_add_pd(dx, half), 1.0),
             (_mm256_sub_pd(dx, half), -1.0),
-        ] {
-            for &(t, w) in nodes {
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for (i, &(t, w)) in nodes.iter().enumerate() {
                 let y = _mm256_add_pd(dy, _mm256_set1_pd(t));
-                let v = flux_at(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
+                let v = if SYM == Sym::AXIS && 2 * i >= n {
+                    kept[side * MAX_SIDE_NODES + n - 1 - i]
+                } else {
+                    flux_at(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)))
+                };
+                if SYM != Sym::NONE {
+                    kept[side * MAX_SIDE_NODES + i] = v;
+                }
                 let ws = _mm256_set1_pd(sign * w);
                 let v1x2 = _mm256_mul_pd(v[1], two);
                 acc[0] = _mm256_add_pd(acc[0], _mm256_mul_pd(ws, _mm256_mul_pd(v[0], x)));
@@ -3528,13 +3594,25 @@ unsafe fn edge_integrals_avx2<const RADII: bool>(
             }
         }
         // Top and bottom sides.
-        for (y, sign) in [
+        for (side, (y, sign)) in [
             (_mm256_add_pd(dy, half), 1.0),
             (_mm256_sub_pd(dy, half), -1.0),
-        ] {
-            for &(t, w) in nodes {
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for (i, &(t, w)) in nodes.iter().enumerate() {
                 let x = _mm256_add_pd(dx, _mm256_set1_pd(t));
-                let v = flux_at(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)));
+                let v = if SYM == Sym::DIAGONAL {
+                    kept[side * MAX_SIDE_NODES + i]
+                } else if SYM == Sym::AXIS && side == 1 {
+                    kept_top[i]
+                } else {
+                    flux_at(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)))
+                };
+                if SYM == Sym::AXIS {
+                    kept_top[i] = v;
+                }
                 let ws = _mm256_set1_pd(sign * w);
                 let v1x2 = _mm256_mul_pd(v[1], two);
                 acc[0] = _mm256_add_pd(acc[0], _mm256_mul_pd(ws, _mm256_mul_pd(v[0], y)));
@@ -3644,9 +3722,15 @@ fn evaluate(
             #[allow(unsafe_code)]
             let acc = unsafe {
                 if win.avx512 {
-                    edge_integrals_avx512::<true>(&prof, &dx, &dy, &SIDE_NODES)
+                    edge_integrals_avx512::<true, { Sym::NONE }>(&prof, &dx, &dy, &SIDE_NODES)
                 } else {
-                    edge_integrals_avx2::<true>(&prof, &dx, &dy, &SIDE_NODES, block.len())
+                    edge_integrals_avx2::<true, { Sym::NONE }>(
+                        &prof,
+                        &dx,
+                        &dy,
+                        &SIDE_NODES,
+                        block.len(),
+                    )
                 }
             };
             for (l, &q) in block.iter().enumerate() {
@@ -4264,6 +4348,111 @@ mod tests {
         }
     }
 
+    /// The vector integrals that take a side node's flux from another ([`Sym`]) are the ones
+    /// that compute every node's, to the bit, on pixels with the symmetry (`dy = +0`; `dx =
+    /// dy`), with either node set, with and without the radii, AVX-512 and AVX2.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_symmetric_integrals_are_the_plain_ones() {
+        type Lanes = [[f64; LANES]; NP];
+        type Integrals = fn(&Profile, &[f64; LANES], &[f64; LANES], &[(f64, f64)]) -> Lanes;
+        // SAFETY (all): each runs only where `cpu::level()` says the CPU has its features.
+        #[allow(unsafe_code)]
+        let builds: [(crate::cpu::Level, [Integrals; 6]); 2] = [
+            (
+                crate::cpu::Level::Avx512,
+                [
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx512::<true, { Sym::NONE }>(p, x, y, n)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx512::<true, { Sym::AXIS }>(p, x, y, n)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx512::<true, { Sym::DIAGONAL }>(p, x, y, n)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx512::<false, { Sym::NONE }>(p, x, y, n)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx512::<false, { Sym::AXIS }>(p, x, y, n)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx512::<false, { Sym::DIAGONAL }>(p, x, y, n)
+                    },
+                ],
+            ),
+            (
+                crate::cpu::Level::Avx2,
+                [
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<true, { Sym::NONE }>(p, x, y, n, LANES)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<true, { Sym::AXIS }>(p, x, y, n, LANES)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<true, { Sym::DIAGONAL }>(p, x, y, n, LANES)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<false, { Sym::NONE }>(p, x, y, n, LANES)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<false, { Sym::AXIS }>(p, x, y, n, LANES)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<false, { Sym::DIAGONAL }>(p, x, y, n, LANES)
+                    },
+                ],
+            ),
+        ];
+        let mut seed = 5u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            f64::from(seed >> 8) / f64::from(1u32 << 24)
+        };
+        let mut compared = 0;
+        for (level, [none, axis, diagonal, none_part, axis_part, diagonal_part]) in builds {
+            if crate::cpu::level() < level {
+                continue; // nothing to compare on this CPU
+            }
+            for (r, b) in [(2.0, 0.555), (1.5, 1.0), (3.0, 0.05), (0.8, 1.2)] {
+                let prof = Profile::new(r, b);
+                for _ in 0..200 {
+                    // Along x (from the centre out, as the shape table's rays, and across it)
+                    // and along the diagonal.
+                    let dx: [f64; LANES] = core::array::from_fn(|_| 9.0 * next() - 4.5);
+                    let on_axis = [0.0; LANES];
+                    for nodes in [&SIDE_NODES[..], &FINE_SIDE_NODES[..]] {
+                        for (plain, symmetric, dy) in [
+                            (none, axis, &on_axis),
+                            (none, diagonal, &dx),
+                            (none_part, axis_part, &on_axis),
+                            (none_part, diagonal_part, &dx),
+                        ] {
+                            let (want, got) = (
+                                plain(&prof, &dx, dy, nodes),
+                                symmetric(&prof, &dx, dy, nodes),
+                            );
+                            assert_eq!(
+                                got.map(|c| c.map(f64::to_bits)),
+                                want.map(|c| c.map(f64::to_bits)),
+                                "R {r} b {b} dx {dx:?} dy {dy:?}"
+                            );
+                            compared += 1;
+                        }
+                    }
+                }
+            }
+        }
+        // Every build this CPU has was compared.
+        let builds_here = [crate::cpu::Level::Avx2, crate::cpu::Level::Avx512]
+            .iter()
+            .filter(|&&l| crate::cpu::level() >= l)
+            .count();
+        assert_eq!(compared, builds_here * 4 * 200 * 2 * 4);
+    }
+
     /// The AVX-512 and AVX2 integrals are `flux_through_sides`'s, to the bit, for pixels
     /// anywhere (their sides inside the plateau, across the edge, beyond it), a narrow and a
     /// wide edge, with the fit's three nodes a side and the shape table's six; AVX2's with
@@ -4280,24 +4469,36 @@ mod tests {
                 crate::cpu::Level::Avx512,
                 LANES,
                 [
-                    |p, x, y, n| unsafe { edge_integrals_avx512::<true>(p, x, y, n) },
-                    |p, x, y, n| unsafe { edge_integrals_avx512::<false>(p, x, y, n) },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx512::<true, { Sym::NONE }>(p, x, y, n)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx512::<false, { Sym::NONE }>(p, x, y, n)
+                    },
                 ],
             ),
             (
                 crate::cpu::Level::Avx2,
                 LANES,
                 [
-                    |p, x, y, n| unsafe { edge_integrals_avx2::<true>(p, x, y, n, LANES) },
-                    |p, x, y, n| unsafe { edge_integrals_avx2::<false>(p, x, y, n, LANES) },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<true, { Sym::NONE }>(p, x, y, n, LANES)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<false, { Sym::NONE }>(p, x, y, n, LANES)
+                    },
                 ],
             ),
             (
                 crate::cpu::Level::Avx2,
                 4,
                 [
-                    |p, x, y, n| unsafe { edge_integrals_avx2::<true>(p, x, y, n, 4) },
-                    |p, x, y, n| unsafe { edge_integrals_avx2::<false>(p, x, y, n, 4) },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<true, { Sym::NONE }>(p, x, y, n, 4)
+                    },
+                    |p, x, y, n| unsafe {
+                        edge_integrals_avx2::<false, { Sym::NONE }>(p, x, y, n, 4)
+                    },
                 ],
             ),
         ];

@@ -23,8 +23,8 @@
 //! gradient are zero and a pixel says nothing of the centre or the plateau.
 
 use super::{
-    Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Win,
-    asymmetric_outlier, flux_through_sides_at, hot_candidate, lane_sum, leading_variances,
+    Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Sym,
+    Win, asymmetric_outlier, flux_through_sides_at, hot_candidate, lane_sum, leading_variances,
     levenberg_marquardt,
 };
 #[cfg(target_arch = "x86_64")]
@@ -110,27 +110,63 @@ impl SpotShape {
         let mut n = 0;
         #[cfg(target_arch = "x86_64")]
         if avx512 || avx2 {
-            while n < POINTS {
-                let lane = |l: usize| point((n + l).min(POINTS - 1));
-                let dx: [f64; LANES] = core::array::from_fn(|l| {
-                    let (rk, c, _) = lane(l);
+            // Eight points of one ray at a time, so that on the rays along x and along the
+            // diagonal every lane has the symmetry that lets a side's node take another's flux
+            // ([`Sym`]: 12 of the 24 fluxes there, the same bits); the points left over (the
+            // last node of each ray), eight of any rays at a time.
+            let integrals = |ns: [usize; LANES], used: usize, sym: u8| {
+                let dx = ns.map(|n| {
+                    let (rk, c, _) = point(n);
                     rk * c
                 });
-                let dy: [f64; LANES] = core::array::from_fn(|l| {
-                    let (rk, _, s) = lane(l);
+                let dy = ns.map(|n| {
+                    let (rk, _, s) = point(n);
                     rk * s
                 });
-                let used = LANES.min(POINTS - n);
+                let nodes = &FINE_SIDE_NODES;
                 // SAFETY: `avx512` and `avx2` are set only where the CPU has AVX-512 F, and
-                // AVX2 (`Win::avx512`, `Win::avx2`).
+                // AVX2 (`Win::avx512`, `Win::avx2`); the rays of `Sym::AXIS` have `dy = +0`,
+                // of `Sym::DIAGONAL` `dx = dy`, and the nodes are symmetric.
                 #[allow(unsafe_code)]
-                let acc = unsafe {
-                    if avx512 {
-                        edge_integrals_avx512::<false>(&prof, &dx, &dy, &FINE_SIDE_NODES)
-                    } else {
-                        edge_integrals_avx2::<false>(&prof, &dx, &dy, &FINE_SIDE_NODES, used)
+                unsafe {
+                    match (avx512, sym) {
+                        (true, Sym::AXIS) => {
+                            edge_integrals_avx512::<false, { Sym::AXIS }>(&prof, &dx, &dy, nodes)
+                        }
+                        (true, Sym::DIAGONAL) => edge_integrals_avx512::<false, { Sym::DIAGONAL }>(
+                            &prof, &dx, &dy, nodes,
+                        ),
+                        (true, _) => {
+                            edge_integrals_avx512::<false, { Sym::NONE }>(&prof, &dx, &dy, nodes)
+                        }
+                        (false, Sym::AXIS) => edge_integrals_avx2::<false, { Sym::AXIS }>(
+                            &prof, &dx, &dy, nodes, used,
+                        ),
+                        (false, Sym::DIAGONAL) => edge_integrals_avx2::<false, { Sym::DIAGONAL }>(
+                            &prof, &dx, &dy, nodes, used,
+                        ),
+                        (false, _) => edge_integrals_avx2::<false, { Sym::NONE }>(
+                            &prof, &dx, &dy, nodes, used,
+                        ),
                     }
-                };
+                }
+            };
+            const NODES: usize = INTERVALS + 1;
+            const WHOLE: usize = NODES / LANES * LANES;
+            for (q, sym) in [(0, Sym::AXIS), (1, Sym::NONE), (2, Sym::DIAGONAL)] {
+                for k0 in (0..WHOLE).step_by(LANES) {
+                    let ns: [usize; LANES] = core::array::from_fn(|l| 3 * (k0 + l) + q);
+                    let acc = integrals(ns, LANES, sym);
+                    for (l, &n) in ns.iter().enumerate() {
+                        at[n] = [acc[0][l], acc[1][l], acc[2][l]];
+                    }
+                }
+            }
+            n = 3 * WHOLE;
+            while n < POINTS {
+                let ns: [usize; LANES] = core::array::from_fn(|l| (n + l).min(POINTS - 1));
+                let used = LANES.min(POINTS - n);
+                let acc = integrals(ns, used, Sym::NONE);
                 for l in 0..used {
                     at[n + l] = [acc[0][l], acc[1][l], acc[2][l]];
                 }
