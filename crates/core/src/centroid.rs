@@ -3149,8 +3149,10 @@ fn flux_through_sides(prof: &Profile, dx: f64, dy: f64) -> [f64; NP] {
 /// has that symmetry: the same `s = x² + y²` to the bit, so the same flux, and the sums the
 /// same operations as without. The shared shape's table ([`shape`]) samples pixels on three
 /// rays, two of them such.
+#[cfg(target_arch = "x86_64")]
 pub(super) struct Sym;
 
+#[cfg(target_arch = "x86_64")]
 impl Sym {
     /// No node repeats another.
     pub(super) const NONE: u8 = 0;
@@ -3165,6 +3167,7 @@ impl Sym {
 }
 
 /// Nodes a side that [`Sym`]'s kept fluxes have room for.
+#[cfg(target_arch = "x86_64")]
 const MAX_SIDE_NODES: usize = 6;
 
 /// Gauss–Legendre nodes and weights as [`SIDE_NODES`], six a side: the shared shape's table

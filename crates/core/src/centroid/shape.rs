@@ -23,12 +23,12 @@
 //! gradient are zero and a pixel says nothing of the centre or the plateau.
 
 use super::{
-    Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Sym,
-    Win, asymmetric_outlier, flux_through_sides_at, hot_candidate, lane_sum, leading_variances,
+    Com, FINE_SIDE_NODES, FitResult, LastStep, Pass, Profile, SHAPE_MISFIT_SIGMAS, SpotModel, Win,
+    asymmetric_outlier, flux_through_sides_at, hot_candidate, lane_sum, leading_variances,
     levenberg_marquardt,
 };
 #[cfg(target_arch = "x86_64")]
-use super::{edge_integrals_avx2, edge_integrals_avx512};
+use super::{Sym, edge_integrals_avx2, edge_integrals_avx512};
 use crate::math;
 
 /// Pixels of a row that a pass takes together (and edge models computed together).
