@@ -3170,6 +3170,61 @@ impl Sym {
 #[cfg(target_arch = "x86_64")]
 const MAX_SIDE_NODES: usize = 6;
 
+/// The fluxes the vector integrals keep for [`Sym`]: the right and left sides' nodes
+/// (`side · MAX_SIDE_NODES + i`), and the top side's.
+#[cfg(target_arch = "x86_64")]
+struct KeptFlux<V> {
+    sides: [[V; 4]; 2 * MAX_SIDE_NODES],
+    top: [[V; 4]; MAX_SIDE_NODES],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<V: Copy> KeptFlux<V> {
+    fn new(zero: V) -> Self {
+        Self {
+            sides: [[zero; 4]; 2 * MAX_SIDE_NODES],
+            top: [[zero; 4]; MAX_SIDE_NODES],
+        }
+    }
+
+    /// The flux at node `i` of `n` on `side` (0 or 1) of the right and left sides, or with
+    /// `TOP_BOTTOM` of the top and bottom ones: kept from its mirror node where `SYM` says
+    /// it repeats one, else `flux()`; kept in turn where a later node may repeat it.
+    #[inline(always)]
+    fn at<const SYM: u8, const TOP_BOTTOM: bool>(
+        &mut self,
+        side: usize,
+        i: usize,
+        n: usize,
+        flux: impl FnOnce() -> [V; 4],
+    ) -> [V; 4] {
+        debug_assert!(SYM == Sym::NONE || n <= MAX_SIDE_NODES);
+        if TOP_BOTTOM {
+            let v = if SYM == Sym::DIAGONAL {
+                self.sides[side * MAX_SIDE_NODES + i]
+            } else if SYM == Sym::AXIS && side == 1 {
+                self.top[i]
+            } else {
+                flux()
+            };
+            if SYM == Sym::AXIS {
+                self.top[i] = v;
+            }
+            v
+        } else {
+            let v = if SYM == Sym::AXIS && 2 * i >= n {
+                self.sides[side * MAX_SIDE_NODES + n - 1 - i]
+            } else {
+                flux()
+            };
+            if SYM != Sym::NONE {
+                self.sides[side * MAX_SIDE_NODES + i] = v;
+            }
+            v
+        }
+    }
+}
+
 /// Gauss–Legendre nodes and weights as [`SIDE_NODES`], six a side: the shared shape's table
 /// (`shape`), computed once a frame, takes its nodes to 5·10⁻⁵ of the plateau with them.
 const FINE_SIDE_NODES: [(f64, f64); 6] = [
@@ -3352,12 +3407,9 @@ unsafe fn edge_integrals_avx512<const RADII: bool, const SYM: u8>(
         ]
     };
     let mut acc = [zero; NP];
-    // The flux at the right and left sides' nodes, and at the top side's, kept for the nodes
-    // that `SYM` says repeat them (see [`Sym`]).
+    // The fluxes kept for the nodes that `SYM` says repeat them.
     let n = nodes.len();
-    debug_assert!(SYM == Sym::NONE || n <= MAX_SIDE_NODES);
-    let mut kept = [[zero; 4]; 2 * MAX_SIDE_NODES];
-    let mut kept_top = [[zero; 4]; MAX_SIDE_NODES];
+    let mut kept = KeptFlux::new(zero);
     // Right and left sides.
     for (side, (x, sign)) in [
         (_mm512_add_pd(dx, half), 1.0),
@@ -3368,14 +3420,9 @@ unsafe fn edge_integrals_avx512<const RADII: bool, const SYM: u8>(
     {
         for (i, &(t, w)) in nodes.iter().enumerate() {
             let y = _mm512_add_pd(dy, _mm512_set1_pd(t));
-            let v = if SYM == Sym::AXIS && 2 * i >= n {
-                kept[side * MAX_SIDE_NODES + n - 1 - i]
-            } else {
+            let v = kept.at::<SYM, false>(side, i, n, || {
                 flux_at(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)))
-            };
-            if SYM != Sym::NONE {
-                kept[side * MAX_SIDE_NODES + i] = v;
-            }
+            });
             let ws = _mm512_set1_pd(sign * w);
             let v1x2 = _mm512_mul_pd(v[1], two);
             acc[0] = _mm512_add_pd(acc[0], _mm512_mul_pd(ws, _mm512_mul_pd(v[0], x)));
@@ -3399,16 +3446,9 @@ unsafe fn edge_integrals_avx512<const RADII: bool, const SYM: u8>(
     {
         for (i, &(t, w)) in nodes.iter().enumerate() {
             let x = _mm512_add_pd(dx, _mm512_set1_pd(t));
-            let v = if SYM == Sym::DIAGONAL {
-                kept[side * MAX_SIDE_NODES + i]
-            } else if SYM == Sym::AXIS && side == 1 {
-                kept_top[i]
-            } else {
+            let v = kept.at::<SYM, true>(side, i, n, || {
                 flux_at(_mm512_add_pd(_mm512_mul_pd(x, x), _mm512_mul_pd(y, y)))
-            };
-            if SYM == Sym::AXIS {
-                kept_top[i] = v;
-            }
+            });
             let ws = _mm512_set1_pd(sign * w);
             let v1x2 = _mm512_mul_pd(v[1], two);
             acc[0] = _mm512_add_pd(acc[0], _mm512_mul_pd(ws, _mm512_mul_pd(v[0], y)));
@@ -3560,11 +3600,9 @@ unsafe fn edge_integrals_avx2<const RADII: bool, const SYM: u8>(
             )
         };
         let mut acc = [zero; NP];
-        // As `edge_integrals_avx512`'s: the flux kept for the nodes that `SYM` repeats.
+        // The fluxes kept for the nodes that `SYM` says repeat them.
         let n = nodes.len();
-        debug_assert!(SYM == Sym::NONE || n <= MAX_SIDE_NODES);
-        let mut kept = [[zero; 4]; 2 * MAX_SIDE_NODES];
-        let mut kept_top = [[zero; 4]; MAX_SIDE_NODES];
+        let mut kept = KeptFlux::new(zero);
         // Right and left sides.
         for (side, (x, sign)) in [
             (_mm256_add_pd(dx, half), 1.0),
@@ -3575,14 +3613,9 @@ unsafe fn edge_integrals_avx2<const RADII: bool, const SYM: u8>(
         {
             for (i, &(t, w)) in nodes.iter().enumerate() {
                 let y = _mm256_add_pd(dy, _mm256_set1_pd(t));
-                let v = if SYM == Sym::AXIS && 2 * i >= n {
-                    kept[side * MAX_SIDE_NODES + n - 1 - i]
-                } else {
+                let v = kept.at::<SYM, false>(side, i, n, || {
                     flux_at(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)))
-                };
-                if SYM != Sym::NONE {
-                    kept[side * MAX_SIDE_NODES + i] = v;
-                }
+                });
                 let ws = _mm256_set1_pd(sign * w);
                 let v1x2 = _mm256_mul_pd(v[1], two);
                 acc[0] = _mm256_add_pd(acc[0], _mm256_mul_pd(ws, _mm256_mul_pd(v[0], x)));
@@ -3606,16 +3639,9 @@ unsafe fn edge_integrals_avx2<const RADII: bool, const SYM: u8>(
         {
             for (i, &(t, w)) in nodes.iter().enumerate() {
                 let x = _mm256_add_pd(dx, _mm256_set1_pd(t));
-                let v = if SYM == Sym::DIAGONAL {
-                    kept[side * MAX_SIDE_NODES + i]
-                } else if SYM == Sym::AXIS && side == 1 {
-                    kept_top[i]
-                } else {
+                let v = kept.at::<SYM, true>(side, i, n, || {
                     flux_at(_mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y)))
-                };
-                if SYM == Sym::AXIS {
-                    kept_top[i] = v;
-                }
+                });
                 let ws = _mm256_set1_pd(sign * w);
                 let v1x2 = _mm256_mul_pd(v[1], two);
                 acc[0] = _mm256_add_pd(acc[0], _mm256_mul_pd(ws, _mm256_mul_pd(v[0], y)));
