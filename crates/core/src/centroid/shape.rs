@@ -124,6 +124,16 @@ impl SpotShape {
                     rk * s
                 });
                 let nodes = &FINE_SIDE_NODES;
+                // What `Sym` asks of the lanes and the nodes.
+                debug_assert!(sym != Sym::AXIS || dy.iter().all(|&v| v == 0.0));
+                debug_assert!(sym != Sym::DIAGONAL || dx.map(f64::to_bits) == dy.map(f64::to_bits));
+                debug_assert!(
+                    nodes
+                        .iter()
+                        .zip(nodes.iter().rev())
+                        .all(|(a, b)| a.0.to_bits() == (-b.0).to_bits()
+                            && a.1.to_bits() == b.1.to_bits())
+                );
                 // SAFETY: `avx512` and `avx2` are set only where the CPU has AVX-512 F, and
                 // AVX2 (`Win::avx512`, `Win::avx2`); the rays of `Sym::AXIS` have `dy = +0`,
                 // of `Sym::DIAGONAL` `dx = dy`, and the nodes are symmetric.
