@@ -3156,7 +3156,7 @@ pub(super) struct Sym;
 impl Sym {
     /// No node repeats another.
     pub(super) const NONE: u8 = 0;
-    /// `dy = +0` (the ray along x) and nodes symmetric about a side's middle (`t` of node
+    /// `dy = 0` (the ray along x) and nodes symmetric about a side's middle (`t` of node
     /// `n − 1 − i` is −`t` of node `i`, as Gauss–Legendre's): on the right and left sides,
     /// `y = t` and `−t` square alike; the bottom side's `y² = 0.25` is the top side's.
     pub(super) const AXIS: u8 = 1;
@@ -3310,7 +3310,8 @@ fn pixel_model(p: &[f64; NP], prof: &Profile, i: f64, j: f64, grad: &mut [f64; N
 /// outside's values by masks; the arithmetic is `flux_through_sides`'s, operation for
 /// operation (IEEE, no fused multiply-adds): the same bits (test
 /// `the_avx512_integrals_are_the_scalar_ones`); the derivatives in `R` and `b` only if `RADII`,
-/// as there.
+/// as there. With a `SYM` other than [`Sym::NONE`], the side nodes that symmetry repeats take
+/// their mirror nodes' fluxes (the same bits: `the_symmetric_integrals_are_the_plain_ones`).
 ///
 /// # Safety
 /// The CPU must have AVX-512 F.
@@ -3474,7 +3475,7 @@ unsafe fn edge_integrals_avx512<const RADII: bool, const SYM: u8>(
 /// `4..8` if `used > 4` (else those results are 0 and not to be read). AVX2 has no two-table
 /// permute, so each lane's row of the table (`Profile::flux`, eight coefficients) is loaded
 /// whole and the four rows transposed; the arithmetic is `flux_through_sides`'s, operation for
-/// operation: the same bits (test `the_vector_integrals_are_the_scalar_ones`).
+/// operation: the same bits (test `the_vector_integrals_are_the_scalar_ones`). `SYM` as there.
 ///
 /// # Safety
 /// The CPU must have AVX2.

@@ -1,5 +1,5 @@
 //! Owned working memory for host programs (feature `alloc`, on by default; the flight build
-//! turns it off and passes its own buffers to [`measure_frame`](crate::measure_frame)).
+//! turns it off and passes its own buffers to [`measure_frame`]).
 
 use alloc::vec;
 use alloc::vec::Vec;
