@@ -1590,6 +1590,23 @@ impl Mirror {
         }
     }
 
+    /// The pixels of a `w × h` window whose mirror cells lie wholly in it, as [`Mirror::span`]
+    /// gives them row by row: columns `i0..=i1` of rows `j0..=j1`, `((i0, i1), (j0, j1))`
+    /// (none where `i0 > i1` or `j0 > j1`).
+    #[cfg(target_arch = "x86_64")]
+    fn rectangle(&self, w: usize, h: usize) -> ((usize, usize), (usize, usize)) {
+        (
+            (
+                (self.ix + 2).saturating_sub(w),
+                self.ix.min(w.saturating_sub(1)),
+            ),
+            (
+                (self.iy + 2).saturating_sub(h),
+                self.iy.min(h.saturating_sub(1)),
+            ),
+        )
+    }
+
     /// The clean signal at the reflection of pixel `(i, j)`, bilinearly interpolated, and a
     /// bound of that interpolation's error: 0.35 of the spread of the four pixels it
     /// interpolates, plus the bilinear rule's own error for the curvature that the second
@@ -1678,13 +1695,17 @@ impl Mirror {
 /// or a square root, and never skip a pixel the full test would keep (test
 /// `the_screened_symmetry_test_is_the_full_one`): 4 000 instructions a call instead of 8 400 on
 /// the grid frame, the same replacements to the bit. The AVX-512 build screens eight pixels at
-/// a time into bit masks, a band of rows in one call ([`symmetry_masks_avx512`]; the same
-/// test checks it): pixel by pixel, the screens' branches went one way or the other in no
-/// pattern a new frame repeats (grid frames with `com` ~101 → ~85 µs, alternated). The AVX2
-/// build does the same four at a time ([`symmetry_masks_avx2`]; minima of 16 grid frames with
-/// `com`, alternated, on a Zen 5 made to run it: 101–107 → 93–95 µs). (Tried and
-/// dropped: the whole test inlined into the measurement's vector build, which spilled the
-/// centre of mass's sums; one call a row, ~2 µs slower a grid frame.)
+/// a time into bit masks ([`symmetry_masks_avx512`]; the same test checks it): pixel by pixel,
+/// the screens' branches went one way or the other in no pattern a new frame repeats (grid
+/// frames with `com` ~101 → ~85 µs, alternated). The AVX2 build does the same four at a time
+/// ([`symmetry_masks_avx2`]; minima of 16 grid frames with `com`, alternated, on a Zen 5 made
+/// to run it: 101–107 → 93–95 µs). Both take the window's pixels in raster order across its
+/// rows, not row by row (2026-12-25): a spot's window is ten pixels wide or so, two vectors a
+/// row of which the second held two pixels. The test's time a grid spot with `iwc`, TSC
+/// cycles averaged over 3 000 frames, alternated: ~650 → ~520; AVX2 instructions on 20 grid
+/// frames (callgrind): `iwc` 36.52 M → 34.06 M, `com` 31.42 M → 28.95 M. (Tried and dropped:
+/// the whole test inlined into the measurement's vector build, which spilled the centre of
+/// mass's sums; one call a row, ~2 µs slower a grid frame.)
 fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     let Some(mirror) = Mirror::new(cx, cy) else {
         return false;
@@ -1713,37 +1734,35 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     };
     let candidate = |win: &Win<'_>, k: usize| win.raw[k] > t && win.status[k] != HOT;
     #[cfg(target_arch = "x86_64")]
-    if (win.avx512 || win.avx2) && w <= SYMMETRY_MASK_WORDS * 64 {
-        // The pixels that need the full test as bit masks, a band of rows at a time (64
-        // pixels a word), then the full tests in raster order.
-        let words = w.div_ceil(64);
-        let band = SYMMETRY_MASK_WORDS / words;
+    if win.avx512 || win.avx2 {
+        // The pixels that need the full test as bit masks over the window's pixels in raster
+        // order (64 a word; a row may span words, a word rows), a band of them at a time,
+        // then the full tests in that order.
+        let n = w * h;
         let mut masks = [0u64; SYMMETRY_MASK_WORDS];
-        let mut j0 = 0;
-        while j0 < h {
-            let j1 = (j0 + band).min(h);
+        let mut k0 = 0;
+        while k0 < n {
+            let k1 = (k0 + 64 * SYMMETRY_MASK_WORDS).min(n);
             // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F), `avx2`
             // only by it and `measure_avx2` (the CPU has AVX2), and both by tests that check
-            // the CPU; `(j1 − j0)·words ≤ masks.len()`, `j1 ≤ h`.
+            // the CPU; `k0 < k1 ≤ w·h`, `k1 − k0 ≤ 64·masks.len()`.
             #[allow(unsafe_code)]
             unsafe {
                 if win.avx512 {
-                    symmetry_masks_avx512(win, &mirror, t, (j0, j1), &mut masks);
+                    symmetry_masks_avx512(win, &mirror, t, (k0, k1), &mut masks);
                 } else {
-                    symmetry_masks_avx2(win, &mirror, t, (j0, j1), &mut masks);
+                    symmetry_masks_avx2(win, &mirror, t, (k0, k1), &mut masks);
                 }
             }
-            for (j, row) in (j0..j1).zip(masks.chunks_exact(words)) {
-                for (word, &m) in row.iter().enumerate() {
-                    let mut m = m;
-                    while m != 0 {
-                        let i = word * 64 + m.trailing_zeros() as usize;
-                        full(win, i, j, win.raw[j * w + i], &mut worst);
-                        m &= m - 1;
-                    }
+            for (word, &m) in masks[..(k1 - k0).div_ceil(64)].iter().enumerate() {
+                let mut m = m;
+                while m != 0 {
+                    let k = k0 + 64 * word + m.trailing_zeros() as usize;
+                    full(win, k % w, k / w, win.raw[k], &mut worst);
+                    m &= m - 1;
                 }
             }
-            j0 = j1;
+            k0 = k1;
         }
         return replace_worst(win, worst);
     }
@@ -1817,20 +1836,25 @@ fn screened(win: &Win<'_>, (fx, fy): (f64, f64), q: [f64; 4], e: f64) -> bool {
 /// with `d² ≤ NOISE_SCREEN·v` is surely within `6·√v` of its mirror.
 const NOISE_SCREEN: f64 = 36.0 * (1.0 - 1e-9);
 
-/// 64-pixel words of [`symmetry_masks_avx512`]'s masks in one call: a band of rows.
+/// 64-pixel words of [`symmetry_masks_avx512`]'s masks in one call: a band of pixels. (Two in
+/// the tests, whose windows then take two bands or more.)
 #[cfg(target_arch = "x86_64")]
-const SYMMETRY_MASK_WORDS: usize = 64;
+const SYMMETRY_MASK_WORDS: usize = if cfg!(test) { 2 } else { 16 };
 
-/// [`clean_by_symmetry`]'s pixels that need the full test, in rows `j0..j1`: bit `i % 64` of
-/// `masks[(j − j0)·words + i / 64]` (`words = ⌈w / 64⌉`) is whether pixel `(i, j)` is a
-/// candidate above `t` (and not replaced already) that the screens do not skip (or that has no
-/// mirror cell in the window to screen it by). Eight pixels at a time, lane by lane the scalar
-/// code's operations (no fused multiply-adds; the mirror cells read in reverse by a permute);
-/// eight where a pixel or its mirror's value is NaN (where `max` and `min` differ from the
-/// scalar ones') are screened by the scalar code instead.
+/// [`clean_by_symmetry`]'s pixels that need the full test among the window's pixels `k0..k1`
+/// in raster order (pixel `k` is `(k mod w, k / w)`): bit `(k − k0) mod 64` of
+/// `masks[(k − k0) / 64]` is whether pixel `k` is a candidate above `t` (and not replaced
+/// already) that the screens do not skip (or that has no mirror cell in the window to screen it
+/// by: outside [`Mirror::rectangle`]). Eight pixels at a time, across the rows: a spot's window
+/// is ten pixels wide or so, which by rows took two vectors a row, eight pixels and two. The
+/// mirror cell of pixel `k` starts at pixel `K − k` (`K = iy·w + ix`), so eight pixels' cells
+/// are eight consecutive pixels read in reverse (a permute), wherever the rows break. Lane by
+/// lane the scalar code's operations (no fused multiply-adds); eight where a pixel or its
+/// mirror's value is NaN (where `max` and `min` differ from the scalar ones') are screened by
+/// the scalar code instead.
 ///
 /// # Safety
-/// The CPU must have AVX-512 F; `j1 ≤ h`, `(j1 − j0)·⌈w / 64⌉ ≤ masks.len()`.
+/// The CPU must have AVX-512 F; `k0 ≤ k1 ≤ w·h`, `k1 − k0 ≤ 64·masks.len()`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[allow(unsafe_code)]
@@ -1838,14 +1862,14 @@ unsafe fn symmetry_masks_avx512(
     win: &Win<'_>,
     mirror: &Mirror,
     t: f64,
-    (j0, j1): (usize, usize),
+    (k0, k1): (usize, usize),
     masks: &mut [u64],
 ) {
     use core::arch::x86_64::*;
     const LANES: usize = 8;
     let (w, h) = (win.w, win.h);
-    let words = w.div_ceil(64);
-    debug_assert!(j1 <= h && (j1 - j0) * words <= masks.len());
+    debug_assert!(k0 <= k1 && k1 <= w * h && (k1 - k0).div_ceil(64) <= masks.len());
+    masks[..(k1 - k0).div_ceil(64)].fill(0);
     let (fx, fy) = (_mm512_set1_pd(mirror.fx), _mm512_set1_pd(mirror.fy));
     let (gx, gy) = (
         _mm512_set1_pd(1.0 - mirror.fx),
@@ -1859,68 +1883,82 @@ unsafe fn symmetry_masks_avx512(
     );
     let (threshold, hot) = (_mm512_set1_pd(t), _mm512_set1_pd(HOT));
     let var = |x: __m512d| var_avx512(x, inv_gain, sigma2);
-    let lanes_of = |m: usize| u8::MAX >> (LANES - m);
+    // The pixels with a mirror cell: columns and rows as 64-bit integers.
+    let ((i_lo, i_hi), (j_lo, j_hi)) = mirror.rectangle(w, h);
+    #[allow(clippy::cast_possible_wrap)] // window sides are far below i64::MAX
+    let [i_lo, i_hi, j_lo, j_hi, wide] =
+        [i_lo, i_hi, j_lo, j_hi, w].map(|v| _mm512_set1_epi64(v as i64));
+    let one = _mm512_set1_epi64(1);
+    // Each lane's column and row, pixel k0 + lane's: over a row's end into the next.
+    let wrap = |col: &mut __m512i, row: &mut __m512i| loop {
+        let over = _mm512_cmpge_epi64_mask(*col, wide);
+        if over == 0 {
+            break;
+        }
+        *col = _mm512_mask_sub_epi64(*col, over, *col, wide);
+        *row = _mm512_mask_add_epi64(*row, over, *row, one);
+    };
+    #[allow(clippy::cast_possible_wrap)] // as above
+    let (mut col, mut row) = (
+        _mm512_add_epi64(
+            _mm512_set1_epi64((k0 % w) as i64),
+            _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0),
+        ),
+        _mm512_set1_epi64((k0 / w) as i64),
+    );
+    wrap(&mut col, &mut row);
+    let step = _mm512_set1_epi64(LANES as i64);
+    // Lane l from lane 7 − l.
+    let reverse = _mm512_set_epi64(0, 1, 2, 3, 4, 5, 6, 7);
+    #[allow(clippy::cast_possible_wrap)] // as above
+    let cell = (mirror.iy * w + mirror.ix) as isize;
     let (raw, status, clean) = (win.raw.as_ptr(), win.status.as_ptr(), win.clean.as_ptr());
-    for (j, out) in (j0..j1).zip(masks.chunks_exact_mut(words)) {
-        let row = j * w;
-        // The candidates.
-        for (word, out) in out.iter_mut().enumerate() {
-            let mut cand = 0u64;
-            for k0 in (word * 64..w.min(word * 64 + 64)).step_by(LANES) {
-                let lanes = lanes_of((w - k0).min(LANES));
-                // SAFETY: the lanes below the row's end (in the window); others are not read.
-                let (e, st) = unsafe {
-                    (
-                        _mm512_maskz_loadu_pd(lanes, raw.add(row + k0)),
-                        _mm512_maskz_loadu_pd(lanes, status.add(row + k0)),
-                    )
+    let mut k = k0;
+    while k < k1 {
+        let lanes = u8::MAX >> (LANES - (k1 - k).min(LANES));
+        // SAFETY: the lanes below `k1 − k` of pixels k.. (`k1 ≤ w·h`); others are not read.
+        let (e, st) = unsafe {
+            (
+                _mm512_maskz_loadu_pd(lanes, raw.add(k)),
+                _mm512_maskz_loadu_pd(lanes, status.add(k)),
+            )
+        };
+        let candidates = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, threshold)
+            & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(st, hot)
+            & lanes;
+        let in_rectangle = _mm512_mask_cmple_epi64_mask(
+            _mm512_mask_cmpge_epi64_mask(
+                _mm512_mask_cmple_epi64_mask(_mm512_cmpge_epi64_mask(col, i_lo), col, i_hi),
+                row,
+                j_lo,
+            ),
+            row,
+            j_hi,
+        );
+        // Less those the screens skip, of the candidates with a mirror cell.
+        let screen = candidates & in_rectangle;
+        let mut need = candidates;
+        if screen != 0 {
+            // Pixel k + l's cell starts at K − k − l: lane 7 − l of the eight from K − k − 7.
+            #[allow(clippy::cast_possible_wrap)] // as above
+            let from = cell - k as isize - 7;
+            let back = screen.reverse_bits();
+            let cells = |d: usize| {
+                // SAFETY: the lanes of `back` are the cells (and their right and lower
+                // neighbours) of the pixels in `screen`, in the window (`Mirror::rectangle`);
+                // the others are not read.
+                #[allow(clippy::cast_possible_wrap)] // d ≤ w + 1
+                let v = unsafe {
+                    _mm512_maskz_loadu_pd(back, clean.wrapping_offset(from + d as isize))
                 };
-                let c = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, threshold)
-                    & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(st, hot)
-                    & lanes;
-                cand |= u64::from(c) << (k0 % 64);
-            }
-            *out = cand;
-        }
-        if out.iter().all(|&m| m == 0) {
-            continue; // no candidate in the row (the window's margin, mostly)
-        }
-        // Less those the screens skip, of the columns whose mirror cells are in the window.
-        let (r, lo, hi) = mirror.span(j, w, h);
-        let mut i = lo;
-        while i <= hi {
-            let m = (hi + 1 - i).min(LANES).min(64 - i % 64);
-            let lanes = lanes_of(m);
-            if (out[i / 64] >> (i % 64)) & u64::from(lanes) == 0 {
-                i += m;
-                continue; // no candidate to screen (the window's margin, mostly)
-            }
-            // Pixel i + k's cell starts at column ix − i − k: the m columns from
-            // ix − i − m + 1 up, loaded in order and reversed.
-            let c_lo = mirror.ix + 1 - i - m;
-            let reverse = _mm512_sub_epi64(
-                _mm512_set1_epi64(m as i64 - 1),
-                _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0),
-            );
-            let cells = |at: usize| {
-                // SAFETY: the lanes below m of columns c_lo.. of the row at `at`: the cells of
-                // pixels lo..=hi, in the window (`Mirror::span`); the others are not read.
-                let v = unsafe { _mm512_maskz_loadu_pd(lanes, clean.add(at + c_lo)) };
                 _mm512_permutexvar_pd(reverse, v)
             };
-            let (q0, q1, q2, q3) = (
-                cells(r * w),
-                cells(r * w + 1),
-                cells((r + 1) * w),
-                cells((r + 1) * w + 1),
-            );
-            // SAFETY: the lanes below m of pixels i.., in the row (`hi < w`).
-            let e = unsafe { _mm512_maskz_loadu_pd(lanes, raw.add(row + i)) };
+            let (q0, q1, q2, q3) = (cells(0), cells(1), cells(w), cells(w + 1));
             let a = _mm512_add_pd(_mm512_mul_pd(q0, gx), _mm512_mul_pd(q1, fx));
             let b = _mm512_add_pd(_mm512_mul_pd(q2, gx), _mm512_mul_pd(q3, fx));
             let er = _mm512_add_pd(_mm512_mul_pd(a, gy), _mm512_mul_pd(b, fy));
-            let skipped = if _mm512_cmp_pd_mask::<_CMP_UNORD_Q>(e, er) & lanes != 0 {
-                screened_scalar(win, mirror, row, r, (i, m))
+            let skipped = if _mm512_cmp_pd_mask::<_CMP_UNORD_Q>(e, er) & screen != 0 {
+                screened_scalar(win, mirror, k, screen)
             } else {
                 let d = _mm512_sub_pd(e, er);
                 let within_noise = !_mm512_cmp_pd_mask::<_CMP_GT_OQ>(d, zero)
@@ -1939,23 +1977,27 @@ unsafe fn symmetry_masks_avx512(
                         _mm512_mul_pd(share, spread),
                     ),
                 );
-                (within_noise | within_share) & lanes
+                (within_noise | within_share) & screen
             };
-            out[i / 64] &= !(u64::from(skipped) << (i % 64));
-            i += m;
+            need &= !skipped;
         }
+        // `k − k0` is a multiple of eight: the lanes in one word.
+        let at = k - k0;
+        masks[at / 64] |= u64::from(need) << (at % 64);
+        k += LANES;
+        col = _mm512_add_epi64(col, step);
+        wrap(&mut col, &mut row);
     }
 }
 
 /// [`symmetry_masks_avx512`] with AVX2, four pixels at a time, the same masks: lane by lane
-/// the scalar code's operations (no fused multiply-adds), the mirror cells read in reverse
-/// by a permute of their 32-bit halves; four where a pixel or its mirror's value is NaN are
-/// screened by the scalar code instead. (Pixel by pixel the screens' branches went one way or
-/// the other in no pattern a new frame repeats: ~16 % of the grid frame's instructions with
-/// `com` on the AVX2 build.)
+/// the scalar code's operations (no fused multiply-adds), the mirror cells read in reverse by
+/// a permute; four where a pixel or its mirror's value is NaN are screened by the scalar code
+/// instead. (Pixel by pixel the screens' branches went one way or the other in no pattern a
+/// new frame repeats: ~16 % of the grid frame's instructions with `com` on the AVX2 build.)
 ///
 /// # Safety
-/// The CPU must have AVX2; `j1 ≤ h`, `(j1 − j0)·⌈w / 64⌉ ≤ masks.len()`.
+/// The CPU must have AVX2; `k0 ≤ k1 ≤ w·h`, `k1 − k0 ≤ 64·masks.len()`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(unsafe_code)]
@@ -1963,35 +2005,14 @@ unsafe fn symmetry_masks_avx2(
     win: &Win<'_>,
     mirror: &Mirror,
     t: f64,
-    (j0, j1): (usize, usize),
+    (k0, k1): (usize, usize),
     masks: &mut [u64],
 ) {
     use core::arch::x86_64::*;
     const LANES: usize = 4;
-    /// Per count `m` of lanes, the 32-bit indices that reverse a vector's lowest `m` 64-bit
-    /// lanes (lane `k` from lane `m − 1 − k`); the lanes above take lanes `m..` (zeros, as
-    /// loaded).
-    #[repr(C, align(32))]
-    struct Reverse([[i32; 8]; LANES + 1]);
-    static REVERSE: Reverse = Reverse({
-        let mut t = [[0i32; 8]; LANES + 1];
-        let mut m = 0;
-        while m <= LANES {
-            let mut k = 0;
-            while k < LANES {
-                #[allow(clippy::cast_possible_truncation, clippy::cast_possible_wrap)] // < 8
-                let from = ((m + LANES - 1 - k) % LANES) as i32;
-                t[m][2 * k] = 2 * from;
-                t[m][2 * k + 1] = 2 * from + 1;
-                k += 1;
-            }
-            m += 1;
-        }
-        t
-    });
     let (w, h) = (win.w, win.h);
-    let words = w.div_ceil(64);
-    debug_assert!(j1 <= h && (j1 - j0) * words <= masks.len());
+    debug_assert!(k0 <= k1 && k1 <= w * h && (k1 - k0).div_ceil(64) <= masks.len());
+    masks[..(k1 - k0).div_ceil(64)].fill(0);
     let (fx, fy) = (_mm256_set1_pd(mirror.fx), _mm256_set1_pd(mirror.fy));
     let (gx, gy) = (
         _mm256_set1_pd(1.0 - mirror.fx),
@@ -2009,74 +2030,97 @@ unsafe fn symmetry_masks_avx2(
         let pos = _mm256_and_pd(x, _mm256_cmp_pd::<_CMP_GT_OQ>(x, zero));
         _mm256_add_pd(_mm256_mul_pd(pos, inv_gain), sigma2)
     };
-    let bits_of = |m: usize| (1u8 << m) - 1;
     let bits = |v: __m256d| {
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // four bits
         let b = _mm256_movemask_pd(v) as u8;
         b
     };
+    // The pixels with a mirror cell: `lo − 1 < i < hi + 1` in columns and in rows.
+    let ((i_lo, i_hi), (j_lo, j_hi)) = mirror.rectangle(w, h);
+    #[allow(clippy::cast_possible_wrap)] // window sides are far below i64::MAX
+    let [i_below, i_above, j_below, j_above, wide] = [
+        i_lo as i64 - 1,
+        i_hi as i64 + 1,
+        j_lo as i64 - 1,
+        j_hi as i64 + 1,
+        w as i64,
+    ]
+    .map(|v| _mm256_set1_epi64x(v));
+    let last = _mm256_sub_epi64(wide, _mm256_set1_epi64x(1));
+    // Each lane's column and row, pixel k0 + lane's: over a row's end into the next.
+    let wrap = |col: &mut __m256i, row: &mut __m256i| loop {
+        let over = _mm256_cmpgt_epi64(*col, last);
+        if _mm256_testz_si256(over, over) != 0 {
+            break;
+        }
+        *col = _mm256_sub_epi64(*col, _mm256_and_si256(over, wide));
+        *row = _mm256_sub_epi64(*row, over);
+    };
+    #[allow(clippy::cast_possible_wrap)] // as above
+    let (mut col, mut row) = (
+        _mm256_add_epi64(
+            _mm256_set1_epi64x((k0 % w) as i64),
+            _mm256_set_epi64x(3, 2, 1, 0),
+        ),
+        _mm256_set1_epi64x((k0 / w) as i64),
+    );
+    wrap(&mut col, &mut row);
+    let step = _mm256_set1_epi64x(LANES as i64);
+    #[allow(clippy::cast_possible_wrap)] // as above
+    let cell = (mirror.iy * w + mirror.ix) as isize;
     let (raw, status, clean) = (win.raw.as_ptr(), win.status.as_ptr(), win.clean.as_ptr());
-    for (j, out) in (j0..j1).zip(masks.chunks_exact_mut(words)) {
-        let row = j * w;
-        // The candidates.
-        for (word, out) in out.iter_mut().enumerate() {
-            let mut cand = 0u64;
-            for k0 in (word * 64..w.min(word * 64 + 64)).step_by(LANES) {
-                let m = (w - k0).min(LANES);
-                let mask = lanes_below_avx2(m);
-                // SAFETY: the lanes below the row's end (in the window); others are not read.
-                let (e, st) = unsafe {
-                    (
-                        _mm256_maskload_pd(raw.add(row + k0), mask),
-                        _mm256_maskload_pd(status.add(row + k0), mask),
-                    )
-                };
-                let c = _mm256_and_pd(
-                    _mm256_cmp_pd::<_CMP_GT_OQ>(e, threshold),
-                    _mm256_cmp_pd::<_CMP_NEQ_UQ>(st, hot),
-                );
-                cand |= u64::from(bits(c) & bits_of(m)) << (k0 % 64);
-            }
-            *out = cand;
-        }
-        if out.iter().all(|&m| m == 0) {
-            continue; // no candidate in the row (the window's margin, mostly)
-        }
-        // Less those the screens skip, of the columns whose mirror cells are in the window.
-        let (r, lo, hi) = mirror.span(j, w, h);
-        let mut i = lo;
-        while i <= hi {
-            let m = (hi + 1 - i).min(LANES).min(64 - i % 64);
-            let lanes = bits_of(m);
-            if (out[i / 64] >> (i % 64)) & u64::from(lanes) == 0 {
-                i += m;
-                continue; // no candidate to screen (the window's margin, mostly)
-            }
-            let mask = lanes_below_avx2(m);
-            // Pixel i + k's cell starts at column ix − i − k: the m columns from
-            // ix − i − m + 1 up, loaded in order and reversed.
-            let c_lo = mirror.ix + 1 - i - m;
-            // SAFETY: a row of the aligned table (`m ≤ 4`).
-            let reverse = unsafe { _mm256_load_si256(REVERSE.0[m].as_ptr().cast()) };
-            let cells = |at: usize| {
-                // SAFETY: the lanes below m of columns c_lo.. of the row at `at`: the cells of
-                // pixels lo..=hi, in the window (`Mirror::span`); the others are not read.
-                let v = unsafe { _mm256_maskload_pd(clean.add(at + c_lo), mask) };
-                _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), reverse))
+    let mut k = k0;
+    while k < k1 {
+        let m = (k1 - k).min(LANES);
+        let lanes = lanes_below_avx2(m);
+        // SAFETY: the lanes below `k1 − k` of pixels k.. (`k1 ≤ w·h`); others are not read.
+        let (e, st) = unsafe {
+            (
+                _mm256_maskload_pd(raw.add(k), lanes),
+                _mm256_maskload_pd(status.add(k), lanes),
+            )
+        };
+        let candidates = _mm256_and_pd(
+            _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_GT_OQ>(e, threshold),
+                _mm256_cmp_pd::<_CMP_NEQ_UQ>(st, hot),
+            ),
+            _mm256_castsi256_pd(lanes),
+        );
+        let in_rectangle = _mm256_and_si256(
+            _mm256_and_si256(
+                _mm256_cmpgt_epi64(col, i_below),
+                _mm256_cmpgt_epi64(i_above, col),
+            ),
+            _mm256_and_si256(
+                _mm256_cmpgt_epi64(row, j_below),
+                _mm256_cmpgt_epi64(j_above, row),
+            ),
+        );
+        // Less those the screens skip, of the candidates with a mirror cell.
+        let screen_v = _mm256_and_pd(candidates, _mm256_castsi256_pd(in_rectangle));
+        let screen = bits(screen_v);
+        let mut need = bits(candidates);
+        if screen != 0 {
+            // Pixel k + l's cell starts at K − k − l: lane 3 − l of the four from K − k − 3.
+            #[allow(clippy::cast_possible_wrap)] // as above
+            let from = cell - k as isize - 3;
+            let back = _mm256_castpd_si256(_mm256_permute4x64_pd::<0x1B>(screen_v));
+            let cells = |d: usize| {
+                // SAFETY: the lanes of `back` are the cells (and their right and lower
+                // neighbours) of the pixels in `screen`, in the window (`Mirror::rectangle`);
+                // the others are not read.
+                #[allow(clippy::cast_possible_wrap)] // d ≤ w + 1
+                let v =
+                    unsafe { _mm256_maskload_pd(clean.wrapping_offset(from + d as isize), back) };
+                _mm256_permute4x64_pd::<0x1B>(v)
             };
-            let (q0, q1, q2, q3) = (
-                cells(r * w),
-                cells(r * w + 1),
-                cells((r + 1) * w),
-                cells((r + 1) * w + 1),
-            );
-            // SAFETY: the lanes below m of pixels i.., in the row (`hi < w`).
-            let e = unsafe { _mm256_maskload_pd(raw.add(row + i), mask) };
+            let (q0, q1, q2, q3) = (cells(0), cells(1), cells(w), cells(w + 1));
             let a = _mm256_add_pd(_mm256_mul_pd(q0, gx), _mm256_mul_pd(q1, fx));
             let b = _mm256_add_pd(_mm256_mul_pd(q2, gx), _mm256_mul_pd(q3, fx));
             let er = _mm256_add_pd(_mm256_mul_pd(a, gy), _mm256_mul_pd(b, fy));
-            let skipped = if bits(_mm256_cmp_pd::<_CMP_UNORD_Q>(e, er)) & lanes != 0 {
-                screened_scalar(win, mirror, row, r, (i, m))
+            let skipped = if bits(_mm256_cmp_pd::<_CMP_UNORD_Q>(e, er)) & screen != 0 {
+                screened_scalar(win, mirror, k, screen)
             } else {
                 let d = _mm256_sub_pd(e, er);
                 let within_noise = !bits(_mm256_cmp_pd::<_CMP_GT_OQ>(d, zero))
@@ -2095,37 +2139,36 @@ unsafe fn symmetry_masks_avx2(
                         _mm256_mul_pd(share, spread),
                     ),
                 ));
-                (within_noise | within_share) & lanes
+                (within_noise | within_share) & screen
             };
-            out[i / 64] &= !(u64::from(skipped) << (i % 64));
-            i += m;
+            need &= !skipped;
         }
+        // `k − k0` is a multiple of four: the lanes in one word.
+        let at = k - k0;
+        masks[at / 64] |= u64::from(need) << (at % 64);
+        k += LANES;
+        col = _mm256_add_epi64(col, step);
+        wrap(&mut col, &mut row);
     }
 }
 
-/// The screens' skips of [`symmetry_masks_avx512`] from the scalar code: bit `k` for pixel
-/// `i + k`, `k < m`, of row `j` (at `row = j·w`) whose mirror row is `r`.
+/// The screens' skips of [`symmetry_masks_avx512`] from the scalar code: bit `l` for pixel
+/// `k + l` of the lanes in `lanes` (each with its mirror cell in the window).
 #[cfg(target_arch = "x86_64")]
-fn screened_scalar(
-    win: &Win<'_>,
-    mirror: &Mirror,
-    row: usize,
-    r: usize,
-    (i, m): (usize, usize),
-) -> u8 {
+fn screened_scalar(win: &Win<'_>, mirror: &Mirror, k: usize, lanes: u8) -> u8 {
     let w = win.w;
+    let cell = mirror.iy * w + mirror.ix;
     let mut skipped = 0u8;
-    for k in 0..m {
-        let c = mirror.ix - (i + k);
-        let (top, bottom) = (r * w + c, (r + 1) * w + c);
+    for l in (0..8).filter(|l| lanes >> l & 1 != 0) {
+        let c = cell - (k + l);
         let q = [
-            win.clean[top],
-            win.clean[top + 1],
-            win.clean[bottom],
-            win.clean[bottom + 1],
+            win.clean[c],
+            win.clean[c + 1],
+            win.clean[c + w],
+            win.clean[c + w + 1],
         ];
-        if screened(win, (mirror.fx, mirror.fy), q, win.raw[row + i + k]) {
-            skipped |= 1 << k;
+        if screened(win, (mirror.fx, mirror.fy), q, win.raw[k + l]) {
+            skipped |= 1 << l;
         }
     }
     skipped
@@ -5640,14 +5683,20 @@ mod tests {
                 {
                     // The AVX-512 and AVX2 masks are the scalar screens' verdicts, pixel by
                     // pixel (a screen that fails to skip changes no result, only the time:
-                    // compared here), in one band of rows and in bands of one row. (The
-                    // windows hold the same pixels so far.)
-                    let words = w.div_ceil(64);
-                    let mut want = [0u64; 256];
+                    // compared here), in one band of pixels and in bands of 1 to 13, which
+                    // start anywhere in a row. (The windows hold the same pixels so far.)
+                    let mut want = [0u64; 4];
+                    let ((i0, i1), (j0, j1)) = mirror.rectangle(w, h);
                     for k in 0..n {
                         let (i, j) = (k % w, k / w);
                         let (r, lo, hi) = mirror.span(j, w, h);
-                        let screened_out = lo <= i && i <= hi && {
+                        let with_cell = lo <= i && i <= hi;
+                        assert_eq!(
+                            with_cell,
+                            (i0..=i1).contains(&i) && (j0..=j1).contains(&j),
+                            "case {case}"
+                        );
+                        let screened_out = with_cell && {
                             let c = r * w + mirror.ix - i;
                             let q = [
                                 v.clean[c],
@@ -5658,16 +5707,17 @@ mod tests {
                             screened(&v, (mirror.fx, mirror.fy), q, v.raw[k])
                         };
                         if v.raw[k] > t && v.status[k] != HOT && !screened_out {
-                            want[j * words + i / 64] |= 1 << (i % 64);
+                            want[k / 64] |= 1 << (k % 64);
                         }
                     }
+                    let band = 1 + case % 13;
                     for build in ["AVX2", "AVX-512"] {
                         if build == "AVX-512" && !v.avx512 {
                             continue;
                         }
-                        let (mut whole, mut rows) = ([0u64; 256], [0u64; 256]);
+                        let (mut whole, mut bands) = ([0u64; 4], [0u64; 4]);
                         // SAFETY: the CPU has AVX2, and AVX-512 F for that build (checked);
-                        // h·words ≤ 256.
+                        // n ≤ 256 pixels, bands of at most 13.
                         #[allow(unsafe_code)]
                         unsafe {
                             let masks = if build == "AVX2" {
@@ -5675,13 +5725,17 @@ mod tests {
                             } else {
                                 symmetry_masks_avx512
                             };
-                            masks(&v2, &mirror, t, (0, h), &mut whole);
-                            for (j, out) in rows.chunks_exact_mut(words).take(h).enumerate() {
-                                masks(&v2, &mirror, t, (j, j + 1), out);
+                            masks(&v2, &mirror, t, (0, n), &mut whole);
+                            for k0 in (0..n).step_by(band) {
+                                let mut out = [u64::MAX; 1];
+                                masks(&v2, &mirror, t, (k0, (k0 + band).min(n)), &mut out);
+                                for k in k0..(k0 + band).min(n) {
+                                    bands[k / 64] |= (out[0] >> (k - k0) & 1) << (k % 64);
+                                }
                             }
                         }
                         assert_eq!(whole, want, "{build} case {case}");
-                        assert_eq!(rows, want, "{build} case {case}");
+                        assert_eq!(bands, want, "{build} case {case}");
                     }
                 }
                 let got = clean_by_symmetry(&mut a, cx, cy, t);
