@@ -1823,13 +1823,21 @@ fn screened(win: &Win<'_>, (fx, fy): (f64, f64), q: [f64; 4], e: f64) -> bool {
     let er = a * (1.0 - fy) + b * fy;
     let d = e - er;
     // Surely within 6σ: `d ≤ 6·√v` by far more than rounding (no square root).
-    if !(d > 0.0) || d * d <= NOISE_SCREEN * (win.var(e) + win.var(er)) {
+    let v = win.var(e) + win.var(er);
+    if !(d > 0.0) || d * d <= NOISE_SCREEN * v {
         return true;
     }
     // Surely within the interpolation's allowance: the bound is at least its first term, the
     // share of the four pixels' spread (on a steep edge, most).
     let spread = q[0].max(q[1]).max(q[2]).max(q[3]) - q[0].min(q[1]).min(q[2]).min(q[3]);
-    d <= (INTERPOLATION_SHARE * e.max(er)).min(INTERPOLATION_SHARE * spread)
+    let share_of = (INTERPOLATION_SHARE * e.max(er)).min(INTERPOLATION_SHARE * spread);
+    // Or within the two together: the full test keeps a pixel only where
+    // d / (6σ + allowance) > 1 (its worst starts at 1), and the allowance is at least
+    // `share_of` (its bound is the spread's share plus terms ≥ 0), so 6σ + allowance is at
+    // least 6σ + share_of in floating point too (adding and dividing are monotone). 6σ as the
+    // full test computes it. (On the grid frame, the pixels the first two screens left to the
+    // full test: 796 in 16 frames with `com`; 44 of them beyond the two together.)
+    d <= share_of || d <= 6.0 * math::sqrt(v) + share_of
 }
 
 /// `(6σ)²` of [`clean_by_symmetry`]'s noise screen, short by far more than rounding: a pixel
@@ -1961,23 +1969,31 @@ unsafe fn symmetry_masks_avx512(
                 screened_scalar(win, mirror, k, screen)
             } else {
                 let d = _mm512_sub_pd(e, er);
+                let v = _mm512_add_pd(var(e), var(er));
                 let within_noise = !_mm512_cmp_pd_mask::<_CMP_GT_OQ>(d, zero)
                     | _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
                         _mm512_mul_pd(d, d),
-                        _mm512_mul_pd(noise, _mm512_add_pd(var(e), var(er))),
+                        _mm512_mul_pd(noise, v),
                     );
                 let spread = _mm512_sub_pd(
                     _mm512_max_pd(_mm512_max_pd(_mm512_max_pd(q0, q1), q2), q3),
                     _mm512_min_pd(_mm512_min_pd(_mm512_min_pd(q0, q1), q2), q3),
                 );
-                let within_share = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
-                    d,
-                    _mm512_min_pd(
-                        _mm512_mul_pd(share, _mm512_max_pd(e, er)),
-                        _mm512_mul_pd(share, spread),
-                    ),
+                let share_of = _mm512_min_pd(
+                    _mm512_mul_pd(share, _mm512_max_pd(e, er)),
+                    _mm512_mul_pd(share, spread),
                 );
-                (within_noise | within_share) & screen
+                let within_share = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(d, share_of);
+                let mut skipped = (within_noise | within_share) & screen;
+                // The few left: within the two together (a square root).
+                let rest = screen & !skipped;
+                if rest != 0 {
+                    let six_sigma = _mm512_mul_pd(_mm512_set1_pd(6.0), _mm512_sqrt_pd(v));
+                    skipped |=
+                        _mm512_cmp_pd_mask::<_CMP_LE_OQ>(d, _mm512_add_pd(six_sigma, share_of))
+                            & rest;
+                }
+                skipped
             };
             need &= !skipped;
         }
@@ -2123,23 +2139,32 @@ unsafe fn symmetry_masks_avx2(
                 screened_scalar(win, mirror, k, screen)
             } else {
                 let d = _mm256_sub_pd(e, er);
+                let v = _mm256_add_pd(var(e), var(er));
                 let within_noise = !bits(_mm256_cmp_pd::<_CMP_GT_OQ>(d, zero))
                     | bits(_mm256_cmp_pd::<_CMP_LE_OQ>(
                         _mm256_mul_pd(d, d),
-                        _mm256_mul_pd(noise, _mm256_add_pd(var(e), var(er))),
+                        _mm256_mul_pd(noise, v),
                     ));
                 let spread = _mm256_sub_pd(
                     _mm256_max_pd(_mm256_max_pd(_mm256_max_pd(q0, q1), q2), q3),
                     _mm256_min_pd(_mm256_min_pd(_mm256_min_pd(q0, q1), q2), q3),
                 );
-                let within_share = bits(_mm256_cmp_pd::<_CMP_LE_OQ>(
-                    d,
-                    _mm256_min_pd(
-                        _mm256_mul_pd(share, _mm256_max_pd(e, er)),
-                        _mm256_mul_pd(share, spread),
-                    ),
-                ));
-                (within_noise | within_share) & screen
+                let share_of = _mm256_min_pd(
+                    _mm256_mul_pd(share, _mm256_max_pd(e, er)),
+                    _mm256_mul_pd(share, spread),
+                );
+                let within_share = bits(_mm256_cmp_pd::<_CMP_LE_OQ>(d, share_of));
+                let mut skipped = (within_noise | within_share) & screen;
+                // The few left: within the two together (a square root).
+                let rest = screen & !skipped;
+                if rest != 0 {
+                    let six_sigma = _mm256_mul_pd(_mm256_set1_pd(6.0), _mm256_sqrt_pd(v));
+                    skipped |= bits(_mm256_cmp_pd::<_CMP_LE_OQ>(
+                        d,
+                        _mm256_add_pd(six_sigma, share_of),
+                    )) & rest;
+                }
+                skipped
             };
             need &= !skipped;
         }
