@@ -1836,7 +1836,7 @@ fn screened(win: &Win<'_>, (fx, fy): (f64, f64), q: [f64; 4], e: f64) -> bool {
     // `share_of` (its bound is the spread's share plus terms ≥ 0), so 6σ + allowance is at
     // least 6σ + share_of in floating point too (adding and dividing are monotone). 6σ as the
     // full test computes it. (On the grid frame, the pixels the first two screens left to the
-    // full test: 796 in 16 frames with `com`; 44 of them beyond the two together.)
+    // full test: 796 in 16 frames with `com`; with this one, 93.)
     d <= share_of || d <= 6.0 * math::sqrt(v) + share_of
 }
 
