@@ -732,6 +732,15 @@ unsafe fn com_sums_avx2(win: &Win<'_>, t: f64, half: f64) -> ComSums {
         *x = _mm256_sub_pd(*x, _mm256_and_pd(past, width));
         *y = _mm256_add_pd(*y, _mm256_and_pd(past, one));
     };
+    // After a step of eight, one subtraction of the width takes every lane back into its row
+    // when the window is at least eight wide: no loop (whose exits fell in no pattern a new
+    // spot repeats); a narrower window loops.
+    let once = win.w >= LANES;
+    let wrap_once = |x: &mut __m256d, y: &mut __m256d| {
+        let past = _mm256_cmp_pd::<_CMP_GE_OQ>(*x, width);
+        *x = _mm256_sub_pd(*x, _mm256_and_pd(past, width));
+        *y = _mm256_add_pd(*y, _mm256_and_pd(past, one));
+    };
     let mut out = ComSums {
         lanes: [[0.0; LANES]; 10],
         npix: 0,
@@ -781,7 +790,11 @@ unsafe fn com_sums_avx2(win: &Win<'_>, t: f64, half: f64) -> ComSums {
             }
             k0 += LANES;
             x = _mm256_add_pd(x, step);
-            wrap(&mut x, &mut y);
+            if once {
+                wrap_once(&mut x, &mut y);
+            } else {
+                wrap(&mut x, &mut y);
+            }
         }
         for (l, a) in out.lanes.iter_mut().zip(acc) {
             // SAFETY: a store of four values into lanes `part..part + 4` of eight.
@@ -1463,6 +1476,15 @@ unsafe fn com_sums_avx512<const SPREAD: bool>(win: &Win<'_>, t: f64, half: f64) 
         *y = _mm512_mask_add_pd(*y, past, *y, one);
     };
     wrap(&mut x, &mut y);
+    // After a step of eight, one subtraction of the width takes every lane back into its row
+    // when the window is at least eight wide: no loop (whose exits fell in no pattern a new
+    // spot repeats); a narrower window loops.
+    let once = win.w >= LANES;
+    let wrap_once = |x: &mut __m512d, y: &mut __m512d| {
+        let past = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(*x, width);
+        *x = _mm512_mask_sub_pd(*x, past, *x, width);
+        *y = _mm512_mask_add_pd(*y, past, *y, one);
+    };
     let mut acc = [zero; 10];
     let (mut npix, mut n_half) = (0u32, 0u32);
     let mut k0 = 0;
@@ -1499,7 +1521,11 @@ unsafe fn com_sums_avx512<const SPREAD: bool>(win: &Win<'_>, t: f64, half: f64) 
         }
         k0 += LANES;
         x = _mm512_add_pd(x, step);
-        wrap(&mut x, &mut y);
+        if once {
+            wrap_once(&mut x, &mut y);
+        } else {
+            wrap(&mut x, &mut y);
+        }
     }
     let mut lanes = [[0.0; LANES]; 10];
     for (l, a) in lanes.iter_mut().zip(acc) {
@@ -1910,6 +1936,15 @@ unsafe fn symmetry_masks_avx512(
         *col = _mm512_mask_sub_epi64(*col, over, *col, wide);
         *row = _mm512_mask_add_epi64(*row, over, *row, one);
     };
+    // After a step of eight, one subtraction of the width takes every lane back into its row
+    // when the window is at least eight wide: no loop (whose exits fell in no pattern a new
+    // spot repeats); a narrower window loops.
+    let once = w >= LANES;
+    let wrap_once = |col: &mut __m512i, row: &mut __m512i| {
+        let over = _mm512_cmpge_epi64_mask(*col, wide);
+        *col = _mm512_mask_sub_epi64(*col, over, *col, wide);
+        *row = _mm512_mask_add_epi64(*row, over, *row, one);
+    };
     #[allow(clippy::cast_possible_wrap)] // as above
     let (mut col, mut row) = (
         _mm512_add_epi64(
@@ -2006,7 +2041,11 @@ unsafe fn symmetry_masks_avx512(
         masks[at / 64] |= u64::from(need) << (at % 64);
         k += LANES;
         col = _mm512_add_epi64(col, step);
-        wrap(&mut col, &mut row);
+        if once {
+            wrap_once(&mut col, &mut row);
+        } else {
+            wrap(&mut col, &mut row);
+        }
     }
 }
 
@@ -2073,6 +2112,15 @@ unsafe fn symmetry_masks_avx2(
         if _mm256_testz_si256(over, over) != 0 {
             break;
         }
+        *col = _mm256_sub_epi64(*col, _mm256_and_si256(over, wide));
+        *row = _mm256_sub_epi64(*row, over);
+    };
+    // After a step of four, one subtraction of the width takes every lane back into its row
+    // when the window is at least four wide: no loop (whose exits fell in no pattern a new
+    // spot repeats); a narrower window loops.
+    let once = w >= LANES;
+    let wrap_once = |col: &mut __m256i, row: &mut __m256i| {
+        let over = _mm256_cmpgt_epi64(*col, last);
         *col = _mm256_sub_epi64(*col, _mm256_and_si256(over, wide));
         *row = _mm256_sub_epi64(*row, over);
     };
@@ -2177,7 +2225,11 @@ unsafe fn symmetry_masks_avx2(
         masks[at / 64] |= u64::from(need) << (at % 64);
         k += LANES;
         col = _mm256_add_epi64(col, step);
-        wrap(&mut col, &mut row);
+        if once {
+            wrap_once(&mut col, &mut row);
+        } else {
+            wrap(&mut col, &mut row);
+        }
     }
 }
 
