@@ -748,13 +748,26 @@ impl Shaped<'_> {
             for q in 0..batch {
                 let start = at_start[q];
                 let [counted, edge, lit, edges] = at_mask[q];
+                // The eight's edge pixels' models: the first `edges` packed from `e`, loaded
+                // and then spread into their lanes (not an expanding load from memory).
+                #[allow(clippy::cast_possible_truncation)] // at most eight bits
+                let first_lanes = ((1u16 << edges) - 1) as u8;
                 // SAFETY: `start + LANES ≤ n` and `e + LANES ≤ PACKED`, as above.
                 let (raw, gt_, gu, gv) = unsafe {
                     (
                         _mm512_loadu_pd(win.raw.as_ptr().add(start)),
-                        _mm512_cvtps_pd(_mm256_maskz_expandloadu_ps(edge, pg.add(e))),
-                        _mm512_cvtps_pd(_mm256_maskz_expandloadu_ps(edge, pgu.add(e))),
-                        _mm512_cvtps_pd(_mm256_maskz_expandloadu_ps(edge, pgv.add(e))),
+                        _mm512_cvtps_pd(_mm256_maskz_expand_ps(
+                            edge,
+                            _mm256_maskz_loadu_ps(first_lanes, pg.add(e)),
+                        )),
+                        _mm512_cvtps_pd(_mm256_maskz_expand_ps(
+                            edge,
+                            _mm256_maskz_loadu_ps(first_lanes, pgu.add(e)),
+                        )),
+                        _mm512_cvtps_pd(_mm256_maskz_expand_ps(
+                            edge,
+                            _mm256_maskz_loadu_ps(first_lanes, pgv.add(e)),
+                        )),
                     )
                 };
                 e += usize::from(edges);
