@@ -515,7 +515,11 @@ impl Shaped<'_> {
     /// CPU's AVX-512 units run about one operation a cycle on it, so the table's ~100
     /// operations a vector were most of its time. A lane's twelve coefficients come by one
     /// permute each of a coefficient's 24 intervals (two vectors of sixteen `f32`, zeros after
-    /// the 24), where a gather would load them one by one.
+    /// the 24), where a gather would load them one by one. An eight's models are unpacked by a
+    /// masked load of its packed ones and an expand in registers: the expanding load from
+    /// memory (`vexpandps` with a memory operand, three an eight) was slow on this Zen 5 (the
+    /// grid with `fit`, 16 frames, p10 of 1 000, alternated in a calm minute: 86.5 → 79.9 µs;
+    /// the shared fit's TSC cycles a spot 896 → 804; the same bits).
     ///
     /// # Safety
     /// The CPU must have AVX-512 F.
