@@ -518,7 +518,8 @@ impl Shaped<'_> {
     /// the 24), where a gather would load them one by one. An eight's models are unpacked by a
     /// masked load of its packed ones and an expand in registers: the expanding load from
     /// memory (`vexpandps` with a memory operand, three an eight) was slow on this Zen 5 (the
-    /// grid with `fit`, 16 frames, p10 of 1 000, alternated in a calm minute: 86.5 → 79.9 µs;
+    /// grid with `fit`, 16 frames, the lower quartile of 12 alternated rounds' p10 in a calm
+    /// minute: 86.5 → 79.9 µs;
     /// the shared fit's TSC cycles a spot 896 → 804; the same bits).
     ///
     /// # Safety
