@@ -1720,22 +1720,22 @@ impl Mirror {
 /// of the spread that the bound starts with: two screens skip those without the bound's reads
 /// or a square root, and never skip a pixel the full test would keep (test
 /// `the_screened_symmetry_test_is_the_full_one`): 4 000 instructions a call instead of 8 400 on
-/// the grid frame, the same replacements to the bit. A third, for the few the two leave,
-/// skips those within the noise and that share together, with the full test's square root
-/// ([`screened`]; 2026-12-25): 796 full tests on 16 grid frames with `com` → 93. The AVX-512 build screens eight pixels at
-/// a time into bit masks ([`symmetry_masks_avx512`]; the same test checks it): pixel by pixel,
-/// the screens' branches went one way or the other in no pattern a new frame repeats (grid
-/// frames with `com` ~101 → ~85 µs, alternated). The AVX2 build does the same four at a time
-/// ([`symmetry_masks_avx2`]; minima of 16 grid frames with `com`, alternated, on a Zen 5 made
-/// to run it: 101–107 → 93–95 µs). Both take the window's pixels in raster order across its
-/// rows, not row by row (2026-12-25): a spot's window is ten pixels wide or so, two vectors a
-/// row of which the second held two pixels. The test's time a grid spot with `iwc`, TSC
-/// cycles averaged over 3 000 frames, alternated: ~650 → ~520 (and with the third screen, in
-/// a louder hour, 756–775 → 637–698); AVX2 instructions on 20 grid frames
-/// (callgrind): `iwc` 36.52 M → 34.06 M, `com` 31.42 M → 28.95 M (→ 33.34 M and 28.23 M with
-/// the third screen). (Tried and dropped:
-/// the whole test inlined into the measurement's vector build, which spilled the centre of
-/// mass's sums; one call a row, ~2 µs slower a grid frame.)
+/// the grid frame, the same replacements to the bit. A third, for the few the two leave, skips
+/// those within the noise and that share together, with the full test's square root
+/// ([`screened`]; 2026-12-25): 796 full tests on 16 grid frames with `com` → 93. The AVX-512
+/// build screens eight pixels at a time into bit masks ([`symmetry_masks_avx512`]; the same
+/// test checks it): pixel by pixel, the screens' branches went one way or the other in no
+/// pattern a new frame repeats (grid frames with `com` ~101 → ~85 µs, alternated). The AVX2
+/// build does the same four at a time ([`symmetry_masks_avx2`]; minima of 16 grid frames with
+/// `com`, alternated, on a Zen 5 made to run it: 101–107 → 93–95 µs). Both take the window's
+/// pixels in raster order across its rows, not row by row (2026-12-25): a spot's window is ten
+/// pixels wide or so, two vectors a row of which the second held two pixels. The test's time a
+/// grid spot with `iwc`, TSC cycles averaged over 3 000 frames, alternated: ~650 → ~520 (and
+/// with the third screen, in a louder hour, 756–775 → 637–698); AVX2 instructions on 20 grid
+/// frames (callgrind): `iwc` 36.52 M → 34.06 M, `com` 31.42 M → 28.95 M (→ 33.34 M and 28.23 M
+/// with the third screen). (Tried and dropped: the whole test inlined into the measurement's
+/// vector build, which spilled the centre of mass's sums; one call a row, ~2 µs slower a grid
+/// frame.)
 fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
     let Some(mirror) = Mirror::new(cx, cy) else {
         return false;
