@@ -5657,7 +5657,8 @@ mod tests {
     }
 
     /// The screens of `clean_by_symmetry` (the noise without a square root, the interpolation
-    /// allowance's first term) only skip pixels the full test passes: on windows of every size
+    /// allowance's first term, and the two together) only skip pixels the full test passes,
+    /// and the vector builds' masks are the scalar screens' to the pixel: on windows of every size
     /// from 1 × 1, with spots of several sharpnesses, hot pixels, saturated pixels and centres
     /// anywhere (the window's edges included), it replaces the same pixels by the same values,
     /// call after call, as the unscreened test.
