@@ -511,7 +511,7 @@ impl Centroider {
                 com = centre_of_mass(&win, t);
             }
             for _ in 0..MAX_HOT_PIXELS {
-                if !clean_by_symmetry(&mut win, com.cx, com.cy, t) {
+                if !clean_by_symmetry(&mut win, (com.cx, com.cy), t, com.lit) {
                     break;
                 }
                 flags.insert(Flags::HOT_PIXEL);
@@ -745,6 +745,7 @@ unsafe fn com_sums_avx2(win: &Win<'_>, t: f64, half: f64) -> ComSums {
         lanes: [[0.0; LANES]; 10],
         npix: 0,
         n_half: 0,
+        lit: (n, 0),
     };
     for part in [0, 4] {
         #[allow(clippy::cast_precision_loss)] // 0 or 4
@@ -769,6 +770,11 @@ unsafe fn com_sums_avx2(win: &Win<'_>, t: f64, half: f64) -> ComSums {
             let lit_bits = _mm256_movemask_pd(lit);
             if lit_bits != 0 {
                 out.npix += lit_bits.count_ones();
+                // (Four bits: the highest is bit 31 − its leading zeros.)
+                out.lit = (
+                    out.lit.0.min(k0 + lit_bits.trailing_zeros() as usize),
+                    out.lit.1.max(k0 + 32 - lit_bits.leading_zeros() as usize),
+                );
                 // `Win::var`: the value where positive, else 0.
                 let pos = _mm256_and_pd(e, _mm256_cmp_pd::<_CMP_GT_OQ>(e, zero));
                 let v = _mm256_add_pd(_mm256_mul_pd(pos, inv_gain), sigma2);
@@ -1337,6 +1343,8 @@ struct Com {
     /// Pixels above half the peak (spot size).
     n_half: u32,
     peak: f64,
+    /// The pixels above the threshold lie in `lit.0..lit.1` ([`ComSums::lit`]).
+    lit: (usize, usize),
 }
 
 #[inline(always)]
@@ -1394,6 +1402,7 @@ fn centre_of_mass_peaked<const SPREAD: bool>(win: &Win<'_>, t: f64, peak: f64) -
         snr: if v0 > 0.0 { lit / math::sqrt(v0) } else { 0.0 },
         n_half: sums.n_half,
         peak,
+        lit: sums.lit,
     }
 }
 
@@ -1410,6 +1419,8 @@ struct ComSums {
     lanes: [[f64; LANES]; 10],
     npix: u32,
     n_half: u32,
+    /// The pixels above `t` lie in `lit.0..lit.1` (raster order; empty, `(w·h, 0)`, if none).
+    lit: (usize, usize),
 }
 
 /// [`ComSums`] pixel by pixel (the portable build; the AVX-512 one's reference).
@@ -1419,6 +1430,7 @@ fn com_sums(win: &Win<'_>, t: f64, half: f64) -> ComSums {
         lanes: [[0.0; LANES]; 10],
         npix: 0,
         n_half: 0,
+        lit: (win.clean.len(), 0),
     };
     let (mut i, mut j) = (0usize, 0usize);
     for (k, &e) in win.clean.iter().enumerate() {
@@ -1434,6 +1446,7 @@ fn com_sums(win: &Win<'_>, t: f64, half: f64) -> ComSums {
                 sum[l] += term;
             }
             a.npix += 1;
+            a.lit = (a.lit.0.min(k), k + 1);
         }
         i += 1;
         if i == win.w {
@@ -1487,6 +1500,7 @@ unsafe fn com_sums_avx512<const SPREAD: bool>(win: &Win<'_>, t: f64, half: f64) 
     };
     let mut acc = [zero; 10];
     let (mut npix, mut n_half) = (0u32, 0u32);
+    let mut span = (n, 0);
     let mut k0 = 0;
     while k0 < n {
         let valid = if n - k0 >= LANES {
@@ -1501,6 +1515,10 @@ unsafe fn com_sums_avx512<const SPREAD: bool>(win: &Win<'_>, t: f64, half: f64) 
         let lit = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(e, threshold) & valid;
         if lit != 0 {
             npix += lit.count_ones();
+            span = (
+                span.0.min(k0 + lit.trailing_zeros() as usize),
+                k0 + LANES - lit.leading_zeros() as usize,
+            );
             let v = var_avx512(e, inv_gain, sigma2);
             let q = _mm512_sub_pd(e, threshold);
             let terms = [e, q, _mm512_mul_pd(q, x), _mm512_mul_pd(q, y), v];
@@ -1536,6 +1554,7 @@ unsafe fn com_sums_avx512<const SPREAD: bool>(win: &Win<'_>, t: f64, half: f64) 
         lanes,
         npix,
         n_half,
+        lit: span,
     }
 }
 
@@ -1736,7 +1755,14 @@ impl Mirror {
 /// with the third screen). (Tried and dropped: the whole test inlined into the measurement's
 /// vector build, which spilled the centre of mass's sums; one call a row, ~2 µs slower a grid
 /// frame.)
-fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
+///
+/// Only the pixels in `lit.0..lit.1` (raster order) are visited: every pixel above `t` that
+/// is not replaced already must lie there (the centre of mass's [`Com::lit`], whose pixels
+/// above `t` are these and the replaced ones). A spot's window is its region and a margin
+/// around it: the margin's rows above and below the spot were screened for nothing (grid
+/// frames with `com` and `iwc` 4.2–5.0 µs faster, medians of paired runs in alternation, the
+/// same bits).
+fn clean_by_symmetry(win: &mut Win<'_>, (cx, cy): (f64, f64), t: f64, lit: (usize, usize)) -> bool {
     let Some(mirror) = Mirror::new(cx, cy) else {
         return false;
     };
@@ -1768,9 +1794,9 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
         // The pixels that need the full test as bit masks over the window's pixels in raster
         // order (64 a word; a row may span words, a word rows), a band of them at a time,
         // then the full tests in that order.
-        let n = w * h;
+        let n = lit.1.min(w * h);
         let mut masks = [0u64; SYMMETRY_MASK_WORDS];
-        let mut k0 = 0;
+        let mut k0 = lit.0;
         while k0 < n {
             let k1 = (k0 + 64 * SYMMETRY_MASK_WORDS).min(n);
             // SAFETY: `avx512` is set only by `measure_avx512` (the CPU has AVX-512 F), `avx2`
@@ -1796,7 +1822,13 @@ fn clean_by_symmetry(win: &mut Win<'_>, cx: f64, cy: f64, t: f64) -> bool {
         }
         return replace_worst(win, worst);
     }
-    for j in 0..h {
+    // The rows of the pixels above `t`.
+    let rows = if lit.0 < lit.1 {
+        lit.0 / w..(lit.1 - 1) / w + 1
+    } else {
+        0..0
+    };
+    for j in rows {
         // The pixels of this row whose mirror cell lies wholly in the window (rows r, r + 1,
         // columns c, c + 1 for c = ix − i, i in lo..=hi) are screened first, without the
         // bound; most are within the noise of their mirror. The others take the full test.
@@ -5510,14 +5542,26 @@ mod tests {
                     com_sums_avx512::<false>(&scalar, t, half),
                 )
             };
-            let bits = |s: &ComSums| (s.lanes.map(|l| l.map(f64::to_bits)), s.npix, s.n_half);
+            let bits = |s: &ComSums| {
+                (
+                    s.lanes.map(|l| l.map(f64::to_bits)),
+                    s.npix,
+                    s.n_half,
+                    s.lit,
+                )
+            };
             assert_eq!(bits(&got), bits(&want), "case {case}: {w} × {h}, t {t}");
             // Without the spread: the same first six sums and counts, the spread's four 0.
             let mut cut = want.lanes;
             cut[6..].fill([0.0; LANES]);
             assert_eq!(
                 bits(&lite),
-                (cut.map(|l| l.map(f64::to_bits)), want.npix, want.n_half),
+                (
+                    cut.map(|l| l.map(f64::to_bits)),
+                    want.npix,
+                    want.n_half,
+                    want.lit
+                ),
                 "case {case} (no spread): {w} × {h}, t {t}"
             );
             assert_eq!(
@@ -5527,12 +5571,21 @@ mod tests {
             );
             // The sums a pixel at a time, for the counts exactly and Σ e within rounding.
             let (mut npix, mut n_half, mut fw) = (0u32, 0u32, 0.0f64);
-            for &e in scalar.clean.iter() {
+            // The first pixel above the threshold and the one after the last.
+            let mut lit = (n, 0);
+            for (k, &e) in scalar.clean.iter().enumerate() {
                 npix += u32::from(e > t);
                 n_half += u32::from(e > half);
                 fw += e;
+                if e > t {
+                    lit = (lit.0.min(k), k + 1);
+                }
             }
-            assert_eq!((got.npix, got.n_half), (npix, n_half), "case {case}");
+            assert_eq!(
+                (got.npix, got.n_half, got.lit),
+                (npix, n_half, lit),
+                "case {case}"
+            );
             let lanes = lane_sum(&got.lanes[0]);
             assert!(
                 (lanes - fw).abs() <= 1e-9 * fw.abs().max(1.0) || (lanes.is_nan() && fw.is_nan()),
@@ -5820,10 +5873,18 @@ mod tests {
                         assert_eq!(bands, want, "{build} case {case}");
                     }
                 }
-                let got = clean_by_symmetry(&mut a, cx, cy, t);
+                // The candidates' span (what the centre of mass's `lit` holds: the pixels
+                // above `t` that are not replaced have their raw values), and the window.
+                let mut lit = (n, 0);
+                for k in 0..n {
+                    if a.raw[k] > t && a.status[k] != HOT {
+                        lit = (lit.0.min(k), k + 1);
+                    }
+                }
+                let got = clean_by_symmetry(&mut a, (cx, cy), t, lit);
                 let want = clean_by_symmetry_unscreened(&mut b, cx, cy, t);
-                let vector = clean_by_symmetry(&mut v, cx, cy, t);
-                let vector2 = clean_by_symmetry(&mut v2, cx, cy, t);
+                let vector = clean_by_symmetry(&mut v, (cx, cy), t, (0, n));
+                let vector2 = clean_by_symmetry(&mut v2, (cx, cy), t, lit);
                 assert_eq!(got, want, "case {case}");
                 assert_eq!(vector, want, "case {case}");
                 assert_eq!(vector2, want, "case {case}");

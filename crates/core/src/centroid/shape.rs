@@ -1763,6 +1763,7 @@ mod tests {
                     snr: 0.0,
                     n_half: 0,
                     peak: a,
+                    lit: (0, W * W),
                 };
                 let f = fit_shaped(
                     &shape,
