@@ -56,6 +56,7 @@ use crate::detect::{Background, Detection};
 use crate::flags::Flags;
 use crate::image::{ImageView, Pixel};
 use crate::math;
+use core::ops::Range;
 
 mod shape;
 pub(crate) use shape::SpotShape;
@@ -500,7 +501,7 @@ impl Centroider {
         }
         // Two spots in one region: neither the symmetry test (which would take the second
         // spot's pixels for hot ones) nor the one-spot profile applies.
-        let mut blended = shared.is_none() && resolved && second_peak(&win, peak);
+        let mut blended = shared.is_none() && resolved && second_peak(&win, peak, (t, com.lit));
 
         // The symmetry test needs a whole spot too: on one cut by a border the centre it mirrors
         // through is not the spot's, and what lies beyond the border is unknown. It took such
@@ -1020,7 +1021,7 @@ fn replaced_a_patch(win: &Win<'_>) -> bool {
 /// the AVX2 build four ([`local_peaks_avx2`]; test `the_vector_second_peak_tests_are_the_scalar_one`),
 /// skipping those with no pixel above the floor; the valley test stays scalar (it runs for a
 /// second spot's peak, rarely).
-fn second_peak(win: &Win<'_>, peak: f64) -> bool {
+fn second_peak(win: &Win<'_>, peak: f64, (t, lit): (f64, (usize, usize))) -> bool {
     let (w, h) = (win.w, win.h);
     if w < 3 || h < 3 {
         return false;
@@ -1068,6 +1069,7 @@ fn second_peak(win: &Win<'_>, peak: f64) -> bool {
     }
     let (i1, j1) = (k1 % w, k1 / w);
     let floor = 0.2 * p1;
+    let rows = peak_rows((w, h), floor, (t, lit));
     // Whether the local maximum (i, j), of value v, is a second peak: apart from the first
     // and beyond a valley.
     let beyond_valley = |i: usize, j: usize, v: f64| {
@@ -1088,7 +1090,7 @@ fn second_peak(win: &Win<'_>, peak: f64) -> bool {
         }
         dip < 0.6 * v && v - dip > 6.0 * math::sqrt(win.var(v) + win.var(dip))
     };
-    for j in 1..h - 1 {
+    for j in rows {
         #[cfg(target_arch = "x86_64")]
         if win.avx512 || win.avx2 {
             // The resolved local maxima of at least `floor`, eight (four) pixels at a time.
@@ -1128,6 +1130,19 @@ fn second_peak(win: &Win<'_>, peak: f64) -> bool {
         }
     }
     false
+}
+
+/// The rows of a `w × h` window (off its border) that [`second_peak`] looks for a local
+/// maximum of at least `floor` in: where `floor` is above `t`, those of the pixels above `t`
+/// (which lie in `lit.0..lit.1`, raster order), else all. (Those of a grid spot's margin were
+/// most of the test's rows without a bright pixel.)
+#[inline(always)]
+fn peak_rows((w, h): (usize, usize), floor: f64, (t, lit): (f64, (usize, usize))) -> Range<usize> {
+    if floor > t && lit.0 < lit.1 {
+        (lit.0 / w).max(1)..((lit.1 - 1) / w + 1).min(h - 1)
+    } else {
+        1..h - 1
+    }
 }
 
 /// The first index of `v` whose value is `x` to the bit; eight values to a compare in the
@@ -5594,6 +5609,38 @@ mod tests {
         }
     }
 
+    /// `second_peak`'s rows hold every pixel off the border of at least the floor, given the
+    /// span of the pixels above a threshold below the floor; and all rows for one above it.
+    #[test]
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // sides 3..20
+    fn the_second_peak_rows_hold_every_bright_pixel() {
+        let mut next = uniforms(43);
+        for case in 0..4000 {
+            let (w, h) = (3 + (next() * 18.0) as usize, 3 + (next() * 18.0) as usize);
+            let n = w * h;
+            let mut v = [0.0f64; 400];
+            let v = &mut v[..n];
+            v.fill_with(|| next() * next() * next());
+            let (t, floor) = (0.3 * next(), 0.5 * next());
+            let mut lit = (n, 0);
+            for (k, &e) in v.iter().enumerate() {
+                if e > t {
+                    lit = (lit.0.min(k), k + 1);
+                }
+            }
+            let rows = peak_rows((w, h), floor, (t, lit));
+            if floor <= t || lit.0 >= lit.1 {
+                assert_eq!(rows, 1..h - 1, "case {case}");
+            }
+            for (k, &e) in v.iter().enumerate() {
+                let (i, j) = (k % w, k / w);
+                if e >= floor && (1..w - 1).contains(&i) && (1..h - 1).contains(&j) {
+                    assert!(rows.contains(&j), "case {case}: row {j} not in {rows:?}");
+                }
+            }
+        }
+    }
+
     /// `second_peak` in the AVX-512 build (its local maxima eight pixels at a time) answers as
     /// the scalar one: on windows of every size from 3 × 3 to 80 wide, with one spot or two
     /// (apart or overlapping), whole-DN plateaus (ties), hot pixels and NaNs.
@@ -5688,15 +5735,28 @@ mod tests {
             let (mut raw2, mut raw3) = (raw, raw);
             let (mut clean2, mut status2) = (clean, status);
             let (mut clean3, mut status3) = (clean, status);
-            let win = |raw: &'_ mut [f64], clean: &'_ mut [f64], status: &'_ mut [f64], build| {
+            // The builds given the span of the pixels above a threshold (as the centre of
+            // mass's), which may be above the floor or below it; the reference all rows.
+            let t = (0.02 + 0.4 * next()) * math::max_of(&raw[..n]);
+            let mut lit = (n, 0);
+            for (k, &v) in raw[..n].iter().enumerate() {
+                if v > t {
+                    lit = (lit.0.min(k), k + 1);
+                }
+            }
+            let (mut raw4, mut clean4, mut status4) = (raw, clean, status);
+            let win = |raw: &'_ mut [f64], clean: &'_ mut [f64], status: &'_ mut [f64], build, tl| {
                 let win = test_win_built((w, h), [raw, clean, status], (400.0, 0.2), build);
-                second_peak(&win, math::max_of(win.raw))
+                second_peak(&win, math::max_of(win.raw), tl)
             };
-            let want = win(&mut raw, &mut clean, &mut status, (false, false));
-            let got = win(&mut raw2, &mut clean2, &mut status2, (true, false));
+            let all = (f64::INFINITY, (n, 0));
+            let want = win(&mut raw, &mut clean, &mut status, (false, false), all);
+            let got = win(&mut raw4, &mut clean4, &mut status4, (false, false), (t, lit));
+            assert_eq!(got, want, "portable case {case}, rows of the pixels above {t}");
+            let got = win(&mut raw2, &mut clean2, &mut status2, (true, false), (t, lit));
             assert_eq!(got, want, "AVX2 case {case}");
             if avx512 {
-                let got = win(&mut raw3, &mut clean3, &mut status3, (true, true));
+                let got = win(&mut raw3, &mut clean3, &mut status3, (true, true), (t, lit));
                 assert_eq!(got, want, "AVX-512 case {case}");
             }
             blended += u32::from(want);
