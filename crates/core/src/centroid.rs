@@ -2428,6 +2428,12 @@ struct Estimate {
 /// ~`n·(1 + (i − c)²k)` ulps of its exponential (test
 /// `the_gaussian_samples_are_the_exponentials`). The seven by `libm::exp`, one by one, took
 /// ~5 % of `iwc`'s time on the grid frame.
+///
+/// Where every sample is within [`GAUSSIAN_REACH`] of its anchor (a spot's window of up to
+/// 17 pixels a side, centred), the four products along the axes' two sides are taken that many
+/// times each, a side a lane, whatever the window's size: the same products, with no loop
+/// whose end moves with each spot's place in its window (test
+/// `the_gaussian_samples_are_the_recurrence`).
 #[inline(always)]
 fn gaussian_samples(gx: &mut [f64], cx: f64, gy: &mut [f64], cy: f64, k: f64) {
     // The sample nearest `c` (in the samples) and its offset from `c`.
@@ -2449,26 +2455,63 @@ fn gaussian_samples(gx: &mut [f64], cx: f64, gy: &mut [f64], cy: f64, k: f64) {
         -2.0 * k,
         0.0,
     ]);
-    let fill = |g: &mut [f64], m: usize, anchor: f64, (right, left): (f64, f64)| {
-        if g.is_empty() {
-            return;
+    let within = |n: usize, m: usize| n > 0 && m <= GAUSSIAN_REACH && n - 1 - m <= GAUSSIAN_REACH;
+    if within(gx.len(), mx) && within(gy.len(), my) {
+        // Lanes: x's right side, its left, y's right, its left.
+        const R: usize = GAUSSIAN_REACH;
+        let (mut v, mut r) = ([ax, ax, ay, ay], [rx, lx, ry, ly]);
+        let mut sides = [[0.0; R]; 4];
+        for s in 0..R {
+            for l in 0..4 {
+                v[l] *= r[l];
+                r[l] *= step;
+                sides[l][s] = v[l];
+            }
         }
-        g[m] = anchor;
-        let (mut v, mut r) = (anchor, right);
-        for x in &mut g[m + 1..] {
-            v *= r;
-            r *= step;
-            *x = v;
-        }
-        let (mut v, mut r) = (anchor, left);
-        for x in g[..m].iter_mut().rev() {
-            v *= r;
-            r *= step;
-            *x = v;
-        }
-    };
-    fill(gx, mx, ax, (rx, lx));
-    fill(gy, my, ay, (ry, ly));
+        // Each axis's samples from R to the left of its anchor to R to the right.
+        let line = |anchor: f64, right: &[f64; R], left: &[f64; R]| {
+            let mut line = [anchor; 2 * R + 1];
+            for s in 0..R {
+                (line[R + 1 + s], line[R - 1 - s]) = (right[s], left[s]);
+            }
+            line
+        };
+        let (x, y) = (
+            line(ax, &sides[0], &sides[1]),
+            line(ay, &sides[2], &sides[3]),
+        );
+        gx.copy_from_slice(&x[R - mx..R - mx + gx.len()]);
+        gy.copy_from_slice(&y[R - my..R - my + gy.len()]);
+        return;
+    }
+    gaussian_recurrence(gx, mx, ax, (rx, lx), step);
+    gaussian_recurrence(gy, my, ay, (ry, ly), step);
+}
+
+/// Samples of [`gaussian_samples`] at most this far from their anchor are taken in lanes.
+const GAUSSIAN_REACH: usize = 8;
+
+/// [`gaussian_samples`] along one axis from its anchor `m` (of value `anchor`) outwards, a
+/// sample a product: `(right, left)` the ratios of the anchor's neighbours to it, changing by
+/// `step` a sample.
+#[inline(always)]
+fn gaussian_recurrence(g: &mut [f64], m: usize, anchor: f64, (right, left): (f64, f64), step: f64) {
+    if g.is_empty() {
+        return;
+    }
+    g[m] = anchor;
+    let (mut v, mut r) = (anchor, right);
+    for x in &mut g[m + 1..] {
+        v *= r;
+        r *= step;
+        *x = v;
+    }
+    let (mut v, mut r) = (anchor, left);
+    for x in g[..m].iter_mut().rev() {
+        v *= r;
+        r *= step;
+        *x = v;
+    }
 }
 
 /// [`iwc`], flagged [`Flags::NOT_CONVERGED`] when it did not converge. (A function, not a
@@ -5179,6 +5222,59 @@ mod tests {
         }
     }
 
+    /// The lanes of `gaussian_samples` (windows of up to 17 a side) are its recurrence's
+    /// products, to the bit: every window size and anchor they take and some they do not.
+    #[test]
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // anchors in the window
+    fn the_gaussian_samples_are_the_recurrence() {
+        let mut next = uniforms(7);
+        let (mut lanes, mut cases) = (0, 0);
+        for n in 1..=20usize {
+            for ny in [1usize, 5, 9, 17, 18] {
+                for _ in 0..40 {
+                    let (cx, cy) = (next() * n as f64 - 0.5, next() * ny as f64 - 0.5);
+                    let k = 1.0 / (2.0 * (0.5 + 5.0 * next()).powi(2));
+                    let (mut gx, mut gy) = ([0.0; 20], [0.0; 20]);
+                    gaussian_samples(&mut gx[..n], cx, &mut gy[..ny], cy, k);
+                    // The recurrence from the same anchors and ratios.
+                    let (mut wx, mut wy) = ([0.0; 20], [0.0; 20]);
+                    let anchor = |len: usize, c: f64| {
+                        let m = math::floor(c + 0.5).clamp(0.0, (len - 1) as f64) as usize;
+                        (m, m as f64 - c)
+                    };
+                    let ((mx, dx), (my, dy)) = (anchor(n, cx), anchor(ny, cy));
+                    let [ax, rx, lx, ay, ry, ly, step, _] = math::exp_lanes([
+                        -dx * dx * k,
+                        -k * (2.0 * dx + 1.0),
+                        -k * (1.0 - 2.0 * dx),
+                        -dy * dy * k,
+                        -k * (2.0 * dy + 1.0),
+                        -k * (1.0 - 2.0 * dy),
+                        -2.0 * k,
+                        0.0,
+                    ]);
+                    gaussian_recurrence(&mut wx[..n], mx, ax, (rx, lx), step);
+                    gaussian_recurrence(&mut wy[..ny], my, ay, (ry, ly), step);
+                    assert_eq!(
+                        gx.map(f64::to_bits),
+                        wx.map(f64::to_bits),
+                        "{n} × {ny}, cx {cx}"
+                    );
+                    assert_eq!(
+                        gy.map(f64::to_bits),
+                        wy.map(f64::to_bits),
+                        "{n} × {ny}, cy {cy}"
+                    );
+                    let reach = |len: usize, m: usize| m.max(len - 1 - m) <= GAUSSIAN_REACH;
+                    lanes += u32::from(reach(n, mx) && reach(ny, my));
+                    cases += 1;
+                }
+            }
+        }
+        // Both ways are taken.
+        assert!(lanes > 1000 && cases - lanes > 1000, "{lanes} of {cases}");
+    }
+
     #[test]
     fn the_leading_variances_are_the_inverses_diagonal() {
         let mut seed = 99u32;
@@ -5745,15 +5841,31 @@ mod tests {
                 }
             }
             let (mut raw4, mut clean4, mut status4) = (raw, clean, status);
-            let win = |raw: &'_ mut [f64], clean: &'_ mut [f64], status: &'_ mut [f64], build, tl| {
-                let win = test_win_built((w, h), [raw, clean, status], (400.0, 0.2), build);
-                second_peak(&win, math::max_of(win.raw), tl)
-            };
+            let win =
+                |raw: &'_ mut [f64], clean: &'_ mut [f64], status: &'_ mut [f64], build, tl| {
+                    let win = test_win_built((w, h), [raw, clean, status], (400.0, 0.2), build);
+                    second_peak(&win, math::max_of(win.raw), tl)
+                };
             let all = (f64::INFINITY, (n, 0));
             let want = win(&mut raw, &mut clean, &mut status, (false, false), all);
-            let got = win(&mut raw4, &mut clean4, &mut status4, (false, false), (t, lit));
-            assert_eq!(got, want, "portable case {case}, rows of the pixels above {t}");
-            let got = win(&mut raw2, &mut clean2, &mut status2, (true, false), (t, lit));
+            let got = win(
+                &mut raw4,
+                &mut clean4,
+                &mut status4,
+                (false, false),
+                (t, lit),
+            );
+            assert_eq!(
+                got, want,
+                "portable case {case}, rows of the pixels above {t}"
+            );
+            let got = win(
+                &mut raw2,
+                &mut clean2,
+                &mut status2,
+                (true, false),
+                (t, lit),
+            );
             assert_eq!(got, want, "AVX2 case {case}");
             if avx512 {
                 let got = win(&mut raw3, &mut clean3, &mut status3, (true, true), (t, lit));
