@@ -525,6 +525,18 @@ impl SpotFinder {
             d.y_min = d.y_min.min(r.y);
             d.y_max = d.y_max.max(r.y);
             d.npix += r.x1 - r.x0 + 1;
+            #[cfg(target_arch = "x86_64")]
+            if simd.avx512
+                && let Some(row) = P::as_u16(image.row(r.y as usize))
+            {
+                // SAFETY: `avx512` is set only by `find_avx512` (the CPU has AVX-512 F, BW and
+                // VL) and by tests that check the CPU.
+                #[allow(unsafe_code)]
+                unsafe {
+                    add_run_u16_avx512(d, row, levels, r, saturation);
+                }
+                continue;
+            }
             add_run(d, image.row(r.y as usize), levels, r, saturation);
         }
         if regions_full {
@@ -1320,37 +1332,128 @@ impl<'r> RunBuilder<'r> {
     }
 }
 
-/// Adds run `r` of `row` to its region `d`: its pixels above their column's level to the sum,
-/// its brightest pixel (the first of equals, in raster order) to the peak, its saturated pixels
-/// to their count. The peak by selects, not a branch: "brighter than the peak so far" is true
-/// and false in no pattern on a spot's rising edge, which a branch mispredicts on every frame.
+/// Adds run `r` of `row` to region `d`: its pixels' sum above their columns' `levels`, its
+/// count of pixels at or above `saturation`, and the region's peak (the first brightest pixel,
+/// in the order runs and pixels are visited). The sum eight pixels at a time, lane `l` the
+/// run's pixel `8c + l` (0 past its end), each eight's lanes added in [`lane_sum`]'s order
+/// and the eights in turn: the same bits in every build ([`add_run_u16_avx512`] takes 16-bit
+/// pixels in vectors, with no loop over a run of up to sixteen, whose length goes one way or
+/// the other from one run to the next). The peak by selects, not a branch: "brighter than the
+/// peak so far" is true and false in no pattern on a spot's rising edge.
 #[inline(always)]
 fn add_run<P: Pixel>(d: &mut Detection, row: &[P], levels: &[f64], r: Run, saturation: f64) {
     let (mut peak, mut peak_x) = (d.peak, d.peak_x);
     let (x0, x1) = (r.x0 as usize, r.x1 as usize);
     let (row, levels) = (&row[x0..=x1], &levels[x0..=x1]);
-    // Two partial sums, even and odd pixels: half the chain of additions.
-    let (mut even, mut odd) = (0.0, 0.0);
+    let mut sum = 0.0;
     let mut saturated = 0u32;
-    let mut pixel = |i: usize, sum: &mut f64| {
-        let v = row[i].to_f64();
-        *sum += v - levels[i];
-        let brighter = v > peak;
-        peak = if brighter { v } else { peak };
-        peak_x = if brighter { to_u32(x0 + i) } else { peak_x };
-        saturated += u32::from(v >= saturation);
-    };
+    for (c, (px, lv)) in row
+        .chunks(RUN_LANES)
+        .zip(levels.chunks(RUN_LANES))
+        .enumerate()
+    {
+        let mut lanes = [0.0; RUN_LANES];
+        for (l, (p, &level)) in px.iter().zip(lv).enumerate() {
+            let v = p.to_f64();
+            lanes[l] = v - level;
+            let brighter = v > peak;
+            peak = if brighter { v } else { peak };
+            peak_x = if brighter {
+                to_u32(x0 + RUN_LANES * c + l)
+            } else {
+                peak_x
+            };
+            saturated += u32::from(v >= saturation);
+        }
+        sum += lane_sum(&lanes);
+    }
+    d.sum += sum;
+    d.n_saturated += saturated;
+    if peak > d.peak {
+        d.peak_y = r.y;
+    }
+    d.peak = peak;
+    d.peak_x = peak_x;
+}
+
+/// Lanes of [`add_run`]'s partial sums.
+const RUN_LANES: usize = 8;
+
+/// Eight partial sums added pairwise, in the same order in every build (the centroider's).
+#[inline(always)]
+fn lane_sum(a: &[f64; RUN_LANES]) -> f64 {
+    ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
+}
+
+/// [`add_run`] for 16-bit pixels with AVX-512: a run's eights in vectors, the two of a run of
+/// up to sixteen pixels without a loop; the same sums, count and peak.
+///
+/// # Safety
+/// The CPU must have AVX-512 F, BW and VL.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn add_run_u16_avx512(
+    d: &mut Detection,
+    row: &[u16],
+    levels: &[f64],
+    r: Run,
+    saturation: f64,
+) {
+    use core::arch::x86_64::*;
+    let (x0, x1) = (r.x0 as usize, r.x1 as usize);
+    let (row, levels) = (&row[x0..=x1], &levels[x0..=x1]);
     let n = row.len();
-    let mut i = 0;
-    while i + 1 < n {
-        pixel(i, &mut even);
-        pixel(i + 1, &mut odd);
-        i += 2;
+    let sat = _mm512_set1_pd(saturation);
+    let low = _mm512_set1_pd(f64::NEG_INFINITY);
+    let (mut peak, mut peak_x) = (d.peak, d.peak_x);
+    let (mut sum, mut saturated) = (0.0, 0u32);
+    // One eight from pixel `c` of the run: its sum in `lane_sum`'s order, count and peak.
+    let mut eight = |c: usize| {
+        let lanes = u8::MAX >> (RUN_LANES - (n - c).min(RUN_LANES));
+        // SAFETY: the lanes below `n − c` of the run's pixels and levels; the others are not
+        // read.
+        let (v, level) = unsafe {
+            (
+                _mm512_cvtepi32_pd(_mm256_cvtepu16_epi32(_mm_maskz_loadu_epi16(
+                    lanes,
+                    row.as_ptr().add(c).cast(),
+                ))),
+                _mm512_maskz_loadu_pd(lanes, levels.as_ptr().add(c)),
+            )
+        };
+        let e = _mm512_sub_pd(v, level);
+        // ((l0 + l4) + (l2 + l6)) + ((l1 + l5) + (l3 + l7)).
+        let quad = _mm256_add_pd(_mm512_castpd512_pd256(e), _mm512_extractf64x4_pd::<1>(e));
+        let pair = _mm_add_pd(
+            _mm256_castpd256_pd128(quad),
+            _mm256_extractf128_pd::<1>(quad),
+        );
+        sum += _mm_cvtsd_f64(_mm_add_sd(pair, _mm_unpackhi_pd(pair, pair)));
+        saturated += (_mm512_mask_cmp_pd_mask::<_CMP_GE_OQ>(lanes, v, sat)).count_ones();
+        let top = _mm512_reduce_max_pd(_mm512_mask_mov_pd(low, lanes, v));
+        let first = (_mm512_mask_cmp_pd_mask::<_CMP_EQ_OQ>(lanes, v, _mm512_set1_pd(top)))
+            .trailing_zeros() as usize;
+        let brighter = top > peak;
+        peak = if brighter { top } else { peak };
+        peak_x = if brighter {
+            to_u32(x0 + c + first)
+        } else {
+            peak_x
+        };
+    };
+    if n <= 2 * RUN_LANES {
+        eight(0);
+        if n > RUN_LANES {
+            eight(RUN_LANES);
+        }
+    } else {
+        for c in (0..n).step_by(RUN_LANES) {
+            eight(c);
+        }
     }
-    if i < n {
-        pixel(i, &mut even);
-    }
-    d.sum += even + odd;
+    d.sum += sum;
     d.n_saturated += saturated;
     if peak > d.peak {
         d.peak_y = r.y;
@@ -1822,6 +1925,94 @@ mod tests {
                 .wrapping_mul(6_364_136_223_846_793_005)
                 .wrapping_add(1_442_695_040_888_963_407);
             f64::from((seed >> 40) as u32) / f64::from(1u32 << 24)
+        }
+    }
+
+    /// A run added to its region: the AVX-512 build's sums, counts and peak are the portable
+    /// one's to the bit, and the sum is the pixels' within rounding, the peak the first of the
+    /// brightest; runs of 1 to 40 pixels (one eight, two, a loop of them), ties with the
+    /// region's peak so far, saturated pixels and levels of both signs.
+    #[test]
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // pixels, columns
+    fn a_run_is_added_alike_in_every_build() {
+        let avx512 =
+            cfg!(target_arch = "x86_64") && crate::cpu::level() >= crate::cpu::Level::Avx512;
+        let mut next = uniforms(29);
+        for case in 0..4000 {
+            let row: [u16; 64] = core::array::from_fn(|_| {
+                if case % 4 == 0 {
+                    (next() * 8.0) as u16 * 500 // ties
+                } else {
+                    (next() * 4096.0) as u16
+                }
+            });
+            // (Thirds: every bit of the mantissa, so that the order of the additions shows.)
+            let levels: [f64; 64] = core::array::from_fn(|_| 200.0 * (next() - 0.3) / 3.0);
+            let len = 1 + (next() * 40.0) as usize;
+            let x0 = (next() * (64 - len) as f64) as usize;
+            let r = Run {
+                y: 7,
+                x0: x0 as u32,
+                x1: (x0 + len - 1) as u32,
+                parent: 0,
+            };
+            let mut d = Detection::EMPTY;
+            if case % 3 == 0 {
+                // A region with a peak already, of a value the run may tie.
+                d.peak = f64::from(row[x0 + len / 2]);
+                (d.peak_x, d.peak_y, d.sum, d.n_saturated) = (1, 2, 1234.5, 1);
+            }
+            let saturation = 3000.0;
+            let mut want = d;
+            add_run(&mut want, &row, &levels, r, saturation);
+            // The reference a pixel at a time.
+            let (mut sum, mut peak, mut at, mut sat) = (0.0, d.peak, None, 0);
+            for x in x0..x0 + len {
+                let v = f64::from(row[x]);
+                sum += v - levels[x];
+                if v > peak {
+                    (peak, at) = (v, Some(x));
+                }
+                sat += u32::from(v >= saturation);
+            }
+            assert!(
+                (want.sum - d.sum - sum).abs() <= 1e-9 * (sum.abs() + 1e4),
+                "case {case}"
+            );
+            assert_eq!(want.peak.to_bits(), peak.to_bits(), "case {case}");
+            if let Some(x) = at {
+                assert_eq!((want.peak_x, want.peak_y), (x as u32, 7), "case {case}");
+            } else {
+                assert_eq!(
+                    (want.peak_x, want.peak_y),
+                    (d.peak_x, d.peak_y),
+                    "case {case}"
+                );
+            }
+            assert_eq!(want.n_saturated, d.n_saturated + sat, "case {case}");
+            #[cfg(target_arch = "x86_64")]
+            if avx512 {
+                let mut got = d;
+                // SAFETY: the CPU has AVX-512 F, BW and VL (checked).
+                #[allow(unsafe_code)]
+                unsafe {
+                    add_run_u16_avx512(&mut got, &row, &levels, r, saturation);
+                }
+                let bits = |d: &Detection| {
+                    (
+                        d.sum.to_bits(),
+                        d.peak.to_bits(),
+                        d.peak_x,
+                        d.peak_y,
+                        d.n_saturated,
+                    )
+                };
+                assert_eq!(
+                    bits(&got),
+                    bits(&want),
+                    "case {case}: {len} pixels from {x0}"
+                );
+            }
         }
     }
 
