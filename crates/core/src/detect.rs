@@ -502,22 +502,33 @@ impl SpotFinder {
         let saturation = cfg.saturation.unwrap_or(P::FULL_SCALE);
         let mut n_regions = 0usize;
         let mut regions_full = false;
-        // Each root run gets a region slot; `x0` of a root is reused below via a side map:
-        // `parent` of a root is rewritten to `REGION_BIT | slot`.
+        // Each run's region slot, written into its `parent` as `REGION_BIT | slot` (`NO_SLOT`
+        // where the region records ran out). A region's root is its first run (a union keeps
+        // the earlier root, and path halving points a run only to earlier ones), so in run
+        // order every other run's parent has its slot already: one look-up a run, where a
+        // walk to the root took one to three steps in no pattern a new frame repeats.
         const REGION_BIT: u32 = 1 << 31;
+        const NO_SLOT: u32 = !REGION_BIT;
         for i in 0..runs.len() {
-            let root = find_root(runs, i);
-            let slot = if runs[root].parent & REGION_BIT != 0 {
-                (runs[root].parent & !REGION_BIT) as usize
-            } else if n_regions < regions.len().min(MAX_RECORDS) {
-                regions[n_regions] = Detection::EMPTY;
-                runs[root].parent = REGION_BIT | to_u32(n_regions);
-                n_regions += 1;
-                n_regions - 1
+            let p = runs[i].parent as usize;
+            debug_assert!(p <= i, "a run's parent is an earlier run or itself");
+            let code = if p == i {
+                if n_regions < regions.len().min(MAX_RECORDS) {
+                    regions[n_regions] = Detection::EMPTY;
+                    n_regions += 1;
+                    REGION_BIT | to_u32(n_regions - 1)
+                } else {
+                    regions_full = true;
+                    REGION_BIT | NO_SLOT
+                }
             } else {
-                regions_full = true;
-                continue;
+                runs[p].parent
             };
+            runs[i].parent = code;
+            if code & !REGION_BIT == NO_SLOT {
+                continue;
+            }
+            let slot = (code & !REGION_BIT) as usize;
             let r = runs[i];
             let d = &mut regions[slot];
             d.x_min = d.x_min.min(r.x0);
@@ -2420,6 +2431,57 @@ mod tests {
             assert_eq!((s.spots[0].x_min, s.spots[0].y_min), (18, 18));
             assert_eq!(s.spots[1].npix, 25);
         });
+    }
+
+    /// Out of region records: the regions that got one are whole (every run of theirs, also
+    /// those after a region that got none), the rest are dropped and the frame flagged.
+    #[test]
+    fn regions_beyond_the_records_are_dropped_whole() {
+        // Three U-shaped spots side by side, their arms' runs interleaved with each other's
+        // in raster order (a region's runs come before, between and after another's).
+        let mut d = noisy_flat(64, 64);
+        for cx in [10usize, 30, 50] {
+            for y in 20..30 {
+                for x in [cx - 3, cx - 2, cx + 2, cx + 3] {
+                    d[y * 64 + x] = 1000;
+                }
+            }
+            for y in 30..33 {
+                for x in cx - 3..=cx + 3 {
+                    d[y * 64 + x] = 1000;
+                }
+            }
+        }
+        let cfg = FinderConfig {
+            expected_spots: 3,
+            ..FinderConfig::default()
+        };
+        let img = ImageView::new(&d, 64, 64).unwrap();
+        let (mut sum, mut count, mut level) = ([0u32; 64], [0u32; 64], [0f64; 64]);
+        let (mut samples, mut runs) = ([0f64; 2048], [Run::default(); 256]);
+        for records in [3, 2, 1] {
+            let mut regions = [Detection::default(); 3];
+            let mut scratch = Scratch {
+                column_sum: &mut sum,
+                column_count: &mut count,
+                column_level: &mut level,
+                samples: &mut samples,
+                runs: &mut runs,
+                regions: &mut regions[..records],
+            };
+            let s = SpotFinder::new(cfg).find(&img, &mut scratch).unwrap();
+            assert_eq!(s.spots.len(), records);
+            assert_eq!(s.flags.contains(Flags::TRUNCATED), records < 3, "{records}");
+            for (k, spot) in s.spots.iter().enumerate() {
+                let cx = 10 + 20 * k as u32;
+                assert_eq!((spot.x_min, spot.x_max), (cx - 3, cx + 3), "{records}: {k}");
+                assert_eq!(
+                    (spot.y_min, spot.y_max, spot.npix),
+                    (20, 32, 61),
+                    "{records}: {k}"
+                );
+            }
+        }
     }
 
     #[test]
