@@ -2473,7 +2473,7 @@ mod tests {
             assert_eq!(s.spots.len(), records);
             assert_eq!(s.flags.contains(Flags::TRUNCATED), records < 3, "{records}");
             for (k, spot) in s.spots.iter().enumerate() {
-                let cx = 10 + 20 * k as u32;
+                let cx = 10 + 20 * to_u32(k);
                 assert_eq!((spot.x_min, spot.x_max), (cx - 3, cx + 3), "{records}: {k}");
                 assert_eq!(
                     (spot.y_min, spot.y_max, spot.npix),
