@@ -548,6 +548,18 @@ impl SpotFinder {
                 }
                 continue;
             }
+            #[cfg(target_arch = "x86_64")]
+            if simd.avx2
+                && let Some(row) = P::as_u16(image.row(r.y as usize))
+            {
+                // SAFETY: `avx2` is set only by `find_avx2` and `find_avx512` (the CPU has
+                // AVX2) and by tests that check the CPU.
+                #[allow(unsafe_code)]
+                unsafe {
+                    add_run_u16_avx2(d, row, levels, r, saturation);
+                }
+                continue;
+            }
             add_run(d, image.row(r.y as usize), levels, r, saturation);
         }
         if regions_full {
@@ -1473,6 +1485,117 @@ unsafe fn add_run_u16_avx512(
     d.peak_x = peak_x;
 }
 
+/// [`add_run`] for 16-bit pixels with AVX2, as [`add_run_u16_avx512`] does: an eight in two
+/// vectors of four (lanes 0–3 and 4–7, added as [`lane_sum`] adds them); the same sums, count
+/// and peak.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn add_run_u16_avx2(
+    d: &mut Detection,
+    row: &[u16],
+    levels: &[f64],
+    r: Run,
+    saturation: f64,
+) {
+    use core::arch::x86_64::*;
+    // Lanes below `m` (0 to 4) of four.
+    #[allow(clippy::cast_possible_wrap)] // m ≤ 4
+    let below =
+        |m: usize| _mm256_cmpgt_epi64(_mm256_set1_epi64x(m as i64), _mm256_set_epi64x(3, 2, 1, 0));
+    #[allow(clippy::cast_sign_loss)] // four bits
+    let bits = |x: __m256d| _mm256_movemask_pd(x) as u32;
+    let (x0, x1) = (r.x0 as usize, r.x1 as usize);
+    let n = x1 + 1 - x0;
+    let levels = &levels[x0..=x1];
+    let sat = _mm256_set1_pd(saturation);
+    let low = _mm256_set1_pd(f64::NEG_INFINITY);
+    let (mut peak, mut peak_x) = (d.peak, d.peak_x);
+    let (mut sum, mut saturated) = (0.0, 0u32);
+    let mut eight = |c: usize| {
+        let m = (n - c).min(RUN_LANES);
+        let (lo, hi) = (below(m.min(4)), below(m.saturating_sub(4)));
+        // The eight pixels from the run's pixel `c` (those past the run are not used; past
+        // the row, a copy's zeros).
+        let px = if x0 + c + RUN_LANES <= row.len() {
+            // SAFETY: eight pixels within the row.
+            unsafe { _mm_loadu_si128(row.as_ptr().add(x0 + c).cast()) }
+        } else {
+            let mut p = [0u16; RUN_LANES];
+            p[..m].copy_from_slice(&row[x0 + c..x0 + c + m]);
+            // SAFETY: eight pixels.
+            unsafe { _mm_loadu_si128(p.as_ptr().cast()) }
+        };
+        let (lo_pd, hi_pd) = (_mm256_castsi256_pd(lo), _mm256_castsi256_pd(hi));
+        let v_lo = _mm256_and_pd(_mm256_cvtepi32_pd(_mm_cvtepu16_epi32(px)), lo_pd);
+        let v_hi = _mm256_and_pd(
+            _mm256_cvtepi32_pd(_mm_cvtepu16_epi32(_mm_srli_si128::<8>(px))),
+            hi_pd,
+        );
+        // SAFETY: the lanes below `m` of the run's levels from `c`; the others are not read.
+        let (l_lo, l_hi) = unsafe {
+            (
+                _mm256_maskload_pd(levels.as_ptr().add(c), lo),
+                _mm256_maskload_pd(levels.as_ptr().add(c + 4), hi),
+            )
+        };
+        let (e_lo, e_hi) = (_mm256_sub_pd(v_lo, l_lo), _mm256_sub_pd(v_hi, l_hi));
+        // ((l0 + l4) + (l2 + l6)) + ((l1 + l5) + (l3 + l7)).
+        let quad = _mm256_add_pd(e_lo, e_hi);
+        let pair = _mm_add_pd(
+            _mm256_castpd256_pd128(quad),
+            _mm256_extractf128_pd::<1>(quad),
+        );
+        sum += _mm_cvtsd_f64(_mm_add_sd(pair, _mm_unpackhi_pd(pair, pair)));
+        let ge = |v: __m256d, mask: __m256d| {
+            bits(_mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(v, sat), mask))
+        };
+        saturated += (ge(v_lo, lo_pd) | ge(v_hi, hi_pd) << 4).count_ones();
+        let top4 = _mm256_max_pd(
+            _mm256_blendv_pd(low, v_lo, lo_pd),
+            _mm256_blendv_pd(low, v_hi, hi_pd),
+        );
+        let top2 = _mm_max_pd(
+            _mm256_castpd256_pd128(top4),
+            _mm256_extractf128_pd::<1>(top4),
+        );
+        let top = _mm_cvtsd_f64(_mm_max_sd(top2, _mm_unpackhi_pd(top2, top2)));
+        let t = _mm256_set1_pd(top);
+        let eq = |v: __m256d, mask: __m256d| {
+            bits(_mm256_and_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(v, t), mask))
+        };
+        let first = (eq(v_lo, lo_pd) | eq(v_hi, hi_pd) << 4).trailing_zeros() as usize;
+        let brighter = top > peak;
+        peak = if brighter { top } else { peak };
+        peak_x = if brighter {
+            to_u32(x0 + c + first)
+        } else {
+            peak_x
+        };
+    };
+    if n <= 2 * RUN_LANES {
+        eight(0);
+        if n > RUN_LANES {
+            eight(RUN_LANES);
+        }
+    } else {
+        for c in (0..n).step_by(RUN_LANES) {
+            eight(c);
+        }
+    }
+    d.sum += sum;
+    d.n_saturated += saturated;
+    if peak > d.peak {
+        d.peak_y = r.y;
+    }
+    d.peak = peak;
+    d.peak_x = peak_x;
+}
+
 /// The bits of the pixels of `px` above `thr`, by two AVX-512 compares (the portable loop's
 /// bits, which the compiler built by shifts and ors of eight lanes of 64 bits).
 ///
@@ -2022,6 +2145,29 @@ mod tests {
                     bits(&got),
                     bits(&want),
                     "case {case}: {len} pixels from {x0}"
+                );
+            }
+            #[cfg(target_arch = "x86_64")]
+            if crate::cpu::level() >= crate::cpu::Level::Avx2 {
+                let mut got = d;
+                // SAFETY: the CPU has AVX2 (checked).
+                #[allow(unsafe_code)]
+                unsafe {
+                    add_run_u16_avx2(&mut got, &row, &levels, r, saturation);
+                }
+                let bits = |d: &Detection| {
+                    (
+                        d.sum.to_bits(),
+                        d.peak.to_bits(),
+                        d.peak_x,
+                        d.peak_y,
+                        d.n_saturated,
+                    )
+                };
+                assert_eq!(
+                    bits(&got),
+                    bits(&want),
+                    "AVX2 case {case}: {len} pixels from {x0}"
                 );
             }
         }
