@@ -2436,25 +2436,8 @@ struct Estimate {
 /// `the_gaussian_samples_are_the_recurrence`).
 #[inline(always)]
 fn gaussian_samples(gx: &mut [f64], cx: f64, gy: &mut [f64], cy: f64, k: f64) {
-    // The sample nearest `c` (in the samples) and its offset from `c`.
-    let anchor = |n: usize, c: f64| {
-        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in [0, n − 1]
-        let m = math::floor(c + 0.5).clamp(0.0, n.saturating_sub(1) as f64) as usize;
-        (m, m as f64 - c)
-    };
-    let ((mx, dx), (my, dy)) = (anchor(gx.len(), cx), anchor(gy.len(), cy));
-    // Each anchor, and the ratios of its neighbours to it: g[m + 1]/g[m] = exp(−k·(2d + 1)),
-    // g[m − 1]/g[m] = exp(−k·(1 − 2d)), d = m − c.
-    let [ax, rx, lx, ay, ry, ly, step, _] = math::exp_lanes([
-        -dx * dx * k,
-        -k * (2.0 * dx + 1.0),
-        -k * (1.0 - 2.0 * dx),
-        -dy * dy * k,
-        -k * (2.0 * dy + 1.0),
-        -k * (1.0 - 2.0 * dy),
-        -2.0 * k,
-        0.0,
-    ]);
+    let ((mx, ax, rx, lx), (my, ay, ry, ly), step) =
+        gaussian_anchors((gx.len(), cx), (gy.len(), cy), k);
     let within = |n: usize, m: usize| n > 0 && m <= GAUSSIAN_REACH && n - 1 - m <= GAUSSIAN_REACH;
     if within(gx.len(), mx) && within(gy.len(), my) {
         // Lanes: x's right side, its left, y's right, its left.
@@ -2486,6 +2469,38 @@ fn gaussian_samples(gx: &mut [f64], cx: f64, gy: &mut [f64], cy: f64, k: f64) {
     }
     gaussian_recurrence(gx, mx, ax, (rx, lx), step);
     gaussian_recurrence(gy, my, ay, (ry, ly), step);
+}
+
+/// [`gaussian_samples`]' anchors along the axes of `nx` and `ny` samples about `cx` and
+/// `cy`: each axis's sample nearest its centre `m`, its value and the ratios of its right and
+/// left neighbours to it, `(m, g[m], g[m + 1]/g[m], g[m − 1]/g[m])`; and the ratios' own change
+/// a sample, `exp(−2k)`. Seven exponentials in one call of [`math::exp_lanes`].
+#[inline(always)]
+#[allow(clippy::type_complexity)] // two axes' four, and the step
+fn gaussian_anchors(
+    (nx, cx): (usize, f64),
+    (ny, cy): (usize, f64),
+    k: f64,
+) -> ((usize, f64, f64, f64), (usize, f64, f64, f64), f64) {
+    // The sample nearest `c` (in the samples) and its offset from `c`.
+    let anchor = |n: usize, c: f64| {
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in [0, n − 1]
+        let m = math::floor(c + 0.5).clamp(0.0, n.saturating_sub(1) as f64) as usize;
+        (m, m as f64 - c)
+    };
+    let ((mx, dx), (my, dy)) = (anchor(nx, cx), anchor(ny, cy));
+    // g[m + 1]/g[m] = exp(−k·(2d + 1)), g[m − 1]/g[m] = exp(−k·(1 − 2d)), d = m − c.
+    let [ax, rx, lx, ay, ry, ly, step, _] = math::exp_lanes([
+        -dx * dx * k,
+        -k * (2.0 * dx + 1.0),
+        -k * (1.0 - 2.0 * dx),
+        -dy * dy * k,
+        -k * (2.0 * dy + 1.0),
+        -k * (1.0 - 2.0 * dy),
+        -2.0 * k,
+        0.0,
+    ]);
+    ((mx, ax, rx, lx), (my, ay, ry, ly), step)
 }
 
 /// Samples of [`gaussian_samples`] at most this far from their anchor are taken in lanes.
@@ -5225,7 +5240,6 @@ mod tests {
     /// The lanes of `gaussian_samples` (windows of up to 17 a side) are its recurrence's
     /// products, to the bit: every window size and anchor they take and some they do not.
     #[test]
-    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // anchors in the window
     fn the_gaussian_samples_are_the_recurrence() {
         let mut next = uniforms(7);
         let (mut lanes, mut cases) = (0, 0);
@@ -5238,21 +5252,8 @@ mod tests {
                     gaussian_samples(&mut gx[..n], cx, &mut gy[..ny], cy, k);
                     // The recurrence from the same anchors and ratios.
                     let (mut wx, mut wy) = ([0.0; 20], [0.0; 20]);
-                    let anchor = |len: usize, c: f64| {
-                        let m = math::floor(c + 0.5).clamp(0.0, (len - 1) as f64) as usize;
-                        (m, m as f64 - c)
-                    };
-                    let ((mx, dx), (my, dy)) = (anchor(n, cx), anchor(ny, cy));
-                    let [ax, rx, lx, ay, ry, ly, step, _] = math::exp_lanes([
-                        -dx * dx * k,
-                        -k * (2.0 * dx + 1.0),
-                        -k * (1.0 - 2.0 * dx),
-                        -dy * dy * k,
-                        -k * (2.0 * dy + 1.0),
-                        -k * (1.0 - 2.0 * dy),
-                        -2.0 * k,
-                        0.0,
-                    ]);
+                    let ((mx, ax, rx, lx), (my, ay, ry, ly), step) =
+                        gaussian_anchors((n, cx), (ny, cy), k);
                     gaussian_recurrence(&mut wx[..n], mx, ax, (rx, lx), step);
                     gaussian_recurrence(&mut wy[..ny], my, ay, (ry, ly), step);
                     assert_eq!(

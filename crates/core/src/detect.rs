@@ -1379,24 +1379,54 @@ fn add_run<P: Pixel>(d: &mut Detection, row: &[P], levels: &[f64], r: Run, satur
         for (l, (p, &level)) in px.iter().zip(lv).enumerate() {
             let v = p.to_f64();
             lanes[l] = v - level;
-            let brighter = v > peak;
-            peak = if brighter { v } else { peak };
-            peak_x = if brighter {
-                to_u32(x0 + RUN_LANES * c + l)
-            } else {
-                peak_x
-            };
+            (peak, peak_x) = brighter((peak, peak_x), v, x0 + RUN_LANES * c + l);
             saturated += u32::from(v >= saturation);
         }
         sum += lane_sum(&lanes);
     }
+    close_run(d, r.y, (sum, saturated), (peak, peak_x));
+}
+
+/// A run's sum, saturated count and peak (`peak_x` its column) into its region `d`, the run
+/// being of row `y`.
+#[inline(always)]
+fn close_run(d: &mut Detection, y: u32, (sum, saturated): (f64, u32), (peak, peak_x): (f64, u32)) {
     d.sum += sum;
     d.n_saturated += saturated;
     if peak > d.peak {
-        d.peak_y = r.y;
+        d.peak_y = y;
     }
     d.peak = peak;
     d.peak_x = peak_x;
+}
+
+/// The peak so far, `(value, column)`, after a pixel (or an eight whose brightest is) `top` at
+/// column `x`: by selects, the first of equals kept.
+#[inline(always)]
+fn brighter((peak, peak_x): (f64, u32), top: f64, x: usize) -> (f64, u32) {
+    let b = top > peak;
+    (
+        if b { top } else { peak },
+        if b { to_u32(x) } else { peak_x },
+    )
+}
+
+/// `eight(c)` for each eight of a run of `n` pixels, `c` its first pixel's place in the run:
+/// the one or two of a run of up to sixteen without a loop (whose end would move from one run
+/// to the next), a longer run's in a loop.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn for_eights(n: usize, mut eight: impl FnMut(usize)) {
+    if n <= 2 * RUN_LANES {
+        eight(0);
+        if n > RUN_LANES {
+            eight(RUN_LANES);
+        }
+    } else {
+        for c in (0..n).step_by(RUN_LANES) {
+            eight(c);
+        }
+    }
 }
 
 /// Lanes of [`add_run`]'s partial sums.
@@ -1433,7 +1463,7 @@ unsafe fn add_run_u16_avx512(
     let (mut peak, mut peak_x) = (d.peak, d.peak_x);
     let (mut sum, mut saturated) = (0.0, 0u32);
     // One eight from pixel `c` of the run: its sum in `lane_sum`'s order, count and peak.
-    let mut eight = |c: usize| {
+    let eight = |c: usize| {
         let lanes = u8::MAX >> (RUN_LANES - (n - c).min(RUN_LANES));
         // SAFETY: the lanes below `n − c` of the run's pixels and levels; the others are not
         // read.
@@ -1458,31 +1488,10 @@ unsafe fn add_run_u16_avx512(
         let top = _mm512_reduce_max_pd(_mm512_mask_mov_pd(low, lanes, v));
         let first = (_mm512_mask_cmp_pd_mask::<_CMP_EQ_OQ>(lanes, v, _mm512_set1_pd(top)))
             .trailing_zeros() as usize;
-        let brighter = top > peak;
-        peak = if brighter { top } else { peak };
-        peak_x = if brighter {
-            to_u32(x0 + c + first)
-        } else {
-            peak_x
-        };
+        (peak, peak_x) = brighter((peak, peak_x), top, x0 + c + first);
     };
-    if n <= 2 * RUN_LANES {
-        eight(0);
-        if n > RUN_LANES {
-            eight(RUN_LANES);
-        }
-    } else {
-        for c in (0..n).step_by(RUN_LANES) {
-            eight(c);
-        }
-    }
-    d.sum += sum;
-    d.n_saturated += saturated;
-    if peak > d.peak {
-        d.peak_y = r.y;
-    }
-    d.peak = peak;
-    d.peak_x = peak_x;
+    for_eights(n, eight);
+    close_run(d, r.y, (sum, saturated), (peak, peak_x));
 }
 
 /// [`add_run`] for 16-bit pixels with AVX2, as [`add_run_u16_avx512`] does: an eight in two
@@ -1516,7 +1525,7 @@ unsafe fn add_run_u16_avx2(
     let low = _mm256_set1_pd(f64::NEG_INFINITY);
     let (mut peak, mut peak_x) = (d.peak, d.peak_x);
     let (mut sum, mut saturated) = (0.0, 0u32);
-    let mut eight = |c: usize| {
+    let eight = |c: usize| {
         let m = (n - c).min(RUN_LANES);
         let (lo, hi) = (below(m.min(4)), below(m.saturating_sub(4)));
         // The eight pixels from the run's pixel `c` (those past the run are not used; past
@@ -1569,31 +1578,10 @@ unsafe fn add_run_u16_avx2(
             bits(_mm256_and_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(v, t), mask))
         };
         let first = (eq(v_lo, lo_pd) | eq(v_hi, hi_pd) << 4).trailing_zeros() as usize;
-        let brighter = top > peak;
-        peak = if brighter { top } else { peak };
-        peak_x = if brighter {
-            to_u32(x0 + c + first)
-        } else {
-            peak_x
-        };
+        (peak, peak_x) = brighter((peak, peak_x), top, x0 + c + first);
     };
-    if n <= 2 * RUN_LANES {
-        eight(0);
-        if n > RUN_LANES {
-            eight(RUN_LANES);
-        }
-    } else {
-        for c in (0..n).step_by(RUN_LANES) {
-            eight(c);
-        }
-    }
-    d.sum += sum;
-    d.n_saturated += saturated;
-    if peak > d.peak {
-        d.peak_y = r.y;
-    }
-    d.peak = peak;
-    d.peak_x = peak_x;
+    for_eights(n, eight);
+    close_run(d, r.y, (sum, saturated), (peak, peak_x));
 }
 
 /// The bits of the pixels of `px` above `thr`, by two AVX-512 compares (the portable loop's
@@ -2071,6 +2059,7 @@ mod tests {
     fn a_run_is_added_alike_in_every_build() {
         let avx512 =
             cfg!(target_arch = "x86_64") && crate::cpu::level() >= crate::cpu::Level::Avx512;
+        let avx2 = cfg!(target_arch = "x86_64") && crate::cpu::level() >= crate::cpu::Level::Avx2;
         let mut next = uniforms(29);
         for case in 0..4000 {
             let row: [u16; 64] = core::array::from_fn(|_| {
@@ -2125,12 +2114,19 @@ mod tests {
             }
             assert_eq!(want.n_saturated, d.n_saturated + sat, "case {case}");
             #[cfg(target_arch = "x86_64")]
-            if avx512 {
+            for (build, has) in [("AVX-512", avx512), ("AVX2", avx2)] {
+                if !has {
+                    continue;
+                }
                 let mut got = d;
-                // SAFETY: the CPU has AVX-512 F, BW and VL (checked).
+                // SAFETY: the CPU has the build's instructions (checked).
                 #[allow(unsafe_code)]
                 unsafe {
-                    add_run_u16_avx512(&mut got, &row, &levels, r, saturation);
+                    if build == "AVX2" {
+                        add_run_u16_avx2(&mut got, &row, &levels, r, saturation);
+                    } else {
+                        add_run_u16_avx512(&mut got, &row, &levels, r, saturation);
+                    }
                 }
                 let bits = |d: &Detection| {
                     (
@@ -2144,30 +2140,7 @@ mod tests {
                 assert_eq!(
                     bits(&got),
                     bits(&want),
-                    "case {case}: {len} pixels from {x0}"
-                );
-            }
-            #[cfg(target_arch = "x86_64")]
-            if crate::cpu::level() >= crate::cpu::Level::Avx2 {
-                let mut got = d;
-                // SAFETY: the CPU has AVX2 (checked).
-                #[allow(unsafe_code)]
-                unsafe {
-                    add_run_u16_avx2(&mut got, &row, &levels, r, saturation);
-                }
-                let bits = |d: &Detection| {
-                    (
-                        d.sum.to_bits(),
-                        d.peak.to_bits(),
-                        d.peak_x,
-                        d.peak_y,
-                        d.n_saturated,
-                    )
-                };
-                assert_eq!(
-                    bits(&got),
-                    bits(&want),
-                    "AVX2 case {case}: {len} pixels from {x0}"
+                    "{build} case {case}: {len} from {x0}"
                 );
             }
         }
