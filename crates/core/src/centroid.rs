@@ -56,6 +56,7 @@ use crate::detect::{Background, Detection};
 use crate::flags::Flags;
 use crate::image::{ImageView, Pixel};
 use crate::math;
+use crate::math::lane_sum;
 use core::ops::Range;
 
 mod shape;
@@ -2927,12 +2928,6 @@ fn add_iwc_pixel<const L: usize>(
     acc[6][l] += wwv * dx * dx;
     acc[7][l] += wwv * dx * dy;
     acc[8][l] += wwv * dy * dy;
-}
-
-/// The `LANES` partial sums added pairwise, in the same order in every build.
-#[inline(always)]
-fn lane_sum(a: &[f64; LANES]) -> f64 {
-    ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
 }
 
 /// The weighted sums of one `iwc` pass about its centre, and −J from them.

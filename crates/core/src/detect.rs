@@ -1358,7 +1358,7 @@ impl<'r> RunBuilder<'r> {
 /// Adds run `r` of `row` to region `d`: its pixels' sum above their columns' `levels`, its
 /// count of pixels at or above `saturation`, and the region's peak (the first brightest pixel,
 /// in the order runs and pixels are visited). The sum eight pixels at a time, lane `l` the
-/// run's pixel `8c + l` (0 past its end), each eight's lanes added in [`lane_sum`]'s order
+/// run's pixel `8c + l` (0 past its end), each eight's lanes added in [`crate::math::lane_sum`]'s order
 /// and the eights in turn: the same bits in every build ([`add_run_u16_avx512`] takes 16-bit
 /// pixels in vectors, with no loop over a run of up to sixteen, whose length goes one way or
 /// the other from one run to the next). The peak by selects, not a branch: "brighter than the
@@ -1382,7 +1382,7 @@ fn add_run<P: Pixel>(d: &mut Detection, row: &[P], levels: &[f64], r: Run, satur
             (peak, peak_x) = brighter((peak, peak_x), v, x0 + RUN_LANES * c + l);
             saturated += u32::from(v >= saturation);
         }
-        sum += lane_sum(&lanes);
+        sum += crate::math::lane_sum(&lanes);
     }
     close_run(d, r.y, (sum, saturated), (peak, peak_x));
 }
@@ -1431,12 +1431,6 @@ fn for_eights(n: usize, mut eight: impl FnMut(usize)) {
 
 /// Lanes of [`add_run`]'s partial sums.
 const RUN_LANES: usize = 8;
-
-/// Eight partial sums added pairwise, in the same order in every build (the centroider's).
-#[inline(always)]
-fn lane_sum(a: &[f64; RUN_LANES]) -> f64 {
-    ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
-}
 
 /// [`add_run`] for 16-bit pixels with AVX-512: a run's eights in vectors, the two of a run of
 /// up to sixteen pixels without a loop; the same sums, count and peak.
@@ -1495,7 +1489,7 @@ unsafe fn add_run_u16_avx512(
 }
 
 /// [`add_run`] for 16-bit pixels with AVX2, as [`add_run_u16_avx512`] does: an eight in two
-/// vectors of four (lanes 0–3 and 4–7, added as [`lane_sum`] adds them); the same sums, count
+/// vectors of four (lanes 0–3 and 4–7, added as [`crate::math::lane_sum`] adds them); the same sums, count
 /// and peak.
 ///
 /// # Safety

@@ -59,6 +59,14 @@ pub(crate) fn tanh(x: f64) -> f64 {
     libm::tanh(x)
 }
 
+/// Eight partial sums added pairwise, `((a0 + a4) + (a2 + a6)) + ((a1 + a5) + (a3 + a7))`: the
+/// order in which every build adds its lanes (the vector builds by halving a vector: the upper
+/// half to the lower, twice, then the last two), so that all give the same bits.
+#[inline(always)]
+pub(crate) fn lane_sum(a: &[f64; 8]) -> f64 {
+    ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
+}
+
 /// (The tests' reference; the core itself takes [`exp_lanes`].)
 #[cfg(test)]
 #[inline]
