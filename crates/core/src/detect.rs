@@ -1749,11 +1749,12 @@ fn join_rows(runs: &mut [Run], prev: (usize, usize), cur: (usize, usize)) {
         if a.x0 <= b.x1 + 1 && b.x0 <= a.x1 + 1 {
             union(runs, i, j);
         }
-        if a.x1 < b.x1 {
-            i += 1;
-        } else {
-            j += 1;
-        }
+        // The run that ends first goes on, by arithmetic: which of a spot's runs in two rows
+        // ends first goes one way or the other from spot to spot, in no pattern a branch
+        // predictor learns.
+        let step = usize::from(a.x1 < b.x1);
+        i += step;
+        j += 1 - step;
     }
 }
 
@@ -1774,6 +1775,13 @@ fn find_root(runs: &mut [Run], mut i: usize) -> usize {
 }
 
 fn union(runs: &mut [Run], a: usize, b: usize) {
+    if a < b && runs[b].parent as usize == b {
+        // `b` is a root, later than `a` (a run of the row being joined, at its first join):
+        // `a`'s root, earlier, becomes its root, as in the general case below, without the
+        // walk from `b`.
+        runs[b].parent = to_u32(find_root(runs, a));
+        return;
+    }
     let ra = find_root(runs, a);
     let rb = find_root(runs, b);
     if ra != rb {
