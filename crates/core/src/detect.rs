@@ -1261,16 +1261,24 @@ impl<'r> RunBuilder<'r> {
             }
             if P::INTEGER && summed {
                 let (partial, counts) = (&mut partial[x..x + len], &mut counts[x..x + len]);
-                for (l, ((p, c), &v)) in partial
-                    .iter_mut()
-                    .zip(counts.iter_mut())
-                    .zip(px)
-                    .enumerate()
+                #[cfg(target_arch = "x86_64")]
+                if let (true, Some(p)) = (self.simd.avx512, P::as_u16(px))
+                    && let (Ok(p), Ok(partial), Ok(counts)) = (
+                        <&[u16; WORD]>::try_from(p),
+                        <&mut [u32; WORD]>::try_from(&mut *partial),
+                        <&mut [u32; WORD]>::try_from(&mut *counts),
+                    )
                 {
-                    let bit = u32::from((above >> l) & 1 == 1);
-                    *p -= v.to_u32() & bit.wrapping_neg();
-                    *c += bit;
+                    // SAFETY: `simd` says the caller runs compiled for AVX-512 (F, BW).
+                    #[allow(unsafe_code)]
+                    unsafe {
+                        take_out_u16_avx512(p, above, partial, counts);
+                    }
+                } else {
+                    take_out(px, above, partial, counts);
                 }
+                #[cfg(not(target_arch = "x86_64"))]
+                take_out(px, above, partial, counts);
             }
             let mut m = above;
             if let Some(x0) = open.take() {
@@ -1631,9 +1639,8 @@ unsafe fn above_u16_avx2(px: &[u16; 64], thr: u16) -> u64 {
 }
 
 /// [`Pixel::accumulate_rows`], for 16-bit pixels in the AVX2 build by
-/// [`accumulate_rows_u16_avx2`] (the same sums: integer adds). Not in the AVX-512 build,
-/// whose loop from the portable code was measured on the CPUs that have it (this one was
-/// measured on a Zen 3, which has not).
+/// [`accumulate_rows_u16_avx2`] and in the AVX-512 build by [`accumulate_rows_u16_avx512`]
+/// (the same sums: integer adds).
 #[inline(always)]
 fn accumulate_rows<P: Pixel>(
     a: &[P],
@@ -1645,15 +1652,19 @@ fn accumulate_rows<P: Pixel>(
     simd: Simd,
 ) -> (bool, bool) {
     #[cfg(target_arch = "x86_64")]
-    if let (true, Some(a), Some(b), Some(&[t])) = (
-        simd.avx2 && !simd.avx512,
-        P::as_u16(a),
-        P::as_u16(b),
-        P::as_u16(&[thr]),
-    ) {
-        // SAFETY: `simd` says the caller runs compiled for AVX2, on a CPU that has it.
+    if let (true, Some(a), Some(b), Some(&[t])) =
+        (simd.avx2, P::as_u16(a), P::as_u16(b), P::as_u16(&[thr]))
+    {
+        // SAFETY: `simd` says the caller runs compiled for AVX2, or for AVX-512 (F, BW), on
+        // a CPU that has it.
         #[allow(unsafe_code)]
-        return unsafe { accumulate_rows_u16_avx2(a, b, t, partial) };
+        return unsafe {
+            if simd.avx512 {
+                accumulate_rows_u16_avx512(a, b, t, partial)
+            } else {
+                accumulate_rows_u16_avx2(a, b, t, partial)
+            }
+        };
     }
     let _ = simd;
     P::accumulate_rows(a, b, thr, partial, totals, counts)
@@ -1725,6 +1736,126 @@ unsafe fn accumulate_rows_u16_avx2(
         l.into_iter().fold(0, u16::max)
     };
     (ma.max(lanes(va)) > thr, mb.max(lanes(vb)) > thr)
+}
+
+/// The pixels of `px` whose bits are set in `above` taken out of their columns' background
+/// sums `partial` and counted in `counts` (the scan's summed rows), by masks: no branch a pixel.
+#[inline(always)]
+fn take_out<P: Pixel>(px: &[P], above: u64, partial: &mut [u32], counts: &mut [u32]) {
+    for (l, ((p, c), &v)) in partial
+        .iter_mut()
+        .zip(counts.iter_mut())
+        .zip(px)
+        .enumerate()
+    {
+        let bit = u32::from((above >> l) & 1 == 1);
+        *p -= v.to_u32() & bit.wrapping_neg();
+        *c += bit;
+    }
+}
+
+/// [`take_out`] for a word of 64 16-bit pixels with AVX-512: sixteen columns a vector, the
+/// word's bits their masks (the compiler's loop for the portable code made each sixteen's mask
+/// from the bits by shifts and packs, ~15 instructions for these 7). The same integer sums.
+///
+/// # Safety
+/// The CPU must have AVX-512 F and BW.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn take_out_u16_avx512(
+    px: &[u16; 64],
+    above: u64,
+    partial: &mut [u32; 64],
+    counts: &mut [u32; 64],
+) {
+    use core::arch::x86_64::*;
+    let one = _mm512_set1_epi32(1);
+    for q in 0..4 {
+        #[allow(clippy::cast_possible_truncation)] // the sixteen bits of quarter `q`
+        let lit = (above >> (16 * q)) as __mmask16;
+        // SAFETY: pixels, sums and counts `16 q..16 q + 16` of the 64 of each.
+        unsafe {
+            let v = _mm512_cvtepu16_epi32(_mm256_loadu_si256(px.as_ptr().add(16 * q).cast()));
+            let p = partial.as_mut_ptr().add(16 * q).cast::<__m512i>();
+            let c = counts.as_mut_ptr().add(16 * q).cast::<__m512i>();
+            let (sums, n) = (
+                _mm512_maskz_loadu_epi32(lit, p.cast()),
+                _mm512_maskz_loadu_epi32(lit, c.cast()),
+            );
+            _mm512_mask_storeu_epi32(p.cast(), lit, _mm512_sub_epi32(sums, v));
+            _mm512_mask_storeu_epi32(c.cast(), lit, _mm512_add_epi32(n, one));
+        }
+    }
+}
+
+/// Rows `a` and `b` added to `partial` (as `u32`), and whether each has a pixel above `thr`,
+/// with AVX-512: 32 columns a step, each row's 32 pixels in one load (for their maximum) and
+/// widened from memory, the sums loaded and stored whole; the last `n mod 32` columns by masked
+/// loads and stores. (The compiler's loop for the portable code took each 32-byte half in two
+/// 16-byte loads, the `x86-64-v2` target's tuning: 28 instructions a step for these 17.)
+///
+/// # Safety
+/// The CPU must have AVX-512 F and BW.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+#[inline]
+#[allow(unsafe_code)]
+unsafe fn accumulate_rows_u16_avx512(
+    a: &[u16],
+    b: &[u16],
+    thr: u16,
+    partial: &mut [u32],
+) -> (bool, bool) {
+    use core::arch::x86_64::*;
+    const LANES: usize = 32;
+    let n = partial.len().min(a.len()).min(b.len());
+    let (pa, pb, pp) = (a.as_ptr(), b.as_ptr(), partial.as_mut_ptr());
+    let (mut ma, mut mb) = (_mm512_setzero_si512(), _mm512_setzero_si512());
+    // Columns `x..x + 32` of both rows, those of `lit` (all for a whole step).
+    let mut step = |x: usize, lit: __mmask32| {
+        // SAFETY: the lanes of `lit` are columns below `n` of each row and of the sums; the
+        // others are neither read nor written.
+        unsafe {
+            let (va, vb) = (
+                _mm512_maskz_loadu_epi16(lit, pa.add(x).cast()),
+                _mm512_maskz_loadu_epi16(lit, pb.add(x).cast()),
+            );
+            ma = _mm512_max_epu16(ma, va);
+            mb = _mm512_max_epu16(mb, vb);
+            let widen = |v: __m512i, half: bool| {
+                _mm512_cvtepu16_epi32(if half {
+                    _mm512_extracti64x4_epi64::<1>(v)
+                } else {
+                    _mm512_castsi512_si256(v)
+                })
+            };
+            for (q, half) in [(0, false), (16, true)] {
+                #[allow(clippy::cast_possible_truncation)] // the sixteen bits of the half
+                let m = (lit >> q) as __mmask16;
+                let p = pp.add(x + q).cast::<i32>();
+                let sum = _mm512_add_epi32(
+                    _mm512_maskz_loadu_epi32(m, p),
+                    _mm512_add_epi32(widen(va, half), widen(vb, half)),
+                );
+                _mm512_mask_storeu_epi32(p, m, sum);
+            }
+        }
+    };
+    let body = n / LANES * LANES;
+    for x in (0..body).step_by(LANES) {
+        step(x, u32::MAX);
+    }
+    if body < n {
+        step(body, u32::MAX >> (LANES - (n - body)));
+    }
+    #[allow(clippy::cast_possible_wrap)] // the same 16 bits, compared as unsigned
+    let t = _mm512_set1_epi16(thr as i16);
+    (
+        _mm512_cmpgt_epu16_mask(ma, t) != 0,
+        _mm512_cmpgt_epu16_mask(mb, t) != 0,
+    )
 }
 
 /// `m` without its lowest run of set bits (adding the lowest set bit carries through the run).
@@ -2187,7 +2318,7 @@ mod tests {
     #[test]
     #[cfg(target_arch = "x86_64")]
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // pixels below 2^16
-    fn the_avx2_row_sums_are_the_portable_ones() {
+    fn the_vector_row_sums_are_the_portable_ones() {
         if crate::cpu::level() < crate::cpu::Level::Avx2 {
             return; // nothing to compare on this CPU
         }
@@ -2216,6 +2347,19 @@ mod tests {
             };
             assert_eq!(lit, expect, "case {case}: width {w}, shift {shift}");
             assert_eq!(got, want, "case {case}: width {w}, shift {shift}");
+            if crate::cpu::level() == crate::cpu::Level::Avx512 {
+                let mut got = start;
+                // SAFETY: the CPU has AVX-512 F and BW (checked just above).
+                #[allow(unsafe_code)]
+                let lit = unsafe {
+                    accumulate_rows_u16_avx512(&a[..w], &b[..w], thr, &mut got[shift..shift + w])
+                };
+                assert_eq!(
+                    lit, expect,
+                    "case {case}: width {w}, shift {shift} (AVX-512)"
+                );
+                assert_eq!(got, want, "case {case}: width {w}, shift {shift} (AVX-512)");
+            }
         }
     }
 
