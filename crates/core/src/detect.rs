@@ -1461,7 +1461,7 @@ unsafe fn add_run_u16_avx512(
     let (row, levels) = (&row[x0..=x1], &levels[x0..=x1]);
     let n = row.len();
     let sat = _mm512_set1_pd(saturation);
-    let low = _mm512_set1_pd(f64::NEG_INFINITY);
+    let ones = _mm_set1_epi16(-1);
     let (mut peak, mut peak_x) = (d.peak, d.peak_x);
     let (mut sum, mut saturated) = (0.0, 0u32);
     // One eight from pixel `c` of the run: its sum in `lane_sum`'s order, count and peak.
@@ -1469,15 +1469,13 @@ unsafe fn add_run_u16_avx512(
         let lanes = u8::MAX >> (RUN_LANES - (n - c).min(RUN_LANES));
         // SAFETY: the lanes below `n − c` of the run's pixels and levels; the others are not
         // read.
-        let (v, level) = unsafe {
+        let (px, level) = unsafe {
             (
-                _mm512_cvtepi32_pd(_mm256_cvtepu16_epi32(_mm_maskz_loadu_epi16(
-                    lanes,
-                    row.as_ptr().add(c).cast(),
-                ))),
+                _mm_maskz_loadu_epi16(lanes, row.as_ptr().add(c).cast()),
                 _mm512_maskz_loadu_pd(lanes, levels.as_ptr().add(c)),
             )
         };
+        let v = _mm512_cvtepi32_pd(_mm256_cvtepu16_epi32(px));
         let e = _mm512_sub_pd(v, level);
         // ((l0 + l4) + (l2 + l6)) + ((l1 + l5) + (l3 + l7)).
         let quad = _mm256_add_pd(_mm512_castpd512_pd256(e), _mm512_extractf64x4_pd::<1>(e));
@@ -1487,9 +1485,14 @@ unsafe fn add_run_u16_avx512(
         );
         sum += _mm_cvtsd_f64(_mm_add_sd(pair, _mm_unpackhi_pd(pair, pair)));
         saturated += (_mm512_mask_cmp_pd_mask::<_CMP_GE_OQ>(lanes, v, sat)).count_ones();
-        let top = _mm512_reduce_max_pd(_mm512_mask_mov_pd(low, lanes, v));
-        let first = (_mm512_mask_cmp_pd_mask::<_CMP_EQ_OQ>(lanes, v, _mm512_set1_pd(top)))
-            .trailing_zeros() as usize;
+        // The brightest and its first lane in one instruction: the lowest of `!v` and where
+        // it is first (the lanes past the run, 0, are `!0`: the highest, and a pixel of the
+        // run of 0 ties with them first). A reduction, a broadcast and a compare in a chain
+        // had been the finder's longest, run after run.
+        #[allow(clippy::cast_sign_loss)] // the 32 bits of lane 0: value and index
+        let lowest = _mm_cvtsi128_si32(_mm_minpos_epu16(_mm_xor_si128(px, ones))) as u32;
+        let top = f64::from(!(lowest as u16));
+        let first = (lowest >> 16) as usize & (RUN_LANES - 1);
         (peak, peak_x) = brighter((peak, peak_x), top, x0 + c + first);
     };
     for_eights(n, eight);
@@ -1524,7 +1527,7 @@ unsafe fn add_run_u16_avx2(
     let n = x1 + 1 - x0;
     let levels = &levels[x0..=x1];
     let sat = _mm256_set1_pd(saturation);
-    let low = _mm256_set1_pd(f64::NEG_INFINITY);
+    let (ones, lane) = (_mm_set1_epi16(-1), _mm_set_epi16(7, 6, 5, 4, 3, 2, 1, 0));
     let (mut peak, mut peak_x) = (d.peak, d.peak_x);
     let (mut sum, mut saturated) = (0.0, 0u32);
     let eight = |c: usize| {
@@ -1566,20 +1569,17 @@ unsafe fn add_run_u16_avx2(
             bits(_mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(v, sat), mask))
         };
         saturated += (ge(v_lo, lo_pd) | ge(v_hi, hi_pd) << 4).count_ones();
-        let top4 = _mm256_max_pd(
-            _mm256_blendv_pd(low, v_lo, lo_pd),
-            _mm256_blendv_pd(low, v_hi, hi_pd),
-        );
-        let top2 = _mm_max_pd(
-            _mm256_castpd256_pd128(top4),
-            _mm256_extractf128_pd::<1>(top4),
-        );
-        let top = _mm_cvtsd_f64(_mm_max_sd(top2, _mm_unpackhi_pd(top2, top2)));
-        let t = _mm256_set1_pd(top);
-        let eq = |v: __m256d, mask: __m256d| {
-            bits(_mm256_and_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(v, t), mask))
-        };
-        let first = (eq(v_lo, lo_pd) | eq(v_hi, hi_pd) << 4).trailing_zeros() as usize;
+        // The brightest and its first lane as in `add_run_u16_avx512`: the lowest of `!v`,
+        // the lanes past the run made `!0` first.
+        #[allow(clippy::cast_possible_wrap)] // m ≤ 8
+        let run = _mm_cmpgt_epi16(_mm_set1_epi16(m as i16), lane);
+        #[allow(clippy::cast_sign_loss)] // the 32 bits of lane 0: value and index
+        let lowest = _mm_cvtsi128_si32(_mm_minpos_epu16(_mm_xor_si128(
+            _mm_and_si128(px, run),
+            ones,
+        ))) as u32;
+        let top = f64::from(!(lowest as u16));
+        let first = (lowest >> 16) as usize & (RUN_LANES - 1);
         (peak, peak_x) = brighter((peak, peak_x), top, x0 + c + first);
     };
     for_eights(n, eight);
