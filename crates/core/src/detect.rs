@@ -1491,6 +1491,7 @@ unsafe fn add_run_u16_avx512(
         // had been the finder's longest, run after run.
         #[allow(clippy::cast_sign_loss)] // the 32 bits of lane 0: value and index
         let lowest = _mm_cvtsi128_si32(_mm_minpos_epu16(_mm_xor_si128(px, ones))) as u32;
+        #[allow(clippy::cast_possible_truncation)] // the value: the low 16 bits
         let top = f64::from(!(lowest as u16));
         let first = (lowest >> 16) as usize & (RUN_LANES - 1);
         (peak, peak_x) = brighter((peak, peak_x), top, x0 + c + first);
@@ -1571,13 +1572,14 @@ unsafe fn add_run_u16_avx2(
         saturated += (ge(v_lo, lo_pd) | ge(v_hi, hi_pd) << 4).count_ones();
         // The brightest and its first lane as in `add_run_u16_avx512`: the lowest of `!v`,
         // the lanes past the run made `!0` first.
-        #[allow(clippy::cast_possible_wrap)] // m ≤ 8
+        #[allow(clippy::cast_possible_truncation, clippy::cast_possible_wrap)] // m ≤ 8
         let run = _mm_cmpgt_epi16(_mm_set1_epi16(m as i16), lane);
         #[allow(clippy::cast_sign_loss)] // the 32 bits of lane 0: value and index
         let lowest = _mm_cvtsi128_si32(_mm_minpos_epu16(_mm_xor_si128(
             _mm_and_si128(px, run),
             ones,
         ))) as u32;
+        #[allow(clippy::cast_possible_truncation)] // the value: the low 16 bits
         let top = f64::from(!(lowest as u16));
         let first = (lowest >> 16) as usize & (RUN_LANES - 1);
         (peak, peak_x) = brighter((peak, peak_x), top, x0 + c + first);
