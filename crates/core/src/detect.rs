@@ -1366,8 +1366,9 @@ impl<'r> RunBuilder<'r> {
 /// Adds run `r` of `row` to region `d`: its pixels' sum above their columns' `levels`, its
 /// count of pixels at or above `saturation`, and the region's peak (the first brightest pixel,
 /// in the order runs and pixels are visited). The sum eight pixels at a time, lane `l` the
-/// run's pixel `8c + l` (0 past its end), each eight's lanes added in [`crate::math::lane_sum`]'s order
-/// and the eights in turn: the same bits in every build ([`add_run_u16_avx512`] takes 16-bit
+/// run's pixel `8c + l` (0 past its end), each eight's lanes added in
+/// [`crate::math::lane_sum`]'s order and the eights in turn: the same bits in every build
+/// ([`add_run_u16_avx512`] takes 16-bit
 /// pixels in vectors, with no loop over a run of up to sixteen, whose length goes one way or
 /// the other from one run to the next). The peak by selects, not a branch: "brighter than the
 /// peak so far" is true and false in no pattern on a spot's rising edge.
@@ -1501,8 +1502,8 @@ unsafe fn add_run_u16_avx512(
 }
 
 /// [`add_run`] for 16-bit pixels with AVX2, as [`add_run_u16_avx512`] does: an eight in two
-/// vectors of four (lanes 0–3 and 4–7, added as [`crate::math::lane_sum`] adds them); the same sums, count
-/// and peak.
+/// vectors of four (lanes 0–3 and 4–7, added as [`crate::math::lane_sum`] adds them); the
+/// same sums, count and peak.
 ///
 /// # Safety
 /// The CPU must have AVX2.
