@@ -886,11 +886,14 @@ struct Brackets {
 impl Brackets {
     /// For noise of about `spread` about 0 (the noise grid's samples, pixels less their
     /// column's level); NaN brackets (all the values) where `spread` is NaN. The MAD of
-    /// Gaussian noise is 0.6745 σ.
+    /// Gaussian noise is 0.6745 σ. The brackets' half-widths, 0.12 σ, are some three times the
+    /// scatter of the median of 1 024 samples (~0.04 σ) and twice that of the MAD's centre,
+    /// which the first guess's σ (from 256 samples) puts within ~0.05 σ: the keys selected
+    /// among are a tenth of the samples, not a quarter to a third (within 0.3 and 0.25 σ).
     fn about_zero(spread: f64) -> Self {
         Self {
-            median: (0.0, 0.3 * spread),
-            mad: (0.6745 * spread, 0.25 * spread),
+            median: (0.0, 0.12 * spread),
+            mad: (0.6745 * spread, 0.12 * spread),
         }
     }
 
