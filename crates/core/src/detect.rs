@@ -889,7 +889,8 @@ impl Brackets {
     /// Gaussian noise is 0.6745 σ. The brackets' half-widths, 0.12 σ, are some three times the
     /// scatter of the median of 1 024 samples (~0.04 σ) and twice that of the MAD's centre,
     /// which the first guess's σ (from 256 samples) puts within ~0.05 σ: the keys selected
-    /// among are a tenth of the samples, not a quarter to a third (within 0.3 and 0.25 σ).
+    /// among are a tenth (median) and a sixth (MAD) of the samples, not a quarter and a third
+    /// (within 0.3 and 0.25 σ).
     fn about_zero(spread: f64) -> Self {
         Self {
             median: (0.0, 0.12 * spread),
@@ -1371,10 +1372,10 @@ impl<'r> RunBuilder<'r> {
 /// in the order runs and pixels are visited). The sum eight pixels at a time, lane `l` the
 /// run's pixel `8c + l` (0 past its end), each eight's lanes added in
 /// [`crate::math::lane_sum`]'s order and the eights in turn: the same bits in every build
-/// ([`add_run_u16_avx512`] takes 16-bit
-/// pixels in vectors, with no loop over a run of up to sixteen, whose length goes one way or
-/// the other from one run to the next). The peak by selects, not a branch: "brighter than the
-/// peak so far" is true and false in no pattern on a spot's rising edge.
+/// ([`add_run_u16_avx512`] takes 16-bit pixels in vectors, with no loop over a run of up to
+/// sixteen, whose length goes one way or the other from one run to the next). The peak by
+/// selects, not a branch: "brighter than the peak so far" is true and false in no pattern on a
+/// spot's rising edge.
 #[inline(always)]
 fn add_run<P: Pixel>(d: &mut Detection, row: &[P], levels: &[f64], r: Run, saturation: f64) {
     let (mut peak, mut peak_x) = (d.peak, d.peak_x);
@@ -1798,7 +1799,7 @@ unsafe fn take_out_u16_avx512(
 
 /// Rows `a` and `b` added to `partial` (as `u32`), and whether each has a pixel above `thr`,
 /// with AVX-512: 32 columns a step, each row's 32 pixels in one load (for their maximum) and
-/// widened from memory, the sums loaded and stored whole; the last `n mod 32` columns by masked
+/// widened by halves, the sums loaded and stored whole; the last `n mod 32` columns by masked
 /// loads and stores. (The compiler's loop for the portable code took each 32-byte half in two
 /// 16-byte loads, the `x86-64-v2` target's tuning: 28 instructions a step for these 17.)
 ///
