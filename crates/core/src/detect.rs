@@ -1490,19 +1490,29 @@ unsafe fn add_run_u16_avx512(
         );
         sum += _mm_cvtsd_f64(_mm_add_sd(pair, _mm_unpackhi_pd(pair, pair)));
         saturated += (_mm512_mask_cmp_pd_mask::<_CMP_GE_OQ>(lanes, v, sat)).count_ones();
-        // The brightest and its first lane in one instruction: the lowest of `!v` and where
-        // it is first (the lanes past the run, 0, are `!0`: the highest, and a pixel of the
-        // run of 0 ties with them first). A reduction, a broadcast and a compare in a chain
-        // had been the finder's longest, run after run.
-        #[allow(clippy::cast_sign_loss)] // the 32 bits of lane 0: value and index
-        let lowest = _mm_cvtsi128_si32(_mm_minpos_epu16(_mm_xor_si128(px, ones))) as u32;
-        #[allow(clippy::cast_possible_truncation)] // the value: the low 16 bits
-        let top = f64::from(!(lowest as u16));
-        let first = (lowest >> 16) as usize & (RUN_LANES - 1);
+        // The lanes past the run, 0, are `!0` inverted: the highest, and a pixel of the run of
+        // 0 ties with them first.
+        let (top, first) = brightest_of_inverted(_mm_xor_si128(px, ones));
         (peak, peak_x) = brighter((peak, peak_x), top, x0 + c + first);
     };
     for_eights(n, eight);
     close_run(d, r.y, (sum, saturated), (peak, peak_x));
+}
+
+/// The brightest of eight 16-bit pixels and its first lane, from the pixels inverted (`!v`):
+/// the lowest of those and where it is first, in one `minpos` ([`add_run_u16_avx512`],
+/// [`add_run_u16_avx2`]). A reduction, a broadcast and a compare in a chain had been the
+/// finder's longest, run after run.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse4.1")]
+#[inline]
+fn brightest_of_inverted(inverted: core::arch::x86_64::__m128i) -> (f64, usize) {
+    use core::arch::x86_64::{_mm_cvtsi128_si32, _mm_minpos_epu16};
+    #[allow(clippy::cast_sign_loss)] // the 32 bits of lane 0: value and index
+    let lowest = _mm_cvtsi128_si32(_mm_minpos_epu16(inverted)) as u32;
+    #[allow(clippy::cast_possible_truncation)] // the value: the low 16 bits
+    let top = f64::from(!(lowest as u16));
+    (top, (lowest >> 16) as usize & (RUN_LANES - 1))
 }
 
 /// [`add_run`] for 16-bit pixels with AVX2, as [`add_run_u16_avx512`] does: an eight in two
@@ -1575,18 +1585,10 @@ unsafe fn add_run_u16_avx2(
             bits(_mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(v, sat), mask))
         };
         saturated += (ge(v_lo, lo_pd) | ge(v_hi, hi_pd) << 4).count_ones();
-        // The brightest and its first lane as in `add_run_u16_avx512`: the lowest of `!v`,
-        // the lanes past the run made `!0` first.
+        // The lanes past the run (pixels of the row, or a copy's zeros) made 0 first.
         #[allow(clippy::cast_possible_truncation, clippy::cast_possible_wrap)] // m ≤ 8
         let run = _mm_cmpgt_epi16(_mm_set1_epi16(m as i16), lane);
-        #[allow(clippy::cast_sign_loss)] // the 32 bits of lane 0: value and index
-        let lowest = _mm_cvtsi128_si32(_mm_minpos_epu16(_mm_xor_si128(
-            _mm_and_si128(px, run),
-            ones,
-        ))) as u32;
-        #[allow(clippy::cast_possible_truncation)] // the value: the low 16 bits
-        let top = f64::from(!(lowest as u16));
-        let first = (lowest >> 16) as usize & (RUN_LANES - 1);
+        let (top, first) = brightest_of_inverted(_mm_xor_si128(_mm_and_si128(px, run), ones));
         (peak, peak_x) = brighter((peak, peak_x), top, x0 + c + first);
     };
     for_eights(n, eight);
